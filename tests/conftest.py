@@ -1,0 +1,69 @@
+"""Suite-wide fixtures: fail any test that leaves a child process or a python-can bus behind."""
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+
+import can
+import pytest
+
+
+def _children(pid: int) -> set[int]:
+    """PIDs of live (non-zombie) direct and indirect children of pid, read from /proc."""
+    parents: dict[int, int] = {}
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            stat = (entry / "stat").read_text()
+        except OSError:
+            continue
+        fields = stat[stat.rfind(")") + 2 :].split()
+        if fields[0] == "Z":
+            continue
+        parents[int(entry.name)] = int(fields[1])
+    found: set[int] = set()
+    frontier = {pid}
+    while frontier:
+        frontier = {child for child, parent in parents.items() if parent in frontier} - found
+        found |= frontier
+    return found
+
+
+@pytest.fixture(autouse=True)
+def no_leaked_processes():
+    """A test must end every process it starts (the guide: tests clean up what they start)."""
+    before = _children(os.getpid())
+    yield
+    deadline = time.monotonic() + 2.0
+    leaked = _children(os.getpid()) - before
+    while leaked and time.monotonic() < deadline:
+        time.sleep(0.05)
+        leaked = _children(os.getpid()) - before
+    if leaked:
+        for pid in leaked:
+            try:
+                os.kill(pid, 9)
+            except ProcessLookupError:
+                pass
+        pytest.fail(f"test left processes running: {sorted(leaked)}")
+
+
+@pytest.fixture(autouse=True)
+def no_leaked_buses(monkeypatch):
+    """Fail a test that opens a python-can bus and does not shut it down."""
+    opened: list[can.BusABC] = []
+    original_init = can.BusABC.__init__
+
+    def tracking_init(self, *args, **kwargs):
+        opened.append(self)
+        original_init(self, *args, **kwargs)
+
+    monkeypatch.setattr(can.BusABC, "__init__", tracking_init)
+    yield
+    still_open = [bus for bus in opened if not getattr(bus, "_is_shutdown", True)]
+    for bus in still_open:
+        bus.shutdown()
+    if still_open:
+        pytest.fail(f"test left {len(still_open)} bus(es) open: {still_open}")

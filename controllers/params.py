@@ -4,6 +4,7 @@ Units are SI throughout: N/m, N s/m, kg, A, s.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 
@@ -35,6 +36,28 @@ class BinghamParams:
     a3: float
     i_min: float = 0.0
     i_max: float = 2.0
+
+    def __post_init__(self) -> None:
+        """Refuse a damper that the inverse cannot serve (one-line ValueError).
+
+        Checks: all values finite; cs >= 0; 0 <= i_min < i_max (a negative or inverted
+        current range is refused); F_MR(i_min) >= 0; F_MR strictly increasing on
+        [i_min, i_max] (dF_MR/dI = 2 a1 I + a2 > 0 at both ends, enough for a quadratic).
+        """
+        values = (self.cs, self.a1, self.a2, self.a3, self.i_min, self.i_max)
+        if not all(math.isfinite(v) for v in values):
+            raise ValueError(f"Bingham parameters must be finite, got {values}")
+        if self.cs < 0.0:
+            raise ValueError(f"Bingham cs must be >= 0 N s/m, got {self.cs}")
+        if self.i_min < 0.0 or self.i_max <= self.i_min:
+            raise ValueError(
+                f"Bingham current range must satisfy 0 <= i_min < i_max, got [{self.i_min}, {self.i_max}] A"
+            )
+        if self.coulomb_force(self.i_min) < 0.0:
+            raise ValueError(f"Bingham F_MR(i_min) must be >= 0 N, got {self.coulomb_force(self.i_min)}")
+        for current in (self.i_min, self.i_max):
+            if 2.0 * self.a1 * current + self.a2 <= 0.0:
+                raise ValueError(f"Bingham F_MR must increase with current on [i_min, i_max]; dF/dI <= 0 at {current} A")
 
     def coulomb_force(self, current: float) -> float:
         """F_MR(I) = a1 I^2 + a2 I + a3 [N] (eq. 4.32)."""

@@ -1,0 +1,480 @@
+"""CAN codec: encode and decode rig frames by message name, with E2E protection (rig.e2e).
+
+Layouts, IDs, scaling and cycle times come from ``dbc/rig.dbc`` through cantools; nothing
+about a frame is written in code. Values in and out are SI (m, m/s, m/s^2, N, A): the codec
+converts at the boundary by the unit string of each signal in the DBC (``"mm"`` and
+``"mm/s"`` are 1e-3 of m and m/s; the others are SI already).
+
+Hot path. cantools' compiled bit layouts (``Message._codecs['formats']``, bitstruct) pack and
+unpack the payload; the scaling, clipping and unit conversion are folded into one precomputed
+factor per signal, so a frame costs one pack/unpack, one CRC-8 over <= 9 bytes and a few
+multiplications. ``encode`` clips to the signal's DBC range (never wraps, never raises on a
+finite value); ``encode_strict``/``validate`` refuse out-of-range values with an error naming
+the signal. A test cross-checks both paths against ``cantools.Message.encode``/``decode``.
+
+Receive checks (``decode``), in order, each counted in ``Codec.drops`` when it fails:
+``unknown_id``, ``wrong_length``, ``bad_crc``, ``stale`` (``now - msg.timestamp`` beyond the
+message's max age, default 10 cycle times; only when ``now`` is given), ``counter_repeat``,
+``counter_skip``. Counters are tracked per frame ID. After a skip the skipped-to frame is
+dropped and becomes the new reference, so the next in-order frame is accepted (resync). A
+stale frame still moves the reference (it is authentic, only late).
+"""
+from __future__ import annotations
+
+import math
+from functools import lru_cache
+from pathlib import Path
+from typing import Iterable, Mapping, NamedTuple, Sequence
+
+import can
+import cantools
+
+from rig import CORNERS, DBC_PATH
+from rig.e2e import CRC8_TABLE, XOR_OUT, crc_byte_index, data_id_register
+from rig.errors import CodecError
+
+COUNTER_SIGNAL = "COUNTER"
+CRC_SIGNAL = "CRC"
+DROP_REASONS = ("bad_crc", "counter_skip", "counter_repeat", "wrong_length", "unknown_id", "stale")
+DEFAULT_STALE_CYCLES = 10.0
+
+UNIT_FACTORS: dict[str, tuple[float, str]] = {
+    "": (1.0, ""),
+    "mm": (1e-3, "m"),
+    "mm/s": (1e-3, "m/s"),
+    "m": (1.0, "m"),
+    "m/s": (1.0, "m/s"),
+    "m/s^2": (1.0, "m/s^2"),
+    "N": (1.0, "N"),
+    "A": (1.0, "A"),
+    "mA": (1e-3, "A"),
+    "s": (1.0, "s"),
+    "ms": (1e-3, "s"),
+}
+"""DBC unit string -> (factor to SI, SI unit). A unit not listed here is refused at load."""
+
+
+class Frame(NamedTuple):
+    """One accepted frame. ``values`` holds every signal of the message, physical signals as
+    SI floats, unitless ones (COUNTER, CRC, enums, flags) as ints."""
+
+    name: str
+    values: dict
+    counter: int
+    timestamp: float
+    arbitration_id: int
+
+
+@lru_cache(maxsize=None)
+def corner_signals(prefix: str) -> tuple[str, str, str, str]:
+    """Signal names of a per-corner quantity: ``prefix_FL, prefix_FR, prefix_RL, prefix_RR``."""
+    return tuple(f"{prefix}_{corner}" for corner in CORNERS)  # type: ignore[return-value]
+
+
+def corner_values(values: Mapping[str, float], prefix: str) -> tuple[float, float, float, float]:
+    """The four corner values (FL, FR, RL, RR) of ``prefix`` from a frame's values."""
+    fl, fr, rl, rr = corner_signals(prefix)
+    return values[fl], values[fr], values[rl], values[rr]
+
+
+def corner_dict(prefix: str, corner_vals: Sequence[float]) -> dict[str, float]:
+    """``{prefix_FL: v0, ...}`` from four values in corner order, for ``Codec.encode``."""
+    if len(corner_vals) != len(CORNERS):
+        raise CodecError(f"{prefix}: need {len(CORNERS)} corner values, got {len(corner_vals)}")
+    return dict(zip(corner_signals(prefix), (float(v) for v in corner_vals)))
+
+
+@lru_cache(maxsize=8)
+def _load_database(path: str, mtime_ns: int) -> cantools.database.can.Database:
+    try:
+        return cantools.database.load_file(path, strict=True)
+    except (OSError, cantools.database.UnsupportedDatabaseFormatError, ValueError) as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise CodecError(f"cannot load DBC {path}: {first}") from None
+
+
+def load_database(dbc_path: str | Path = DBC_PATH) -> cantools.database.can.Database:
+    """The cantools database of ``dbc_path``, parsed once per process (and again if the file
+    changes). Raises CodecError with a one-line reason."""
+    path = Path(dbc_path)
+    try:
+        mtime = path.stat().st_mtime_ns
+    except OSError as exc:
+        raise CodecError(f"cannot load DBC {path}: {exc.strerror}") from None
+    return _load_database(str(path.resolve()), mtime)
+
+
+class _Spec:
+    """Everything the hot path needs about one message, precomputed at load."""
+
+    __slots__ = (
+        "name", "frame_id", "length", "message", "is_fd", "crc_index", "crc_init", "crc_tail",
+        "be_fmt", "le_fmt", "dec_scaled", "enc", "choices", "names", "cycle_time",
+        "max_age", "si_units", "ranges_si",
+    )
+
+
+def _raw_bounds(signal) -> tuple[int, int]:
+    """Raw integer range of ``signal``: its bit range intersected with its DBC [min|max]."""
+    n = signal.length
+    lo, hi = (-(1 << (n - 1)), (1 << (n - 1)) - 1) if signal.is_signed else (0, (1 << n) - 1)
+    conv = signal.conversion
+    smin, smax = signal.minimum, signal.maximum
+    if smin is None or smax is None or (smin == 0 and smax == 0):
+        return lo, hi
+    a, b = (smin - conv.offset) / conv.scale, (smax - conv.offset) / conv.scale
+    a, b = min(a, b), max(a, b)
+    return max(lo, math.ceil(a - 1e-6)), min(hi, math.floor(b + 1e-6))
+
+
+class Codec:
+    """Encode/decode rig frames by message name, with counter and CRC (see module doc).
+
+    Parameters
+    ----------
+    dbc_path : path of the DBC (default ``rig.DBC_PATH``).
+    max_age : stale limit in s, for every message (float) or per message name (mapping);
+        messages not named get ``stale_cycles`` times their GenMsgCycleTime.
+    stale_cycles : default max age in cycle times (10, as opendbc's parser).
+    max_counter_delta : largest accepted counter step (1 = only consecutive frames).
+    """
+
+    def __init__(
+        self,
+        dbc_path: str | Path = DBC_PATH,
+        max_age: float | Mapping[str, float] | None = None,
+        stale_cycles: float = DEFAULT_STALE_CYCLES,
+        max_counter_delta: int = 1,
+    ) -> None:
+        self.db = load_database(dbc_path)
+        self.dbc_path = Path(dbc_path)
+        if not 1 <= max_counter_delta <= 14:
+            raise CodecError(f"max_counter_delta must be in 1..14, got {max_counter_delta}")
+        self.max_counter_delta = max_counter_delta
+        self._by_name: dict[str, _Spec] = {}
+        self._by_id: dict[int, _Spec] = {}
+        for message in self.db.messages:
+            spec = self._build_spec(message, stale_cycles)
+            self._by_name[spec.name] = spec
+            self._by_id[spec.frame_id] = spec
+        if isinstance(max_age, Mapping):
+            for name, age in max_age.items():
+                self._spec(name).max_age = float(age)
+        elif max_age is not None:
+            for spec in self._by_name.values():
+                spec.max_age = float(max_age)
+        self._tx_next: dict[str, int] = {name: 0 for name in self._by_name}
+        self._rx_last: dict[int, int] = {}
+        self.drops: dict[str, int] = dict.fromkeys(DROP_REASONS, 0)
+        self.drops_by_message: dict[str, dict[str, int]] = {}
+        self.ignored = 0
+        """Error and remote frames seen by ``decode`` (returned as None, not drops)."""
+
+    # ------------------------------------------------------------------ load
+    def _build_spec(self, message, stale_cycles: float) -> _Spec:
+        name = message.name
+        if message.is_container or message.is_multiplexed():
+            raise CodecError(f"{name}: multiplexed and container messages are not supported")
+        signals = {s.name: s for s in message.signals}
+        for required in (COUNTER_SIGNAL, CRC_SIGNAL):
+            if required not in signals:
+                raise CodecError(f"{name}: every rig frame needs a {required} signal")
+        counter = signals[COUNTER_SIGNAL]
+        if counter.length != 4 or counter.is_signed or counter.conversion.scale != 1:
+            raise CodecError(f"{name}.{COUNTER_SIGNAL}: must be a 4-bit unsigned unscaled signal")
+        spec = _Spec()
+        spec.name, spec.frame_id, spec.length = name, message.frame_id, message.length
+        spec.message, spec.is_fd = message, bool(message.is_fd)
+        if message.is_extended_frame or message.frame_id > 0x7FF:
+            raise CodecError(f"{name}: only 11-bit frame IDs are used on the rig bus")
+        spec.crc_index = crc_byte_index(signals[CRC_SIGNAL], message.length, name)
+        spec.crc_init = data_id_register(message.frame_id)
+        spec.crc_tail = spec.crc_index + 1 < message.length
+        formats = message._codecs["formats"]
+        has_be = any(s.byte_order == "big_endian" for s in message.signals)
+        has_le = any(s.byte_order == "little_endian" for s in message.signals)
+        spec.be_fmt = formats.big_endian if has_be else None
+        spec.le_fmt = formats.little_endian if has_le else None
+        dec_scaled, enc, choices, si_units, ranges = [], [], {}, {}, {}
+        for s in message.signals:
+            conv = s.conversion
+            if conv.is_float:
+                raise CodecError(f"{name}.{s.name}: float signals are not supported")
+            unit = s.unit or ""
+            if unit not in UNIT_FACTORS:
+                raise CodecError(f"{name}.{s.name}: unit {unit!r} has no SI conversion")
+            factor, si_unit = UNIT_FACTORS[unit]
+            si_units[s.name] = si_unit
+            lo, hi = _raw_bounds(s)
+            k, off = conv.scale * factor, conv.offset * factor
+            ranges[s.name] = tuple(sorted((lo * k + off, hi * k + off)))
+            if unit:  # physical signal: SI float on decode
+                dec_scaled.append((s.name, float(k), float(off)))
+            elif conv.scale != 1 or conv.offset != 0:
+                raise CodecError(f"{name}.{s.name}: a scaled signal needs a unit")
+            if conv.choices:
+                choices[s.name] = {str(v): int(raw) for raw, v in conv.choices.items()}
+            if s.name not in (COUNTER_SIGNAL, CRC_SIGNAL):
+                # raw = (v_si / factor - offset) / scale, clipped to [lo, hi], rounded
+                enc.append((s.name, 1.0 / factor, float(conv.offset), float(conv.scale), lo, hi))
+        spec.dec_scaled, spec.enc, spec.choices = tuple(dec_scaled), tuple(enc), choices
+        spec.si_units, spec.ranges_si = si_units, ranges
+        spec.names = frozenset(signals)
+        spec.cycle_time = (message.cycle_time or 0) * 1e-3
+        spec.max_age = stale_cycles * spec.cycle_time if spec.cycle_time > 0 else math.inf
+        return spec
+
+    def _spec(self, name: str) -> _Spec:
+        try:
+            return self._by_name[name]
+        except KeyError:
+            raise CodecError(f"no message {name!r} in {self.dbc_path.name}") from None
+
+    # ------------------------------------------------------------------ info
+    @property
+    def names(self) -> list[str]:
+        """Message names in DBC order."""
+        return list(self._by_name)
+
+    def message(self, name: str):
+        """The cantools ``Message`` of ``name`` (length, frame_id, cycle_time in ms, signals)."""
+        return self._spec(name).message
+
+    def frame_id(self, name: str) -> int:
+        return self._spec(name).frame_id
+
+    def name_of(self, frame_id: int) -> str | None:
+        """Message name of an arbitration ID, or None when the DBC has no such frame."""
+        spec = self._by_id.get(frame_id)
+        return spec.name if spec else None
+
+    def cycle_time(self, name: str) -> float:
+        """GenMsgCycleTime of ``name`` in s (0.0 when the DBC gives none)."""
+        return self._spec(name).cycle_time
+
+    def max_age(self, name: str) -> float:
+        """Stale limit of ``name`` in s."""
+        return self._spec(name).max_age
+
+    def signal_range(self, name: str, signal: str) -> tuple[float, float]:
+        """Encodable range of a signal in SI (DBC [min|max] within its bit range)."""
+        spec = self._spec(name)
+        if signal not in spec.ranges_si:
+            raise CodecError(f"no signal {signal!r} in message {name}")
+        return spec.ranges_si[signal]
+
+    def si_unit(self, name: str, signal: str) -> str:
+        spec = self._spec(name)
+        if signal not in spec.si_units:
+            raise CodecError(f"no signal {signal!r} in message {name}")
+        return spec.si_units[signal]
+
+    def choice_value(self, name: str, signal: str, choice: str) -> int:
+        """Raw value of an enum choice name (``choice_value('RIG_HEARTBEAT', 'MODE', 'RUN')``)."""
+        table = self._spec(name).choices.get(signal)
+        if not table or choice not in table:
+            known = ", ".join(table) if table else "none"
+            raise CodecError(f"{name}.{signal}: no choice {choice!r} (choices: {known})")
+        return table[choice]
+
+    def choice_name(self, name: str, signal: str, value: int) -> str:
+        """Choice name of a raw enum value (``str(value)`` when the DBC names none)."""
+        table = self._spec(name).choices.get(signal, {})
+        for choice, raw in table.items():
+            if raw == value:
+                return choice
+        return str(value)
+
+    # ------------------------------------------------------------------ encode
+    def encode(self, name: str, values: Mapping[str, float | str], counter: int | None = None) -> can.Message:
+        """Frame ``name`` from SI ``values`` (missing signals 0), with COUNTER and CRC filled.
+
+        COUNTER is ``counter % 16`` when given (e.g. the DAQ sample counter), else this codec's
+        own rolling counter of the message; either way the rolling counter continues after it.
+        Values are clipped to the DBC range; NaN, an unknown signal or an unknown choice raise
+        CodecError.
+        """
+        try:
+            spec = self._by_name[name]
+        except KeyError:
+            raise CodecError(f"no message {name!r} in {self.dbc_path.name}") from None
+        if not spec.names.issuperset(values):
+            unknown = sorted(set(values) - spec.names)
+            raise CodecError(f"{name}: no signal {unknown[0]!r} in this message")
+        try:
+            raw = self._raw_values(spec, values)
+        except (TypeError, ValueError):
+            raw = self._raw_values_slow(spec, values)
+        return self._finish(spec, raw, counter)
+
+    @staticmethod
+    def _raw_values(spec: _Spec, values: Mapping) -> dict[str, int]:
+        raw = {}
+        get = values.get
+        for sig, inv_factor, offset, scale, lo, hi in spec.enc:
+            x = (get(sig, 0.0) * inv_factor - offset) / scale
+            raw[sig] = lo if x < lo else hi if x > hi else round(x)  # round(NaN) raises
+        return raw
+
+    def _raw_values_slow(self, spec: _Spec, values: Mapping) -> dict[str, int]:
+        """Same as _raw_values, with choice names and a signal-naming error for bad values."""
+        raw = {}
+        for sig, inv_factor, offset, scale, lo, hi in spec.enc:
+            v = values.get(sig, 0.0)
+            if isinstance(v, str):
+                raw[sig] = self.choice_value(spec.name, sig, v)
+                continue
+            try:
+                x = (float(v) * inv_factor - offset) / scale
+            except (TypeError, ValueError):
+                raise CodecError(f"{spec.name}.{sig}: not a number: {v!r}") from None
+            if math.isnan(x):
+                raise CodecError(f"{spec.name}.{sig}: value is NaN")
+            raw[sig] = lo if x < lo else hi if x > hi else round(x)
+        return raw
+
+    def _finish(self, spec: _Spec, raw: dict, counter: int | None) -> can.Message:
+        if counter is None:
+            counter = self._tx_next[spec.name]
+        else:
+            counter &= 0xF
+        self._tx_next[spec.name] = (counter + 1) & 0xF
+        raw[COUNTER_SIGNAL] = counter
+        raw[CRC_SIGNAL] = 0
+        if spec.be_fmt is None:
+            data = bytearray(spec.le_fmt.pack(raw)[::-1])
+        elif spec.le_fmt is None:
+            data = bytearray(spec.be_fmt.pack(raw))
+        else:
+            packed = int.from_bytes(spec.be_fmt.pack(raw), "big") | int.from_bytes(spec.le_fmt.pack(raw), "little")
+            data = bytearray(packed.to_bytes(spec.length, "big"))
+        table, ci = CRC8_TABLE, spec.crc_index
+        crc = spec.crc_init
+        for b in data[:ci]:
+            crc = table[crc ^ b]
+        if spec.crc_tail:
+            for b in data[ci + 1 :]:
+                crc = table[crc ^ b]
+        data[ci] = crc ^ XOR_OUT
+        return can.Message(
+            arbitration_id=spec.frame_id, data=data, is_extended_id=False, is_fd=spec.is_fd,
+            dlc=spec.length,
+        )
+
+    def validate(self, name: str, values: Mapping[str, float | str]) -> None:
+        """Raise CodecError naming the signal and its SI range when any value would not encode
+        exactly as given: unknown signal or choice, NaN/inf, or outside the DBC range. For
+        configuration and profile checks (cantools strict mode), not the hot path."""
+        spec = self._spec(name)
+        unit_values = {}
+        for sig, v in values.items():
+            if sig not in spec.names:
+                raise CodecError(f"{name}: no signal {sig!r} in this message")
+            if sig in (COUNTER_SIGNAL, CRC_SIGNAL):
+                continue
+            if isinstance(v, str):
+                unit_values[sig] = self.choice_value(name, sig, v)
+                continue
+            try:
+                fv = float(v)
+            except (TypeError, ValueError):
+                raise CodecError(f"{name}.{sig}: not a number: {v!r}") from None
+            lo, hi = spec.ranges_si[sig]
+            unit = spec.si_units[sig]
+            tol = 1e-6 * abs(hi - lo)
+            if not (lo - tol <= fv <= hi + tol):  # also catches NaN
+                u = f" {unit}" if unit else ""
+                raise CodecError(f"{name}.{sig} = {fv:g}{u} is outside its range [{lo:g}, {hi:g}]{u}")
+            unit_values[sig] = fv / UNIT_FACTORS[spec.message.get_signal_by_name(sig).unit or ""][0]
+        full = {s.name: unit_values.get(s.name, 0) for s in spec.message.signals}
+        try:
+            spec.message.encode(full, strict=True)
+        except (cantools.database.EncodeError, ValueError, KeyError) as exc:
+            raise CodecError(f"{name}: {exc}") from None
+
+    def encode_strict(self, name: str, values: Mapping[str, float | str], counter: int | None = None) -> can.Message:
+        """``validate`` then ``encode``: refuses (CodecError) instead of clipping."""
+        self.validate(name, values)
+        return self.encode(name, values, counter)
+
+    # ------------------------------------------------------------------ decode
+    def decode(self, msg: can.Message, now: float | None = None) -> Frame | None:
+        """Check and decode one received frame; None (and a count in ``drops``) when dropped.
+
+        ``now`` is the receiver's time on the clock of ``msg.timestamp``; when given, frames
+        older than the message's max age are dropped as ``stale``. The codec never reads the
+        clock itself.
+        """
+        if msg.is_error_frame or msg.is_remote_frame:
+            self.ignored += 1
+            return None
+        spec = self._by_id.get(msg.arbitration_id)
+        if spec is None or msg.is_extended_id:
+            return self._drop("unknown_id", f"{msg.arbitration_id:#x}")
+        data = msg.data
+        if len(data) != spec.length:
+            return self._drop("wrong_length", spec.name)
+        table, ci = CRC8_TABLE, spec.crc_index
+        crc = spec.crc_init
+        for b in data[:ci]:
+            crc = table[crc ^ b]
+        if spec.crc_tail:
+            for b in data[ci + 1 :]:
+                crc = table[crc ^ b]
+        if crc ^ XOR_OUT != data[ci]:
+            return self._drop("bad_crc", spec.name)
+        if spec.be_fmt is None:
+            values = spec.le_fmt.unpack(data[::-1])
+        elif spec.le_fmt is None:
+            values = spec.be_fmt.unpack(data)
+        else:
+            values = {**spec.be_fmt.unpack(data), **spec.le_fmt.unpack(data[::-1])}
+        counter = values[COUNTER_SIGNAL]
+        fid = spec.frame_id
+        last = self._rx_last.get(fid)
+        self._rx_last[fid] = counter
+        timestamp = msg.timestamp
+        if now is not None and now - timestamp > spec.max_age:
+            return self._drop("stale", spec.name)
+        if last is not None:
+            delta = (counter - last) & 0xF
+            if delta == 0:
+                return self._drop("counter_repeat", spec.name)
+            if delta > self.max_counter_delta:
+                return self._drop("counter_skip", spec.name)
+        for sig, k, off in spec.dec_scaled:
+            values[sig] = values[sig] * k + off
+        return Frame(spec.name, values, counter, timestamp, fid)
+
+    def _drop(self, reason: str, where: str) -> None:
+        self.drops[reason] += 1
+        per = self.drops_by_message.setdefault(where, dict.fromkeys(DROP_REASONS, 0))
+        per[reason] += 1
+        return None
+
+    def decode_all(self, msgs: Iterable[can.Message], now: float | None = None) -> list[Frame]:
+        """Decode several frames, keeping the accepted ones (in order)."""
+        frames = []
+        for msg in msgs:
+            frame = self.decode(msg, now)
+            if frame is not None:
+                frames.append(frame)
+        return frames
+
+    # ------------------------------------------------------------------ state
+    def reset_rx(self, name: str | None = None) -> None:
+        """Forget the receive counter reference (all messages, or one): the next frame is
+        accepted as the new reference. Use after a deliberate pause (re-arm, plant restart)."""
+        if name is None:
+            self._rx_last.clear()
+        else:
+            self._rx_last.pop(self._spec(name).frame_id, None)
+
+    def reset_drops(self) -> None:
+        self.drops = dict.fromkeys(DROP_REASONS, 0)
+        self.drops_by_message = {}
+        self.ignored = 0
+
+    @property
+    def total_drops(self) -> int:
+        return sum(self.drops.values())

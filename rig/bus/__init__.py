@@ -1,0 +1,63 @@
+"""Bus access: open any python-can interface from an ``INTERFACE:CHANNEL`` spec.
+
+The default is the virtual bus ``rigvbus`` (``rig.bus.vbus``) on channel ``rig0``.
+"""
+from __future__ import annotations
+
+import os
+import socket
+from typing import Any
+
+import can
+
+from rig.errors import BusError
+
+DEFAULT_BUS = "rigvbus:rig0"
+
+
+def parse_spec(spec: str | None) -> tuple[str, str]:
+    """Split ``INTERFACE:CHANNEL`` (only the first colon splits: ``remote:ws://h:1/``)."""
+    spec = DEFAULT_BUS if spec is None else spec
+    interface, sep, channel = spec.partition(":")
+    interface, channel = interface.strip(), channel.strip()
+    if not sep or not interface or not channel:
+        raise BusError(f"bad bus spec {spec!r}: expected INTERFACE:CHANNEL, e.g. {DEFAULT_BUS}")
+    return interface, channel
+
+
+def open_bus(spec: str | None = None, **kwargs: Any) -> can.BusABC:
+    """Open the bus named by ``spec`` (``None`` -> ``DEFAULT_BUS``); kwargs go to python-can.
+
+    Raises ``BusError`` with a one-line message when the spec is malformed or the bus
+    cannot be opened.
+    """
+    interface, channel = parse_spec(spec)
+    try:
+        return can.Bus(interface=interface, channel=channel, **kwargs)
+    except Exception as exc:  # python-can raises many types (OSError, CanError, ImportError...)
+        detail = " ".join(str(exc).split()) or type(exc).__name__
+        raise BusError(f"cannot open bus {interface}:{channel}: {detail}") from exc
+
+
+def socketcan_available(channel: str = "vcan0") -> tuple[bool, str]:
+    """Whether SocketCAN ``channel`` can be used here, and why not if it cannot."""
+    family = getattr(socket, "AF_CAN", None)
+    if family is None:
+        return False, "this Python has no socket.AF_CAN"
+    try:
+        sock = socket.socket(family, socket.SOCK_RAW, socket.CAN_RAW)
+    except OSError as exc:
+        return False, f"kernel has no SocketCAN (AF_CAN): {exc.strerror or exc}"
+    try:
+        if not os.path.exists(f"/sys/class/net/{channel}"):
+            return False, f"no network interface {channel} (ip link add dev {channel} type vcan)"
+        try:
+            sock.bind((channel,))
+        except OSError as exc:
+            return False, f"cannot bind to {channel}: {exc.strerror or exc}"
+    finally:
+        sock.close()
+    return True, ""
+
+
+__all__ = ["DEFAULT_BUS", "open_bus", "parse_spec", "socketcan_available"]

@@ -1,0 +1,440 @@
+"""``rigvbus``: a python-can interface with vcan semantics among the processes of one machine.
+
+How it works (hubless, shared-memory ring + doorbells):
+
+* A channel is a directory ``<base>/<channel>/`` (mode 0700, owner only; ``<base>`` is
+  ``$RIGVBUS_DIR``, else ``/dev/shm/rigvbus-<uid>``, else ``/tmp/rigvbus-<uid>``).
+* The directory holds ``ring``: a memory-mapped file with a header and ``nslots`` fixed
+  96-byte frame slots (default 16384, a few seconds of traffic at the rig's load). Sending
+  a frame takes the channel lock (``flock`` on the ring, released by the kernel if the holder
+  dies), stamps it (``time.time()``, never earlier than the previous frame), writes it into
+  the next slot and advances the head. The ring order *is* the bus order: every member sees
+  the same frames in the same order with the same timestamp, as on a wire.
+* Every member has a FIFO ``m<id>-<pid>.fifo`` as its doorbell. After writing, the sender
+  writes one byte to every other member's FIFO (non-blocking; a full pipe means a wake-up is
+  already pending). A member reads frames from the ring at its own pace; ``fileno()`` is its
+  doorbell, so ``select``/``Notifier`` work.
+* A member that falls more than a ring behind loses the oldest frames (counted in
+  ``stats["overrun"]``); it never slows anyone down. A member that dies leaves a FIFO
+  without a reader: the next sender gets EPIPE/ENXIO and removes it. No sockets, no network.
+
+Wire/slot format (little endian, ``SLOT``): seq u64, timestamp f64 [s, epoch], sender u32,
+arbitration id u32, flags u8 (``FLAG_*``: extended, remote, error, fd, brs, esi), dlc u8,
+data length u8, pad, then 64 data bytes. The slot's seq is written last (seqlock), so a
+reader that is overtaken while copying detects it. This relies on x86-64 store ordering.
+"""
+from __future__ import annotations
+
+import errno
+import fcntl
+import mmap
+import os
+import re
+import select
+import stat
+import struct
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import can
+from can import BusABC, CanProtocol, Message
+from can.exceptions import CanInitializationError, CanOperationError
+
+MAGIC = 0x52564231  # "RVB1"
+VERSION = 1
+HEADER_SIZE = 4096
+SLOT_SIZE = 96
+DATA_OFFSET = 32
+DEFAULT_NSLOTS = 16384
+# header: magic, version, slot_size, nslots | head, gen, next_id, last_ts(f64)
+HEADER = struct.Struct("<IIII QQQd")
+HEAD_OFF, GEN_OFF, NEXT_ID_OFF, LAST_TS_OFF = 16, 24, 32, 40
+U64 = struct.Struct("<Q")
+F64 = struct.Struct("<d")
+SLOT = struct.Struct("<QdIIBBB")  # seq, ts, sender, arb id, flags, dlc, length
+INVALID_SEQ = 0xFFFFFFFFFFFFFFFF
+
+FLAG_EXTENDED, FLAG_REMOTE, FLAG_ERROR, FLAG_FD, FLAG_BRS, FLAG_ESI = (1, 2, 4, 8, 16, 32)
+FD_LENGTHS = frozenset((0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64))
+CHANNEL_RE = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.-]{0,63}$")
+DEFAULT_LOCK_TIMEOUT_S = 1.0
+
+
+def base_dir() -> Path:
+    """The directory that holds one sub-directory per channel ($RIGVBUS_DIR overrides)."""
+    env = os.environ.get("RIGVBUS_DIR")
+    if env:
+        return Path(env)
+    shm = Path("/dev/shm")
+    root = shm if shm.is_dir() and os.access(shm, os.W_OK) else Path("/tmp")
+    return root / f"rigvbus-{os.getuid()}"
+
+
+def _private_dir(path: Path) -> None:
+    """Create path with mode 0700, or check that an existing one is ours and private."""
+    try:
+        os.mkdir(path, 0o700)
+    except FileExistsError:
+        pass
+    st = os.lstat(path)
+    if not stat.S_ISDIR(st.st_mode):
+        raise CanInitializationError(f"rigvbus: {path} exists and is not a directory")
+    if st.st_uid != os.getuid():
+        raise CanInitializationError(f"rigvbus: {path} belongs to uid {st.st_uid}, not to us")
+    if st.st_mode & 0o077:
+        os.chmod(path, 0o700)
+
+
+def channel_dir(channel: str) -> Path:
+    """The directory of one channel (not created)."""
+    return base_dir() / channel
+
+
+class VirtualRigBus(BusABC):
+    """A python-can bus on a shared-memory ring among processes (see the module docstring).
+
+    Parameters: ``channel`` (name, ``[A-Za-z0-9_.-]``, default ``rig0``),
+    ``receive_own_messages`` (get the frames this instance sends), ``fd`` (reported protocol
+    only: every member sees classic and FD frames), ``nslots`` (ring size of a new channel),
+    ``lock_timeout`` (s, the longest ``send`` waits for the channel lock). Other python-can
+    keyword arguments (``bitrate``, ``single_handle``, ...) are accepted and ignored.
+    """
+
+    def __init__(
+        self,
+        channel: Any = "rig0",
+        can_filters: can.typechecking.CanFilters | None = None,
+        receive_own_messages: bool = False,
+        fd: bool = False,
+        nslots: int = DEFAULT_NSLOTS,
+        lock_timeout: float = DEFAULT_LOCK_TIMEOUT_S,
+        **kwargs: Any,
+    ) -> None:
+        name = "rig0" if channel is None else str(channel)
+        if not CHANNEL_RE.match(name):
+            raise CanInitializationError(
+                f"rigvbus: bad channel name {name!r} (letters, digits, _ . -, at most 64)"
+            )
+        if not 16 <= int(nslots) <= 1 << 22:
+            raise CanInitializationError(f"rigvbus: nslots {nslots} out of range 16..4194304")
+        self.channel = name
+        self.channel_info = f"rigvbus channel {name}"
+        self.receive_own_messages = bool(receive_own_messages)
+        self._can_protocol = CanProtocol.CAN_FD if fd else CanProtocol.CAN_20
+        self._lock_timeout = float(lock_timeout)
+        self._send_lock = threading.Lock()
+        self.stats = {"overrun": 0, "bell_dropped": 0, "stale_removed": 0, "lock_waits": 0}
+        self._bells: dict[str, int] = {}  # fifo name -> write fd
+        self._closed = True
+        try:
+            self._open(int(nslots))
+        except OSError as exc:
+            self._close_fds()
+            raise CanInitializationError(f"rigvbus: cannot join channel {name}: {exc}") from exc
+        self._closed = False
+        super().__init__(channel=name, can_filters=can_filters, **kwargs)
+
+    # ---------------------------------------------------------------- joining / leaving
+    def _open(self, nslots: int) -> None:
+        self._fd = -1
+        self._mm: mmap.mmap | None = None
+        self._rfd = self._keep_wfd = -1
+        base = base_dir()
+        for _attempt in range(50):
+            _private_dir(base)
+            self._dir = base / self.channel
+            _private_dir(self._dir)
+            ring = self._dir / "ring"
+            try:
+                fd = os.open(ring, os.O_RDWR | os.O_CREAT, 0o600)
+            except FileNotFoundError:  # the last member removed the directory meanwhile
+                continue
+            fcntl.flock(fd, fcntl.LOCK_EX)
+            try:
+                if os.fstat(fd).st_ino != os.stat(ring).st_ino:
+                    raise FileNotFoundError
+            except FileNotFoundError:  # unlinked by the last leaver before we locked it
+                os.close(fd)
+                continue
+            self._fd = fd
+            try:
+                self._join_locked(nslots)
+            finally:
+                fcntl.flock(fd, fcntl.LOCK_UN)
+            return
+        raise OSError(errno.EAGAIN, "channel directory keeps disappearing")
+
+    def _join_locked(self, nslots: int) -> None:
+        fd = self._fd
+        size = os.fstat(fd).st_size
+        if size == 0:
+            os.ftruncate(fd, HEADER_SIZE + nslots * SLOT_SIZE)
+            os.pwrite(fd, HEADER.pack(MAGIC, VERSION, SLOT_SIZE, nslots, 0, 0, 1, 0.0), 0)
+        magic, version, slot_size, ring_slots = struct.unpack("<IIII", os.pread(fd, 16, 0))
+        if (magic, version, slot_size) != (MAGIC, VERSION, SLOT_SIZE) or size not in (
+            0,
+            HEADER_SIZE + ring_slots * SLOT_SIZE,
+        ):
+            raise OSError(errno.EPROTO, f"{self._dir / 'ring'} is not a rigvbus v{VERSION} ring")
+        self._nslots = ring_slots
+        mm = mmap.mmap(fd, HEADER_SIZE + ring_slots * SLOT_SIZE)
+        self._mm = mm
+        self._id = U64.unpack_from(mm, NEXT_ID_OFF)[0]
+        U64.pack_into(mm, NEXT_ID_OFF, self._id + 1)
+        self._fifo_name = f"m{self._id}-{os.getpid()}.fifo"
+        fifo = self._dir / self._fifo_name
+        os.mkfifo(fifo, 0o600)
+        self._rfd = os.open(fifo, os.O_RDONLY | os.O_NONBLOCK)
+        self._keep_wfd = os.open(fifo, os.O_WRONLY | os.O_NONBLOCK)  # no EOF when peers go
+        self._poll = select.poll()
+        self._poll.register(self._rfd, select.POLLIN)
+        self._next = U64.unpack_from(mm, HEAD_OFF)[0]
+        U64.pack_into(mm, GEN_OFF, U64.unpack_from(mm, GEN_OFF)[0] + 1)
+        self._rescan_locked()
+
+    def _rescan_locked(self) -> None:
+        """Open a doorbell to every live member, drop those that left (lock held)."""
+        self._gen = U64.unpack_from(self._mm, GEN_OFF)[0]
+        names = {n for n in os.listdir(self._dir) if n.endswith(".fifo")}
+        names.discard(self._fifo_name)
+        for gone in set(self._bells) - names:
+            os.close(self._bells.pop(gone))
+        for name in names - set(self._bells):
+            try:
+                self._bells[name] = os.open(self._dir / name, os.O_WRONLY | os.O_NONBLOCK)
+            except OSError as exc:
+                if exc.errno == errno.ENXIO:  # no reader: its member died
+                    self._remove_stale(name)
+                elif exc.errno != errno.ENOENT:
+                    raise
+
+    def _remove_stale(self, name: str) -> None:
+        self.stats["stale_removed"] += 1
+        try:
+            os.unlink(self._dir / name)
+        except FileNotFoundError:
+            pass
+
+    def shutdown(self) -> None:
+        """Leave the channel; the last live member removes the channel directory."""
+        if not self._closed:
+            self._closed = True
+            try:
+                with self._send_lock:
+                    self._leave()
+            finally:
+                self._close_fds()
+        super().shutdown()
+
+    def _leave(self) -> None:
+        fcntl.flock(self._fd, fcntl.LOCK_EX)
+        try:
+            mm = self._mm
+            os.unlink(self._dir / self._fifo_name)
+            U64.pack_into(mm, GEN_OFF, U64.unpack_from(mm, GEN_OFF)[0] + 1)
+            self._rescan_locked()  # removes members that died
+            if not self._bells:
+                os.unlink(self._dir / "ring")
+                try:
+                    os.rmdir(self._dir)
+                except OSError:
+                    pass
+        except OSError:
+            pass
+        finally:
+            fcntl.flock(self._fd, fcntl.LOCK_UN)
+
+    def _close_fds(self) -> None:
+        for wfd in self._bells.values():
+            os.close(wfd)
+        self._bells.clear()
+        if self._mm is not None:
+            self._mm.close()
+            self._mm = None
+        for attr in ("_rfd", "_keep_wfd", "_fd"):
+            fd = getattr(self, attr, -1)
+            if fd >= 0:
+                os.close(fd)
+                setattr(self, attr, -1)
+
+    # ---------------------------------------------------------------------- sending
+    def send(self, msg: Message, timeout: float | None = None) -> None:
+        """Put one frame on the bus; never blocks longer than the lock timeout.
+
+        Raises ``ValueError`` for a frame that cannot exist (length, id range) and
+        ``CanOperationError`` when the bus is closed or the channel lock stays taken.
+        """
+        if self._closed:
+            raise CanOperationError("rigvbus: bus is shut down")
+        data = msg.data
+        length = len(data) if data is not None else 0
+        flags = 0
+        if msg.is_extended_id:
+            flags |= FLAG_EXTENDED
+            if msg.arbitration_id > 0x1FFFFFFF:
+                raise ValueError(f"extended id 0x{msg.arbitration_id:X} > 29 bits")
+        elif msg.arbitration_id > 0x7FF:
+            raise ValueError(f"standard id 0x{msg.arbitration_id:X} > 11 bits")
+        if msg.is_fd:
+            flags |= FLAG_FD
+            if length not in FD_LENGTHS:
+                raise ValueError(f"CAN FD frame of {length} bytes is not a valid FD length")
+            if msg.bitrate_switch:
+                flags |= FLAG_BRS
+            if msg.error_state_indicator:
+                flags |= FLAG_ESI
+        elif length > 8:
+            raise ValueError(f"classic CAN frame of {length} bytes (max 8)")
+        if msg.is_remote_frame:
+            flags |= FLAG_REMOTE
+            length = 0
+        if msg.is_error_frame:
+            flags |= FLAG_ERROR
+        dlc = msg.dlc if msg.is_remote_frame else length
+        with self._send_lock:
+            fd = self._fd
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                self._lock_slow(self._lock_timeout if timeout is None else timeout)
+            mm = self._mm
+            try:
+                if U64.unpack_from(mm, GEN_OFF)[0] != self._gen:
+                    self._rescan_locked()
+                seq = U64.unpack_from(mm, HEAD_OFF)[0]
+                ts = time.time()
+                last = F64.unpack_from(mm, LAST_TS_OFF)[0]
+                if ts < last:
+                    ts = last
+                off = HEADER_SIZE + (seq % self._nslots) * SLOT_SIZE
+                SLOT.pack_into(mm, off, INVALID_SEQ, ts, self._id, msg.arbitration_id, flags, dlc, length)
+                if length:
+                    mm[off + DATA_OFFSET : off + DATA_OFFSET + length] = data
+                U64.pack_into(mm, off, seq)
+                F64.pack_into(mm, LAST_TS_OFF, ts)
+                U64.pack_into(mm, HEAD_OFF, seq + 1)
+            finally:
+                fcntl.flock(fd, fcntl.LOCK_UN)
+            self._ring_bells()
+
+    def _lock_slow(self, timeout: float) -> None:
+        """Wait for the channel lock without blocking forever (its holder may be stopped)."""
+        self.stats["lock_waits"] += 1
+        deadline = time.monotonic() + max(timeout, 0.0)
+        spins = 0
+        while True:
+            try:
+                fcntl.flock(self._fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                return
+            except BlockingIOError:
+                if time.monotonic() >= deadline:
+                    raise CanOperationError(
+                        f"rigvbus: channel {self.channel} lock held for more than {timeout} s"
+                    ) from None
+                spins += 1
+                if spins < 200:
+                    os.sched_yield()
+                else:
+                    time.sleep(5e-5)
+
+    def _ring_bells(self) -> None:
+        stale = None
+        for name, wfd in self._bells.items():
+            try:
+                os.write(wfd, b"\x01")
+            except BlockingIOError:  # pipe full: that member has wake-ups pending already
+                self.stats["bell_dropped"] += 1
+            except BrokenPipeError:  # reader gone: the member died
+                stale = stale or []
+                stale.append(name)
+        if self.receive_own_messages:
+            try:
+                os.write(self._keep_wfd, b"\x01")
+            except BlockingIOError:
+                pass
+        if stale:
+            for name in stale:
+                os.close(self._bells.pop(name))
+                self._remove_stale(name)
+
+    # -------------------------------------------------------------------- receiving
+    def _read_ring(self) -> Message | None:
+        """Next frame for this member from the ring, or None when caught up."""
+        mm = self._mm
+        nslots = self._nslots
+        while True:
+            r = self._next
+            head = U64.unpack_from(mm, HEAD_OFF)[0]
+            if r >= head:
+                return None
+            if head - r >= nslots:  # overtaken: skip to half a ring behind the head
+                newr = head - nslots // 2
+                self.stats["overrun"] += newr - r
+                self._next = newr
+                continue
+            off = HEADER_SIZE + (r % nslots) * SLOT_SIZE
+            seq, ts, sender, arb, flags, dlc, length = SLOT.unpack_from(mm, off)
+            data = mm[off + DATA_OFFSET : off + DATA_OFFSET + length]
+            self._next = r + 1
+            if seq != r or U64.unpack_from(mm, off)[0] != r:
+                self.stats["overrun"] += 1  # overwritten while we copied it
+                continue
+            own = sender == self._id
+            if own and not self.receive_own_messages:
+                continue
+            return Message(
+                timestamp=ts,
+                arbitration_id=arb,
+                is_extended_id=bool(flags & FLAG_EXTENDED),
+                is_remote_frame=bool(flags & FLAG_REMOTE),
+                is_error_frame=bool(flags & FLAG_ERROR),
+                channel=self.channel,
+                dlc=dlc,
+                data=data,
+                is_fd=bool(flags & FLAG_FD),
+                is_rx=not own,
+                bitrate_switch=bool(flags & FLAG_BRS),
+                error_state_indicator=bool(flags & FLAG_ESI),
+            )
+
+    def _recv_internal(self, timeout: float | None) -> tuple[Message | None, bool]:
+        if self._closed:
+            raise CanOperationError("rigvbus: bus is shut down")
+        msg = self._read_ring()
+        if msg is not None:
+            return msg, False
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while True:
+            wait_ms = None if deadline is None else max(0.0, deadline - time.monotonic()) * 1e3
+            if not self._poll.poll(wait_ms):
+                return None, False
+            try:
+                os.read(self._rfd, 65536)  # drain the doorbell
+            except BlockingIOError:
+                pass
+            msg = self._read_ring()
+            if msg is not None:
+                return msg, False
+            if deadline is not None and time.monotonic() >= deadline:
+                return None, False
+
+    def fileno(self) -> int:
+        """The doorbell FIFO: readable when frames may be waiting (for select/Notifier)."""
+        return self._rfd
+
+    @property
+    def members(self) -> int:
+        """Live members of this channel as last seen by this one, itself included."""
+        return len(self._bells) + 1
+
+    @staticmethod
+    def _detect_available_configs() -> list[dict[str, Any]]:
+        """Channels that exist now on this machine, plus the default ``rig0``."""
+        names = {"rig0"}
+        try:
+            names |= {p.name for p in base_dir().iterdir() if (p / "ring").exists()}
+        except OSError:
+            pass
+        return [{"interface": "rigvbus", "channel": n} for n in sorted(names)]

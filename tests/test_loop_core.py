@@ -1,0 +1,210 @@
+"""Loop core with fakes: sample assembly, the mode sequence, safety trips and the ramp-down."""
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import pytest
+
+from rig import CORNERS
+from rig.core import CoreConfig, LoopCore
+from rig.safety import Mode, SafetyLimits
+from rig.sample import DAQ_FRAMES, SampleAssembler
+
+
+def frame(name, counter, **values):
+    return SimpleNamespace(name=name, counter=counter, values=values)
+
+
+def daq_frames(counter, body=0.0, defl=0.0, post=0.0):
+    vals = {
+        "DAQ_POST": {f"POST_DISP_{c}": post for c in CORNERS},
+        "DAQ_DEFLECTION": {f"DEFLECTION_{c}": defl for c in CORNERS},
+        "DAQ_ACCEL_WHEEL": {f"WHEEL_ACCEL_{c}": 0.0 for c in CORNERS},
+        "DAQ_TYRE_LOAD": {f"TYRE_LOAD_{c}": 0.0 for c in CORNERS},
+        "DAQ_ACCEL_BODY": {f"BODY_ACCEL_{c}": body for c in CORNERS},
+    }
+    return [frame(name, counter % 16, **vals[name]) for name in DAQ_FRAMES]
+
+
+class FakeControl:
+    """Current = 1 A + body accel / 10; remembers what the core told it."""
+
+    def __init__(self):
+        self.steps = 0
+        self.passive_calls = 0
+
+    def step(self, meas):
+        self.steps += 1
+        return 1.0 + meas["body_accel"] / 10, 100.0 * meas["body_accel"], (meas["deflection"],)
+
+    def passive(self, meas, current):
+        self.passive_calls += 1
+        return (0.0,)
+
+
+def make_core(n_profile=20, **limits):
+    profile = [(0.001 * k,) * 4 for k in range(n_profile)]
+    lim = SafetyLimits(arm_periods=3, ramp_periods=5, sensor_timeout=4, status_timeout=30, **limits)
+    controls = [FakeControl() for _ in CORNERS]
+    return LoopCore(profile, controls, CoreConfig(rate=500.0, limits=lim)), controls
+
+
+def feed_sample(core, n, with_status=True, **kw):
+    cmd = None
+    if with_status and n % 5 == 0:
+        status(core)
+    for f in daq_frames(n, **kw):
+        sample = core.on_frame(f, t=n * 0.002)
+        if sample is not None:
+            cmd = core.on_sample(sample)
+    return cmd
+
+
+def status(core):
+    core.on_frame(frame("DRV_STATUS", 0, FAULT=0, WATCHDOG=0), 0.0)
+    core.on_frame(frame("SHAKER_STATUS", 0, STATE=1, CAUSE=0), 0.0)
+
+
+def test_assembler_completes_on_body_frame_and_counts_gaps():
+    asm = SampleAssembler()
+    out = [asm.add(f, 0.0) for f in daq_frames(3, body=1.5)]
+    assert out[:4] == [None] * 4 and out[4].complete and out[4].index == 0
+    assert out[4].corner("FR")["body_accel"] == 1.5
+    # counter 5: sample 4 lost entirely; the tyre-load frame of sample 5 lost too
+    frames = [f for f in daq_frames(5, body=2.0) if f.name != "DAQ_TYRE_LOAD"]
+    out = [asm.add(f, 0.0) for f in frames]
+    s = out[-1]
+    assert s.index == 2 and s.skipped == 1 and s.missing == ("DAQ_TYRE_LOAD",)
+    assert asm.incomplete == 1 and asm.skipped == 1
+    # a partial sample is closed by flush (its body frame never came)
+    asm.add(daq_frames(6)[0], 0.0)
+    assert asm.pending
+    s = asm.flush(0.0)
+    assert s.index == 3 and "DAQ_ACCEL_BODY" in s.missing and not asm.pending
+
+
+def test_mode_sequence_profile_and_sample_echo():
+    core, controls = make_core(n_profile=20)
+    cmd = feed_sample(core, 0, with_status=False)
+    assert cmd.mode == Mode.IDLE  # no status frames yet
+    status(core)
+    modes, steps = [], []
+    n = 1
+    while not core.finished and n < 100:
+        cmd = feed_sample(core, n, body=1.0)
+        modes.append(cmd.mode)
+        steps.append(cmd.step)
+        assert cmd.echo == n % 16
+        n += 1
+    assert modes[0] == Mode.ARMED
+    run = [s for m, s in zip(modes, steps) if m == Mode.RUN]
+    assert run == list(range(20))            # every profile point played once, in order
+    assert modes.count(Mode.ARMED) == 3
+    assert modes[-1] == Mode.IDLE and cmd.drive == (0.0,) * 4
+    assert controls[0].steps == 20
+
+
+def test_run_command_carries_law_output_and_profile_point():
+    core, _ = make_core()
+    feed_sample(core, 0)
+    status(core)
+    cmds = [feed_sample(core, n, body=2.0) for n in range(1, 10)]
+    run = [c for c in cmds if c.mode == Mode.RUN]
+    assert run[0].currents == (pytest.approx(1.2),) * 4
+    assert run[0].forces == (pytest.approx(200.0),) * 4
+    assert run[1].drive == (pytest.approx(0.001),) * 4
+
+
+def test_sensor_timeout_trips_safe_and_ramps_down():
+    core, _ = make_core(n_profile=100)
+    feed_sample(core, 0)
+    status(core)
+    for n in range(1, 30):
+        cmd = feed_sample(core, n)
+    assert cmd.mode == Mode.RUN
+    drive_before = cmd.drive[0]
+    assert drive_before > 0
+    cmds = [core.on_missed() for _ in range(3)]
+    assert all(c.mode == Mode.RUN for c in cmds)   # 3 missed < timeout 4
+    cmd = core.on_missed()
+    assert cmd.mode == Mode.SAFE and core.safety.trip.reason == "sensor_timeout"
+    assert "no sensor sample for 4 periods" in core.safety.trip.message
+    assert cmd.currents == (0.5,) * 4               # fail-safe current
+    drives = [core.on_missed().drive[0] for _ in range(6)]
+    assert drives == sorted(drives, reverse=True) and drives[-1] == 0.0
+    assert drives[0] < drive_before
+    assert core.finished
+
+
+def test_missed_samples_below_timeout_do_not_trip():
+    core, _ = make_core(n_profile=100)
+    feed_sample(core, 0)
+    status(core)
+    for n in range(1, 60):
+        if n % 4 == 0:
+            for _ in range(3):
+                core.on_missed()
+        else:
+            feed_sample(core, n)
+    assert core.safety.mode == Mode.RUN
+
+
+@pytest.mark.parametrize("kw,reason", [
+    ({"body": 49.9}, None), ({"body": 50.1}, "feedback_limit"),
+    ({"defl": 0.1499}, None), ({"defl": -0.1501}, "feedback_limit"),
+    ({"post": 0.1499}, None), ({"post": 0.1501}, "feedback_limit"),
+])
+def test_feedback_limits_trip_estop_at_the_boundary(kw, reason):
+    core, _ = make_core(n_profile=100)
+    feed_sample(core, 0)
+    status(core)
+    for n in range(1, 10):
+        feed_sample(core, n)
+    cmd = feed_sample(core, 10, **kw)
+    if reason is None:
+        assert cmd.mode == Mode.RUN and core.safety.trip is None
+    else:
+        assert cmd.mode == Mode.ESTOP and core.safety.trip.reason == reason
+
+
+def test_shaker_interlock_and_driver_fault_and_lost_driver():
+    core, _ = make_core(n_profile=200)
+    feed_sample(core, 0)
+    status(core)
+    for n in range(1, 10):
+        feed_sample(core, n)
+    core.on_frame(frame("SHAKER_STATUS", 1, STATE=3, CAUSE=1), 0.0)
+    assert core.safety.mode == Mode.SAFE and "setpoint beyond stroke" in core.safety.trip.message
+
+    core, _ = make_core(n_profile=200)
+    feed_sample(core, 0, with_status=False)
+    core.on_frame(frame("DRV_STATUS", 1, FAULT=1), 0.0)
+    assert core.safety.mode == Mode.IDLE  # faults count only once armed
+    for n in range(1, 8):
+        feed_sample(core, n)
+    core.on_frame(frame("DRV_STATUS", 1, FAULT=1), 0.0)
+    assert core.safety.trip.reason == "driver_fault"
+
+    core, _ = make_core(n_profile=200)
+    feed_sample(core, 0)
+    status(core)
+    n = 1
+    while core.safety.mode in (Mode.IDLE, Mode.ARMED, Mode.RUN) and n < 100:
+        feed_sample(core, n, with_status=False)
+        if n % 10 == 0:  # shaker alive, driver silent
+            core.on_frame(frame("SHAKER_STATUS", 0, STATE=2, CAUSE=0), 0.0)
+        n += 1
+    assert core.safety.trip.reason == "lost_driver" and n == 32
+
+
+def test_stop_ramps_down_then_finishes():
+    core, _ = make_core(n_profile=100)
+    feed_sample(core, 0)
+    status(core)
+    for n in range(1, 30):
+        feed_sample(core, n)
+    core.stop("interrupted", "interrupted by SIGINT")
+    cmds = [feed_sample(core, n) for n in range(30, 36)]
+    assert all(c.mode == Mode.SAFE for c in cmds)
+    assert cmds[-1].drive == (0.0,) * 4 and core.finished
+    assert core.safety.trip.reason == "interrupted"

@@ -22,7 +22,7 @@ def build_parser() -> argparse.ArgumentParser:
     import rig.commands as commands_pkg
 
     for info in sorted(pkgutil.iter_modules(commands_pkg.__path__), key=lambda i: i.name):
-        if info.name.startswith("_"):
+        if info.name.startswith("_") or info.ispkg:  # packages (design/) hold sub-subcommands
             continue
         module = importlib.import_module(f"rig.commands.{info.name}")
         module.register(sub)

@@ -1,0 +1,195 @@
+"""GA operators of seed 4.3.4 and the GA + LQG study of 4.3 (small populations here)."""
+from __future__ import annotations
+
+import importlib.util
+import math
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+import pytest
+
+from controllers.design import ga
+from controllers.design import ga_lqg
+
+
+def test_coding_roundtrip_and_formula():
+    coding = ga.BinaryCoding((ga.Gene("a", 8000.0, 18000.0, 10), ga.Gene("b", 30.0, 40.0, 4)))
+    assert coding.n_bits == 14
+    zeros = np.zeros(14, bool)
+    ones = np.ones(14, bool)
+    np.testing.assert_allclose(coding.decode(zeros), [8000.0, 30.0])
+    np.testing.assert_allclose(coding.decode(ones), [18000.0, 40.0])
+    # x = lo + M (hi - lo) / (2^k - 1): M = 0b1000000000 = 512
+    c = zeros.copy()
+    c[0] = True
+    assert coding.decode(c)[0] == pytest.approx(8000.0 + 512 * 10000.0 / 1023)
+    x = coding.decode(coding.encode([12345.0, 33.3]))
+    assert abs(x[0] - 12345.0) <= 10000.0 / 1023 / 2 + 1e-9
+    assert abs(x[1] - 33.3) <= 10.0 / 15 / 2 + 1e-9
+
+
+def test_roulette_probabilities_proportional_to_fitness():
+    rng = np.random.default_rng(0)
+    f = np.array([1.0, 2.0, 3.0, 4.0, 0.0])
+    n = 200_000
+    counts = np.bincount(ga.roulette_select(f, n, rng), minlength=f.size) / n
+    expected = f / f.sum()
+    # binomial standard error ~ 0.001; 5 sigma
+    np.testing.assert_allclose(counts, expected, atol=0.005)
+    assert counts[-1] == 0.0
+    with pytest.raises(ValueError):
+        ga.roulette_select(np.array([1.0, -1.0]), 3, rng)
+
+
+def test_three_point_crossover_preserves_genes():
+    rng = np.random.default_rng(1)
+    for _ in range(200):
+        a = rng.random(30) < 0.5
+        b = ~a                      # every bit differs, so swaps are visible
+        c, d = ga.three_point_crossover(a, b, rng)
+        # bit by bit, the children hold the parents' pair of genes
+        assert np.all((c == a) & (d == b) | (c == b) & (d == a))
+        swapped = c != a
+        # 3 cut points -> segments alternate: at most 4 segments, 3 or fewer switches
+        switches = int(np.sum(swapped[1:] != swapped[:-1]))
+        assert 1 <= switches <= 3
+        assert not swapped[0]       # the first segment stays with its parent
+
+
+def test_crossover_rate():
+    rng = np.random.default_rng(2)
+    pop = np.zeros((1000, 20), bool)
+    pop[1::2] = True
+    crossed = 0
+    trials = 20
+    for _ in range(trials):
+        out = ga.crossover_population(pop, 0.6, rng)
+        crossed += int(np.sum(np.any(out != pop, axis=1)))
+    # each pair crosses with p = 0.6 only when the two mates differ (p ~ 1/2 here)
+    rate = crossed / (trials * 1000)
+    assert rate == pytest.approx(0.6 * 0.5, abs=0.03)
+
+
+def test_mutation_rate_and_single_bit():
+    rng = np.random.default_rng(3)
+    pop = rng.random((20_000, 16)) < 0.5
+    out, hit = ga.mutate(pop, 0.1, rng)
+    flips = np.sum(out != pop, axis=1)
+    assert hit.mean() == pytest.approx(0.1, abs=0.01)
+    assert np.all(flips[hit] == 1)
+    assert np.all(flips[~hit] == 0)
+
+
+def test_stagnation_rule_raises_pm_then_stops():
+    rule = ga.StagnationRule(pm=0.1, patience=15, boost=0.10, extra=5)
+    assert not rule.update(1.0)
+    for g in range(14):
+        assert not rule.update(1.0)
+        assert rule.pm == pytest.approx(0.1)
+    assert not rule.update(1.0)          # 15th unchanged generation: raise Pm by 10 %
+    assert rule.pm == pytest.approx(0.11)
+    for _ in range(4):
+        assert not rule.update(1.0)
+    assert rule.update(1.0)              # 5 more unchanged generations: converged
+
+
+def test_stagnation_rule_resets_on_improvement():
+    rule = ga.StagnationRule(pm=0.1)
+    rule.update(1.0)
+    for _ in range(16):
+        rule.update(1.0)
+    assert rule.pm == pytest.approx(0.11)
+    assert not rule.update(1.5)
+    for _ in range(14):
+        assert not rule.update(1.5)
+    assert rule.pm == pytest.approx(0.11)
+
+
+def sphere_fitness(x, context):
+    """Top-level test fitness: maximum 1 at x = context."""
+    return 1.0 / (1.0 + float(np.sum((np.asarray(x) - np.asarray(context)) ** 2))), None
+
+
+CODING = ga.BinaryCoding((ga.Gene("x", -5.0, 5.0, 12), ga.Gene("y", -5.0, 5.0, 12)))
+
+
+def test_run_ga_finds_optimum_and_is_reproducible():
+    cfg = ga.GAConfig(population=40, max_generations=60)
+    r1 = ga.run_ga(sphere_fitness, CODING, cfg, context=(1.0, -2.0), rng=5)
+    r2 = ga.run_ga(sphere_fitness, CODING, cfg, context=(1.0, -2.0), rng=5)
+    assert np.allclose(r1.best_x, [1.0, -2.0], atol=0.3)
+    np.testing.assert_array_equal(r1.best_x, r2.best_x)
+    best = [h["f_max"] for h in r1.history]
+    assert all(b2 >= b1 - 1e-12 for b1, b2 in zip(best, best[1:]))   # elitism: monotone
+    assert r1.stop_reason in {"delta_f", "stagnation", "max_generations"}
+
+
+def test_executor_gives_same_result_as_serial():
+    cfg = ga.GAConfig(population=20, max_generations=10)
+    serial = ga.run_ga(sphere_fitness, CODING, cfg, context=(0.0, 0.0), rng=7)
+    with ThreadPoolExecutor(2) as pool:
+        threaded = ga.run_ga(sphere_fitness, CODING, cfg, context=(0.0, 0.0), rng=7, executor=pool)
+    np.testing.assert_array_equal(serial.best_x, threaded.best_x)
+    assert serial.history == threaded.history
+
+
+@pytest.mark.skipif(importlib.util.find_spec("distributed") is None, reason="dask.distributed not installed")
+def test_dask_client_plugs_in():
+    from distributed import Client, LocalCluster
+
+    cfg = ga.GAConfig(population=16, max_generations=4)
+    serial = ga.run_ga(sphere_fitness, CODING, cfg, context=(0.0, 0.0), rng=9)
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False) as cluster, Client(cluster) as client:
+        distributed = ga.run_ga(sphere_fitness, CODING, cfg, context=(0.0, 0.0), rng=9, executor=client)
+    np.testing.assert_array_equal(serial.best_x, distributed.best_x)
+
+
+# ---- GA + LQG study -------------------------------------------------------------------
+
+SETUP = ga_lqg.GALQGSetup().with_reference()
+
+
+def test_passive_rms_matches_analytic_variance():
+    """Body-travel-free check: for the passive car the Lyapunov RMS equals the integral of
+    |H(j w)|^2 W / (2 pi) computed on a frequency grid."""
+    s = SETUP.base
+    m = ga_lqg.quarter_car_418(s)
+    W = SETUP.road_intensity()
+    rms = ga_lqg.rms_passive(s, W)
+    w = np.linspace(1e-3, 2000.0, 400_001)
+    A, G, Cz = m["A"], m["G"], m["Cz"]
+    H = np.array([Cz @ np.linalg.solve(1j * wi * np.eye(4) - A, G) for wi in w[::100]])[:, :, 0]
+    var = np.trapezoid(np.abs(H) ** 2, w[::100], axis=0) * W / np.pi   # two-sided integral
+    np.testing.assert_allclose(rms, np.sqrt(var), rtol=2e-2)
+
+
+def test_lqg_beats_passive_on_the_index():
+    r = ga_lqg.rms_lqg(SETUP.base, SETUP)
+    J = ga_lqg.index_j(r, SETUP)
+    assert 0.5 < J < 1.0          # passive initial structure has J = 1 by construction
+    passive = dict(zip(ga_lqg.OUTPUTS, ga_lqg.rms_passive(SETUP.base, SETUP.road_intensity())))
+    assert ga_lqg.index_j(passive, SETUP) == pytest.approx(1.0)
+    assert r["body_accel"] < passive["body_accel"]
+
+
+def test_rms_scales_with_sqrt_speed():
+    """White road velocity intensity is proportional to u (eq. 4.11): passive RMS ~ sqrt(u);
+    the LQG (Kalman gain redesigned per speed, fixed sensor noise) stays close to it."""
+    p20 = ga_lqg.rms_passive(SETUP.base, SETUP.road_intensity(20.0))
+    p30 = ga_lqg.rms_passive(SETUP.base, SETUP.road_intensity(30.0))
+    np.testing.assert_allclose(p30 / p20, math.sqrt(1.5), rtol=1e-9)
+    r20 = ga_lqg.rms_lqg(SETUP.base, SETUP, 20.0)
+    r30 = ga_lqg.rms_lqg(SETUP.base, SETUP, 30.0)
+    for k in ga_lqg.OUTPUTS:
+        assert r30[k] / r20[k] == pytest.approx(math.sqrt(1.5), rel=0.02)
+
+
+def test_ga_lqg_small_run_lowers_kt_and_improves_j():
+    cfg = ga.GAConfig(population=24, max_generations=12)
+    result, setup = ga_lqg.run_ga_lqg(config=cfg, rng=3)
+    ks, kt, m1 = result.best_x
+    assert kt < SETUP.base.kt                     # the seed's direction: softer tyre
+    t = ga_lqg.tables(result, setup)
+    assert t["J_after"] < t["J_before"]
+    assert t["table_4_3"]["20"]["method1"]["tyre_load"] < t["table_4_3"]["20"]["method2"]["tyre_load"]
+    assert result.history[-1]["f_max"] == pytest.approx(1.0 / t["J_after"])

@@ -396,3 +396,83 @@ def psd_fit_error(
         "rms_target": float(math.sqrt(np.nansum(ptar[inband]) * df)),
         "nperseg": int(nperseg),
     }
+
+
+# ---------------------------------------------------------------------------------------
+# The road study of `rig design road`
+# ---------------------------------------------------------------------------------------
+
+FIT_TOLERANCE_DB = {"mean_abs_db": 0.5, "max_abs_db": 1.5}
+"""Stated tolerance of a generator's PSD against its target over 0.011-2.83 1/m, in
+1/3-octave band powers (see :func:`psd_fit_error`); what the tests hold every generator to."""
+
+
+def study_settings(u: float) -> tuple[float, float]:
+    """(duration [s], rate [Hz]) for checking generators at speed u: the lowest 1/3-octave band
+    of the statistical band gets a bandwidth-time product of 40 (about +-0.7 dB of scatter),
+    and the rate is >= 8 times the top frequency u N_MAX (FWN aliasing below 0.1 dB)."""
+    _check_speed(u)
+    lowest = N_MIN * u * (2 ** (1 / 3) - 1)
+    duration = float(math.ceil(40.0 / lowest / 10.0) * 10)
+    rate = float(2 ** math.ceil(math.log2(8 * N_MAX * u)))
+    return duration, rate
+
+
+def road_study(grade_name: str, u: float, seed: int | None = 0, duration: float | None = None,
+               rate: float | None = None, progress: Callable[[str], None] | None = None,
+               keep_signals: bool = False) -> dict:
+    """Generate grade ``grade_name`` at speed u [m/s] with every generator and compare each with
+    its target PSD over the band of Table 4.1 (f = u * [0.011, 2.83] Hz).
+
+    Targets: eq. 4.10 for harmonic superposition and inverse FFT; for the filtered white noise
+    its own first-order spectrum eq. 4.14 (it is not n^-2 below ~2 n00; its error against
+    eq. 4.10 is reported too). Returns a JSON-able dict; with keep_signals, also the Welch PSDs
+    under key '_psd' (numpy arrays, for plotting).
+    """
+    g = grade(grade_name)
+    d0, r0 = study_settings(u)
+    duration = d0 if duration is None else duration
+    rate = r0 if rate is None else rate
+    band = (N_MIN * u, N_MAX * u)
+    rng = np.random.default_rng(seed)
+    sigma = sigma_band(g.gq_n0_m3)
+    out: dict = {
+        "grade": g.name, "speed_mps": u, "seed": seed, "duration_s": duration, "rate_hz": rate,
+        "gq_n0_m3": g.gq_n0_m3, "gq_n0_bounds_m3": [g.lower_m3, g.upper_m3], "w": W_ISO,
+        "band_per_m": [N_MIN, N_MAX], "band_hz": list(band),
+        "rms_table_m": g.sigma_table_m, "rms_analytic_m": sigma,
+        "rms_analytic_vs_table_pct": 100 * (sigma / g.sigma_table_m - 1),
+        "velocity_psd_m2_per_s2_hz": gq_velocity_temporal(u, g.gq_n0_m3),
+        "tolerance_db": dict(FIT_TOLERANCE_DB), "generators": [],
+    }
+    psds = {}
+    eq410 = lambda f: gq_temporal(f, u, g.gq_n0_m3)  # noqa: E731
+    for name, gen in GENERATORS.items():
+        if progress:
+            progress(f"{name}: {duration:g} s at {rate:g} Hz")
+        x = gen(g.gq_n0_m3, u, rate, duration, rng)
+        if name == "filtered_white_noise":
+            target = lambda f: fwn_target_psd(f, u, g.gq_n0_m3)  # noqa: E731
+            target_name = "eq. 4.14 (first order, n00 = 0.011 1/m)"
+        else:
+            target, target_name = eq410, "eq. 4.10"
+        e = psd_fit_error(x, rate, target, band)
+        entry = {
+            "name": name, "target": target_name, "rms_m": float(np.std(x)),
+            "rms_band_m": e["rms_measured"], "rms_band_target_m": e["rms_target"],
+            "psd_fit_error_db": e["mean_abs_db"], "psd_max_error_db": e["max_abs_db"], "bands": e["bands"],
+            "pass": e["mean_abs_db"] <= FIT_TOLERANCE_DB["mean_abs_db"] and e["max_abs_db"] <= FIT_TOLERANCE_DB["max_abs_db"],
+        }
+        if name == "filtered_white_noise":
+            e2 = psd_fit_error(x, rate, eq410, band)
+            entry["vs_eq_4_10_error_db"] = e2["mean_abs_db"]
+            entry["vs_eq_4_10_max_error_db"] = e2["max_abs_db"]
+        out["generators"].append(entry)
+        if keep_signals:
+            f, p = signal.welch(x, fs=rate, nperseg=e["nperseg"])
+            psds[name] = (f, p)
+    out["rms_m"] = sigma
+    out["psd_fit_error_db"] = max(gen["psd_fit_error_db"] for gen in out["generators"])
+    if keep_signals:
+        out["_psd"] = psds
+    return out

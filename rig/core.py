@@ -60,10 +60,11 @@ class CoreConfig:
 
 class LoopCore:
     """Deterministic controller core (module doc). ``profile`` is a sequence of post setpoint
-    rows (4 values [m], one per sample); ``controls`` one CornerControl per corner."""
+    rows (4 values [m], one per sample); ``controls`` one CornerControl per corner, or None
+    for a corner the plant does not drive (it gets ``idle_current`` [A] while running)."""
 
-    def __init__(self, profile: Sequence[Sequence[float]], controls: Sequence[CornerControl],
-                 config: CoreConfig | None = None):
+    def __init__(self, profile: Sequence[Sequence[float]], controls: Sequence[CornerControl | None],
+                 config: CoreConfig | None = None, idle_current: float = 0.0):
         self.config = config or CoreConfig()
         if len(controls) != len(CORNERS):
             raise ValueError(f"need {len(CORNERS)} corner controls, got {len(controls)}")
@@ -71,6 +72,7 @@ class LoopCore:
             raise ValueError("empty drive profile")
         self.profile = [tuple(float(v) for v in row) for row in profile]
         self.controls = list(controls)
+        self.idle_current = float(idle_current)
         self.period = 1.0 / self.config.rate
         self.safety = Safety(self.config.limits, self.period)
         self.assembler = SampleAssembler()
@@ -121,6 +123,11 @@ class LoopCore:
             drive = self.profile[self.step_index]
             currents, forces, estimates = [], [], []
             for corner, control in zip(CORNERS, self.controls):
+                if control is None:  # corner not driven by this plant (quarter: FL only)
+                    currents.append(self.idle_current)
+                    forces.append(0.0)
+                    estimates.append(())
+                    continue
                 current, force, estimate = control.step(sample.corner(corner))
                 currents.append(current)
                 forces.append(force)
@@ -184,6 +191,6 @@ class LoopCore:
 
     def _passive_command(self, sample: Sample, mode: Mode) -> Command:
         drive, currents = self._outputs(mode, sample)
-        estimates = tuple(control.passive(sample.corner(corner), currents[i])
+        estimates = tuple(() if control is None else control.passive(sample.corner(corner), currents[i])
                           for i, (corner, control) in enumerate(zip(CORNERS, self.controls)))
         return Command(mode, drive, currents, sample.counter, sample.index, -1, (), estimates)

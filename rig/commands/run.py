@@ -1,0 +1,90 @@
+"""`rig run`: one closed-loop experiment on the virtual rig (default) or an existing bus."""
+from __future__ import annotations
+
+import json
+import sys
+
+from rig.runner import RunConfig, execute
+
+CONTROLLERS = ("passive", "skyhook", "II", "I", "lqg")
+EXIT_TRIPPED = 3
+EXIT_INTERRUPTED = 130
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "run", help="closed-loop run: drive profile to the posts, control law per corner, MCAP log",
+        description="Closed-loop rig run. Without --bus it starts the virtual rig (a `rig plant` "
+                    "on a fresh rigvbus channel) and ends it afterwards; with --bus it joins an "
+                    "existing bus and plant (e.g. socketcan:can0 on a bench).")
+    p.add_argument("--controller", choices=CONTROLLERS, default="I", help="control law (default I)")
+    p.add_argument("--profile", default="random",
+                   help="bump, seed-bump, random, iso-A..iso-H, sweep, or a drive FILE.csv (default random)")
+    p.add_argument("--duration", type=float, default=20.0, help="profile duration [s] (default 20)")
+    p.add_argument("--plant", choices=("quarter", "full"), default="quarter",
+                   help="virtual plant model (default quarter; ignored with --bus)")
+    p.add_argument("--clock", choices=("realtime", "lockstep"), default="lockstep",
+                   help="lockstep: the plant waits for each command (default); realtime: wall clock")
+    p.add_argument("--bus", default=None, help="join an existing bus INTERFACE:CHANNEL instead of "
+                   "starting the virtual rig (e.g. rigvbus:rig0, socketcan:can0)")
+    p.add_argument("--log", default="out/run.mcap", help="MCAP log file (default out/run.mcap)")
+    p.add_argument("--no-log", action="store_true", help="write no log")
+    p.add_argument("--rate", type=float, default=500.0, help="loop and DAQ rate [Hz] (default 500)")
+    p.add_argument("--seed", type=int, default=1, help="seed of the random drive profiles (default 1)")
+    p.add_argument("--amplitude", type=float, default=None, metavar="M",
+                   help="random/sweep drive amplitude [m] (profile default: 10 mm)")
+    p.add_argument("--damper", default="automotive", help="damper preset the controller assumes (default automotive)")
+    p.add_argument("--plant-config", default=None, metavar="FILE", help="TOML config for the virtual plant")
+    p.add_argument("--sensor-timeout", type=int, default=10, metavar="N",
+                   help="missed DAQ samples in a row before SAFE (default 10)")
+    p.add_argument("--inject", action="append", default=[], metavar="SPEC",
+                   help="fault injection on receive: corrupt:N, dropout:K:N, silence:K (testing)")
+    p.add_argument("--json", action="store_true", help="print one JSON object at the end")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    cfg = RunConfig(controller=args.controller, profile=args.profile, duration=args.duration,
+                    plant=args.plant, clock=args.clock, bus=args.bus,
+                    log=None if args.no_log else args.log, rate=args.rate, seed=args.seed,
+                    damper=args.damper, plant_config=args.plant_config,
+                    amplitude_m=args.amplitude, inject=tuple(args.inject),
+                    sensor_timeout=args.sensor_timeout)
+
+    def progress(message: str) -> None:
+        if not args.json:
+            print(f"rig run: {message}", file=sys.stderr, flush=True)
+
+    def on_step(step: int, n: int) -> None:
+        if not args.json and step:
+            print(f"rig run: {step / args.rate:5.1f} / {(n - 1) / args.rate:.1f} s", file=sys.stderr, flush=True)
+
+    summary = execute(cfg, progress, on_step)
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print(format_summary(summary))
+    if summary["exit_reason"] == "completed":
+        return 0
+    print(f"rig run: error: {summary['message']}", file=sys.stderr)
+    return EXIT_INTERRUPTED if summary["exit_reason"] == "interrupted" else EXIT_TRIPPED
+
+
+def format_summary(s: dict) -> str:
+    """Human summary of a run."""
+    lines = [f"run: {s['controller']} on {s['profile']} ({s['plant']}, {s['clock']}, {s['rate_hz']:g} Hz): "
+             f"{s['exit_reason']} ({s['message']}), final mode {s['final_mode']}"]
+    lines.append(f"{'corner':6} {'body acc RMS':>13} {'peak':>8} {'defl RMS':>10} {'tyre load RMS':>14} {'peak':>8}")
+    for c, m in s["metrics"].items():
+        lines.append(f"{c:6} {m['body_accel_rms']:>9.3f} m/s2 {m['body_accel_peak']:>8.2f} "
+                     f"{m['deflection_rms'] * 1e3:>7.2f} mm {m['tyre_load_rms']:>12.1f} N {m['tyre_load_peak']:>8.0f}")
+    f = s["frames"]
+    lat = s["latency"]
+    lines.append(f"frames sent {f['sent']['total']}, received {f['received']['total']}, dropped "
+                 f"{f['dropped']['total']} ({', '.join(f'{k} {v}' for k, v in f['dropped'].items() if v and k != 'total') or 'none'}), "
+                 f"incomplete samples {f['incomplete_samples']}")
+    lines.append(f"samples {s['samples']}, missed periods {s['missed_periods']}, deadline misses {s['deadline_misses']}, "
+                 f"latency p50 {lat['p50_us']} us p99 {lat['p99_us']} us max {lat['max_us']} us, wall {s['wall_time_s']} s")
+    if s.get("log"):
+        lines.append(f"log: {s['log']}  (rig report {s['log']})")
+    return "\n".join(lines)

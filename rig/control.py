@@ -1,0 +1,141 @@
+"""Per-corner controller the loop core runs: estimator (controllers.estimator) + control law
+(controllers.laws) + Bingham inverse, and the loop's belief of the force the damper gives now.
+
+The estimator needs u, the controllable force acting in the sample (eq. 4.34). The loop
+knows only the currents it commanded; the coil current follows them through the driver's
+dead time and first-order lag (controllers.params.LagParams, Table 4.4), so the belief is
+i_b[k] = that lag model run on the commanded currents, and u = F_MR(i_b) sgn(v^) (eq. 4.32)
+with v^ the estimator's predicted relative velocity. Deterministic: no clock.
+
+Corner models: ``quarter`` uses Table 4.5; ``full`` uses an equivalent quarter car per
+corner of the Table 4.12 car (sprung mass share m2 b/(a+b)/2 front, m2 a/(a+b)/2 rear).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from controllers.estimator import SteadyStateEstimator
+from controllers.models import quarter_car
+from controllers.params import BinghamParams, LagParams, QuarterCarParams, damper_preset
+
+from rig import CORNERS
+
+# Table 4.12 (seed 4.6): a, b [m], m2 [kg], m1 [kg], ks front/rear [N/m], kt [N/m]
+_FULL = {"a": 1.4, "b": 1.7, "m2": 1500.0, "m1": 59.0, "ks_front": 35_000.0,
+         "ks_rear": 38_000.0, "kt": 190_000.0}
+
+LAW_NAMES = {"passive": "passive", "skyhook": "skyhook", "II": "controller_ii",
+             "I": "controller_i", "lqg": "lqg"}
+"""CLI controller name -> controllers.laws registry name."""
+
+
+def corner_params(plant: str, corner: str) -> QuarterCarParams:
+    """Quarter-car parameters the controller assumes for a corner of the plant model."""
+    if plant == "quarter":
+        return QuarterCarParams()
+    if plant == "full":
+        p = _FULL
+        front = corner.startswith("F")
+        share = (p["b"] if front else p["a"]) / (p["a"] + p["b"]) / 2.0
+        return QuarterCarParams(ks=p["ks_front"] if front else p["ks_rear"], kt=p["kt"],
+                                m2=p["m2"] * share, m1=p["m1"])
+    raise ValueError(f"unknown plant model {plant!r} (quarter, full)")
+
+
+class CurrentBelief:
+    """Dead time + first-order lag of the coil current, rise/fall values (Table 4.4)."""
+
+    def __init__(self, lag: LagParams, dt: float, i0: float = 0.0):
+        self.n_rise = max(int(round(lag.dead_time_rise / dt)), 0)
+        self.n_fall = max(int(round(lag.dead_time_fall / dt)), 0)
+        n = max(self.n_rise, self.n_fall) + 1
+        self.hist = [i0] * n
+        self.pos = 0
+        self.a_rise = 1.0 - math.exp(-dt / lag.time_constant_rise) if lag.time_constant_rise > 0 else 1.0
+        self.a_fall = 1.0 - math.exp(-dt / lag.time_constant_fall) if lag.time_constant_fall > 0 else 1.0
+        self.current = i0
+
+    def push(self, commanded: float) -> None:
+        """Record the current commanded this sample."""
+        self.pos = (self.pos + 1) % len(self.hist)
+        self.hist[self.pos] = commanded
+
+    def step(self) -> float:
+        """Advance one sample; returns the believed coil current [A]."""
+        n = len(self.hist)
+        target_rise = self.hist[(self.pos - self.n_rise) % n]
+        target_fall = self.hist[(self.pos - self.n_fall) % n]
+        i = self.current
+        if target_rise > i:
+            i += self.a_rise * (target_rise - i)
+        elif target_fall < i:
+            i += self.a_fall * (target_fall - i)
+        self.current = i
+        return i
+
+
+@dataclass
+class CornerController:
+    """One corner: estimator + law + inverse (rig.core.CornerControl)."""
+
+    law: object
+    estimator: SteadyStateEstimator
+    damper: BinghamParams
+    belief: CurrentBelief
+
+    def _u_belief(self) -> float:
+        i = self.belief.step()
+        v = self.estimator.state[3]
+        f = self.damper.coulomb_force(i)
+        return f if v > 0.0 else (-f if v < 0.0 else 0.0)
+
+    def step(self, meas: dict[str, float]) -> tuple[float, float, tuple[float, ...]]:
+        """One RUN sample: (current [A], commanded force [N], estimate x[k|k])."""
+        u_now = self._u_belief()
+        est = self.estimator.step(meas["body_accel"], meas["deflection"], meas["tyre_load"],
+                                  meas["post_disp"], u_now)
+        m = _Meas(meas["body_accel"], meas["deflection"], meas["post_disp"], meas["tyre_load"])
+        u, current = self.law.step(m, est)
+        self.belief.push(current)
+        return current, u, est
+
+    def passive(self, meas: dict[str, float] | None, current: float) -> tuple[float, ...]:
+        """A sample outside RUN (fixed current): keep the estimator and belief true."""
+        u_now = self._u_belief()
+        if meas is None:
+            est = self.estimator.predict_only(u_now)
+        else:
+            est = self.estimator.step(meas["body_accel"], meas["deflection"], meas["tyre_load"],
+                                      meas["post_disp"], u_now)
+        self.belief.push(current)
+        return est
+
+
+try:  # the laws' Measurement when available (a NamedTuple with the same field order)
+    from controllers.laws.base import Measurement as _Meas
+except ImportError:  # pragma: no cover
+    from collections import namedtuple
+    _Meas = namedtuple("_Meas", "body_accel deflection post_disp tyre_load")
+
+
+def build_controls(controller: str, plant: str = "quarter", rate: float = 500.0,
+                   damper: str = "automotive", lag: LagParams | None = None,
+                   law_options: dict | None = None, failsafe_current: float = 0.5
+                   ) -> list[CornerController]:
+    """Four CornerControllers for a CLI controller name (passive, skyhook, II, I, lqg)."""
+    from controllers.laws import make_law
+
+    if controller not in LAW_NAMES:
+        raise ValueError(f"unknown controller {controller!r}; known: {', '.join(LAW_NAMES)}")
+    dt = 1.0 / rate
+    bingham = damper_preset(damper)
+    lag = lag or LagParams()
+    controls = []
+    for corner in CORNERS:
+        params = corner_params(plant, corner)
+        law = make_law(LAW_NAMES[controller], damper=bingham, dt=dt, params=params,
+                       **(law_options or {}))
+        est = SteadyStateEstimator(quarter_car(params, cs=bingham.cs), dt=dt)
+        controls.append(CornerController(law, est, bingham, CurrentBelief(lag, dt, failsafe_current)))
+    return controls

@@ -1,0 +1,363 @@
+"""The real-time loop: bus frames in, commands out, once per DAQ sample.
+
+The loop owns time: it reads the one monotonic clock (rig.rt.monotonic, shifted once to the
+bus's epoch time base so log times and frame time stamps compare), and passes times down to
+the codec (stale check), the core and the log. Nothing below it reads the clock, so a replay
+of a log through the same core (rig.replay) reproduces the commands.
+
+Per received frame: log it raw, decode it (E2E check, drops counted by reason), give it to
+the core. When the core completes a DAQ sample (body acceleration frame, last of 5), compute
+and send RIG_HEARTBEAT, RIG_DRIVE_CMD, RIG_DAMPER_CMD (last; SAMPLE_ECHO = sample counter),
+then log. Compute is triggered by the sample; the sample-to-command latency is measured
+and a deadline miss counted when it exceeds the period. When no sample comes for a period
+(``tick`` below), the loop sends heartbeat and held commands itself, and the core counts a
+missed sample (sensor timeout -> SAFE). Never send_periodic: a hung loop must go silent.
+"""
+from __future__ import annotations
+
+import math
+import signal
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import can
+
+from rig import CORNERS, rt
+from rig.codec import Codec
+from rig.core import Command, LoopCore
+from rig.errors import BusError
+from rig.mcaplog import McapLog
+from rig.safety import Mode
+
+DRIVE_SIGNALS = tuple(f"POST_SETPOINT_{c}" for c in CORNERS)
+CURRENT_SIGNALS = tuple(f"COIL_CURRENT_{c}" for c in CORNERS)
+STATUS_FRAMES = ("DRV_STATUS", "SHAKER_STATUS")
+
+
+@dataclass
+class LoopOptions:
+    """rate [Hz]; clock 'realtime' or 'lockstep'; start_timeout [s wall] for the first sample;
+    lockstep_timeout [s wall] without a sample before a missed period counts in lockstep
+    (the plant may be slow, not gone); max_duration [s wall] hard stop."""
+
+    rate: float = 500.0
+    clock: str = "lockstep"
+    start_timeout: float = 5.0
+    lockstep_timeout: float = 0.25
+    max_duration: float | None = None
+    keep_history: bool = True
+    on_progress: Callable[[int, int], None] | None = None
+    """Called with (profile step, profile length) once per second of profile."""
+
+
+@dataclass
+class LoopStats:
+    """Counters and the latency record of one run."""
+
+    sent: dict[str, int] = field(default_factory=dict)
+    received: dict[str, int] = field(default_factory=dict)
+    received_total: int = 0
+    sent_total: int = 0
+    samples: int = 0
+    missed_periods: int = 0
+    deadline_misses: int = 0
+    latencies: list[float] = field(default_factory=list)
+    wall_time: float = 0.0
+
+
+@dataclass
+class LoopResult:
+    """Outcome of a run: exit ``reason`` ('completed' or a trip reason), one-line ``message``,
+    final ``mode``, stats, codec drops, and (keep_history) the RUN-time series for metrics:
+    ``history[name]`` lists per RUN sample, names ``t``, ``post_disp_FL``, ``body_accel_FL``..."""
+
+    reason: str
+    message: str
+    mode: Mode
+    stats: LoopStats
+    drops: dict[str, int]
+    incomplete_samples: int
+    skipped_samples: int
+    history: dict[str, list[float]]
+    rt: dict
+
+    @property
+    def ok(self) -> bool:
+        return self.reason == "completed"
+
+
+class RigLoop:
+    """Run one closed-loop experiment on ``bus`` with ``core``.
+
+    ``log`` (optional) gets every frame and record; ``plant_alive`` (optional) returns None
+    while the plant process we started lives, else a one-line reason it is gone.
+    """
+
+    def __init__(self, bus: can.BusABC, core: LoopCore, codec: Codec | None = None,
+                 options: LoopOptions | None = None, log: McapLog | None = None,
+                 plant_alive: Callable[[], str | None] | None = None,
+                 clock: Callable[[], float] = rt.monotonic):
+        self.bus = bus
+        self.core = core
+        self.codec = codec or Codec()
+        self.options = options or LoopOptions()
+        self.log = log
+        self.plant_alive = plant_alive
+        self._mono = clock
+        self._offset = time.time() - clock()
+        self.period = 1.0 / self.options.rate
+        self.stats = LoopStats()
+        self._stop_signal: str | None = None
+        self._ids = {name: self.codec.frame_id(name) for name in self.codec.names}
+        self._names = {fid: name for name, fid in self._ids.items()}
+        self.history: dict[str, list[float]] = {}
+        if self.options.keep_history:
+            for key in ("t", "step"):
+                self.history[key] = []
+            for c in CORNERS:
+                for q in ("post_disp", "body_accel", "deflection", "tyre_load", "wheel_accel",
+                          "current", "force", "drive"):
+                    self.history[f"{q}_{c}"] = []
+
+    def now(self) -> float:
+        """Loop time [s] on the bus's time base (epoch), monotonic."""
+        return self._mono() + self._offset
+
+    def request_stop(self, why: str) -> None:
+        """Ask for an orderly stop (signal handlers call this)."""
+        self._stop_signal = why
+
+    # -- sending -----------------------------------------------------------------------------
+    def _send(self, name: str, values: dict, t: float) -> None:
+        msg = self.codec.encode(name, values)
+        try:
+            self.bus.send(msg)
+        except (can.CanError, OSError, ValueError) as exc:
+            raise BusError(f"cannot send {name}: {' '.join(str(exc).split())}") from None
+        self.stats.sent[name] = self.stats.sent.get(name, 0) + 1
+        self.stats.sent_total += 1
+        if self.log is not None:
+            self.log.frame(t, msg.arbitration_id, msg.data, "tx")
+
+    def _send_command(self, cmd: Command, t: float) -> None:
+        self._send("RIG_HEARTBEAT", {"MODE": int(cmd.mode)}, t)
+        d = cmd.drive
+        self._send("RIG_DRIVE_CMD", dict(zip(DRIVE_SIGNALS, d)), t)
+        values = dict(zip(CURRENT_SIGNALS, cmd.currents))
+        values["SAMPLE_ECHO"] = cmd.echo
+        self._send("RIG_DAMPER_CMD", values, t)
+
+    def _log_command(self, cmd: Command, t: float, kind: str, latency: float | None) -> None:
+        log = self.log
+        rec = {"kind": kind, "mode": cmd.mode.name, "sample": cmd.sample, "echo": cmd.echo,
+               "step": cmd.step}
+        for c, v in zip(CORNERS, cmd.currents):
+            rec[f"current_{c}"] = v
+        for c, v in zip(CORNERS, cmd.drive):
+            rec[f"drive_{c}"] = v
+        if latency is not None:
+            rec["latency_s"] = latency
+        log.write("command", t, rec)
+        if cmd.forces:
+            log.write("force", t, {"sample": cmd.sample, **dict(zip(CORNERS, cmd.forces))})
+        if cmd.estimates:
+            est = {"sample": cmd.sample}
+            for c, x in zip(CORNERS, cmd.estimates):
+                if len(x) == 4:
+                    est[f"body_disp_{c}"], est[f"deflection_{c}"] = x[0], x[1]
+                    est[f"body_vel_{c}"], est[f"deflection_rate_{c}"] = x[2], x[3]
+            log.write("estimate", t, est)
+
+    def _event(self, t: float, kind: str, **fields) -> None:
+        if self.log is not None:
+            self.log.write("event", t, {"kind": kind, **fields})
+
+    # -- the loop ----------------------------------------------------------------------------
+    def run(self) -> LoopResult:
+        """Run until the profile has played or a trip's ramp-down ended. Never raises for a
+        trip; raises BusError when the bus itself fails."""
+        opts = self.options
+        lockstep = opts.clock == "lockstep"
+        core, bus, codec, stats, log = self.core, self.bus, self.codec, self.stats, self.log
+        period = self.period
+        names = self._names
+        t_start = self.now()
+        wall_end = None if opts.max_duration is None else t_start + opts.max_duration
+        next_tick = t_start  # first heartbeat at once (lockstep plants wait for one)
+        first_sample = False
+        last_mode = core.safety.mode
+        self._event(t_start, "start", clock=opts.clock, rate_hz=opts.rate)
+        recv = bus.recv
+        decode = codec.decode
+        progress_every = max(1, int(opts.rate))
+        n_profile = len(core.profile)
+        with rt.no_gc():
+            while not core.finished:
+                if self._stop_signal is not None:
+                    why = self._stop_signal
+                    self._stop_signal = None
+                    t = self.now()
+                    self._event(t, "stop", why=why)
+                    core.stop("interrupted", f"interrupted by {why}: drive ramped down")
+                    if core.finished:
+                        break
+                t = self.now()
+                if wall_end is not None and t > wall_end:
+                    self._event(t, "fail", reason="timeout")
+                    core.fail("timeout", f"run exceeded its wall-time limit of {opts.max_duration:.0f} s")
+                    wall_end = None
+                timeout = next_tick - t
+                msg = recv(timeout if timeout > 0.0 else 0.0)
+                t = self.now()
+                if msg is None:
+                    next_tick = self._on_tick(t, first_sample, t_start, lockstep)
+                    continue
+                stats.received_total += 1
+                if log is not None:
+                    log.frame(t, msg.arbitration_id, msg.data, "rx", timestamp=msg.timestamp,
+                              is_extended_id=msg.is_extended_id)
+                name = names.get(msg.arbitration_id)
+                if name is not None:
+                    stats.received[name] = stats.received.get(name, 0) + 1
+                frame = decode(msg, t)
+                if frame is None:
+                    continue
+                if frame.name in STATUS_FRAMES and log is not None:
+                    log.write("status", t, {"frame": frame.name, **frame.values})
+                sample = core.on_frame(frame, t)
+                if sample is None:
+                    continue
+                first_sample = True
+                cmd = core.on_sample(sample)
+                self._send_command(cmd, t)
+                latency = self.now() - t
+                stats.samples += 1
+                stats.latencies.append(latency)
+                if latency > period:
+                    stats.deadline_misses += 1
+                if log is not None:
+                    log.write("sample", t, {"sample": sample.index, "counter": sample.counter,
+                                            "missing": list(sample.missing), **sample.values})
+                    self._log_command(cmd, t, "sample", latency)
+                if cmd.mode == Mode.RUN:
+                    if opts.keep_history:
+                        self._record(sample, cmd)
+                    if opts.on_progress is not None and cmd.step % progress_every == 0:
+                        opts.on_progress(cmd.step, n_profile)
+                if cmd.mode != last_mode:
+                    self._mode_change(t, last_mode, cmd.mode)
+                    last_mode = cmd.mode
+                next_tick = t + (opts.lockstep_timeout if lockstep and not core.safety.tripped
+                                 else 1.5 * period)
+        t_end = self.now()
+        if core.safety.mode != last_mode:
+            self._mode_change(t_end, last_mode, core.safety.mode)
+        stats.wall_time = t_end - t_start
+        trip = core.safety.trip
+        if trip is None:
+            reason, message = "completed", "profile played"
+        else:
+            reason, message = trip.reason, trip.message
+        return LoopResult(reason, message, core.safety.mode, stats, dict(codec.drops),
+                          core.assembler.incomplete, core.assembler.skipped, self.history, {})
+
+    def _on_tick(self, t: float, first_sample: bool, t_start: float, lockstep: bool) -> float:
+        """No frame before the tick deadline: close a partial sample, or count a missed
+        period and send heartbeat + held commands. Returns the next tick time."""
+        core, period = self.core, self.period
+        if core.assembler.pending:
+            self._event(t, "flush")
+            sample = core.flush_sample(t)
+            cmd = core.on_sample(sample)
+            self._send_command(cmd, t)
+            if self.log is not None:
+                self._log_command(cmd, t, "sample", None)
+            return t + period
+        if self.plant_alive is not None and not core.safety.tripped:
+            gone = self.plant_alive()
+            if gone:
+                self._event(t, "fail", reason="lost_plant", message=gone)
+                core.fail("lost_plant", gone)
+        if not first_sample:
+            if t - t_start > self.options.start_timeout and not core.safety.tripped:
+                self._event(t, "fail", reason="no_plant")
+                core.fail("no_plant", f"no DAQ sample from the plant within "
+                          f"{self.options.start_timeout:.0f} s: is a plant on the bus?")
+                core.done = True
+                return t
+            if core.safety.tripped:
+                core.done = True
+                return t
+            self._event(t, "idle_tick")
+            self._send("RIG_HEARTBEAT", {"MODE": int(core.safety.mode)}, t)
+            return t + period
+        before = core.safety.mode
+        cmd = core.on_missed()
+        self.stats.missed_periods += 1
+        self._send_command(cmd, t)
+        if self.log is not None:
+            self._log_command(cmd, t, "missed", None)
+        if cmd.mode != before:
+            self._mode_change(t, before, cmd.mode)
+        if lockstep and not core.safety.tripped:
+            return t + self.options.lockstep_timeout
+        return t + period
+
+    def _mode_change(self, t: float, old: Mode, new: Mode) -> None:
+        trip = self.core.safety.trip
+        fields = {"from": old.name, "to": new.name}
+        if trip is not None and new in (Mode.SAFE, Mode.ESTOP):
+            fields.update(reason=trip.reason, message=trip.message)
+        self._event(t, "mode", **fields)
+
+    def _record(self, sample, cmd: Command) -> None:
+        h = self.history
+        h["t"].append(cmd.step * self.period)
+        h["step"].append(cmd.step)
+        v = sample.values
+        for i, c in enumerate(CORNERS):
+            h[f"post_disp_{c}"].append(v[f"POST_DISP_{c}"])
+            h[f"body_accel_{c}"].append(v[f"BODY_ACCEL_{c}"])
+            h[f"deflection_{c}"].append(v[f"DEFLECTION_{c}"])
+            h[f"tyre_load_{c}"].append(v[f"TYRE_LOAD_{c}"])
+            h[f"wheel_accel_{c}"].append(v[f"WHEEL_ACCEL_{c}"])
+            h[f"current_{c}"].append(cmd.currents[i])
+            h[f"force_{c}"].append(cmd.forces[i] if cmd.forces else 0.0)
+            h[f"drive_{c}"].append(cmd.drive[i])
+
+
+class SignalStop:
+    """Context manager: SIGINT/SIGTERM ask ``loop`` for an orderly stop instead of killing."""
+
+    def __init__(self, loop: RigLoop):
+        self.loop = loop
+        self._old: dict[int, object] = {}
+
+    def __enter__(self) -> "SignalStop":
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            try:
+                self._old[sig] = signal.signal(sig, self._handler)
+            except ValueError:  # not in the main thread
+                pass
+        return self
+
+    def _handler(self, signum, _frame) -> None:
+        self.loop.request_stop(signal.Signals(signum).name)
+
+    def __exit__(self, *exc) -> None:
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+
+
+def latency_stats(latencies: list[float]) -> dict:
+    """p50, p99, max of the sample-to-command latencies [us]."""
+    if not latencies:
+        return {"p50_us": None, "p99_us": None, "max_us": None, "n": 0}
+    xs = sorted(latencies)
+    n = len(xs)
+
+    def q(p: float) -> float:
+        return xs[min(n - 1, max(0, math.ceil(p * n) - 1))] * 1e6
+
+    return {"p50_us": round(q(0.50), 1), "p99_us": round(q(0.99), 1), "max_us": round(xs[-1] * 1e6, 1), "n": n}

@@ -1,0 +1,196 @@
+"""One closed-loop run, end to end: profile (checked before anything starts), controllers,
+virtual rig or an existing bus, MCAP log, the loop, and the summary `rig run --json` prints.
+
+Used by `rig run`, `rig experiment` and scripts/bench_loop.py.
+"""
+from __future__ import annotations
+
+import subprocess
+import sys
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Callable
+
+from rig import CORNERS, rt
+from rig.errors import RigError
+
+PLANT_CORNERS = {"quarter": ("FL",), "full": CORNERS}
+
+
+@dataclass
+class RunConfig:
+    """Everything that defines a run. Times in s, rate in Hz, currents in A."""
+
+    controller: str = "I"
+    profile: str = "random"
+    duration: float | None = 20.0
+    plant: str = "quarter"
+    clock: str = "lockstep"
+    bus: str | None = None
+    log: str | None = None
+    rate: float = 500.0
+    seed: int = 1
+    damper: str = "automotive"
+    plant_config: str | None = None
+    plant_seed: int | None = None
+    amplitude_m: float | None = None
+    realtime_setup: bool | None = None
+    cpu: int | None = None
+    inject: tuple[str, ...] = ()
+    sensor_timeout: int = 10
+    start_timeout: float = 10.0
+    max_duration: float | None = None
+
+    def as_dict(self) -> dict:
+        d = asdict(self)
+        d["inject"] = list(self.inject)
+        return d
+
+
+def git_revision() -> str:
+    """Short git revision of the working tree (``unknown`` outside git), ``+dirty`` if modified."""
+    root = Path(__file__).resolve().parent.parent
+    try:
+        rev = subprocess.run(["git", "-C", str(root), "rev-parse", "--short", "HEAD"],
+                             capture_output=True, text=True, timeout=5).stdout.strip()
+        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
+                               capture_output=True, text=True, timeout=5).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    return (rev or "unknown") + ("+dirty" if dirty else "")
+
+
+def build_profile(cfg: RunConfig):
+    """The drive profile, checked against the post limits (ProfileError names the limit)."""
+    from rig.profiles import make_profile
+
+    options = {}
+    if cfg.amplitude_m is not None:
+        options["amplitude_m"] = cfg.amplitude_m
+    return make_profile(cfg.profile, duration=cfg.duration, rate=cfg.rate, seed=cfg.seed, **options)
+
+
+def execute(cfg: RunConfig, progress: Callable[[str], None] | None = None,
+            on_step: Callable[[int, int], None] | None = None) -> dict:
+    """Run one experiment and return its summary dict (see :func:`summarise`).
+
+    Raises RigError (one line) for anything refused before the run starts: bad controller,
+    over-limit profile, plant that will not start, bus that will not open.
+    """
+    from rig.bus import open_bus
+    from rig.codec import Codec
+    from rig.control import build_controls
+    from rig.core import CoreConfig, LoopCore
+    from rig.loop import LoopOptions, RigLoop, SignalStop
+    from rig.mcaplog import McapLog
+    from rig.safety import SafetyLimits
+    from rig.virtual_rig import PlantProcess
+
+    say = progress or (lambda _m: None)
+    if cfg.plant not in PLANT_CORNERS:
+        raise RigError(f"unknown plant {cfg.plant!r}; expected quarter or full")
+    if cfg.clock not in ("realtime", "lockstep"):
+        raise RigError(f"unknown clock {cfg.clock!r}; expected realtime or lockstep")
+    profile = build_profile(cfg)  # refused here, before any process starts
+    try:
+        controls = build_controls(cfg.controller, cfg.plant, cfg.rate, cfg.damper)
+    except ValueError as exc:
+        raise RigError(str(exc)) from None
+    active = PLANT_CORNERS[cfg.plant]
+    controls = [c if corner in active else None for corner, c in zip(CORNERS, controls)]
+    periods = lambda seconds: max(1, int(round(seconds * cfg.rate)))  # noqa: E731
+    limits = SafetyLimits(sensor_timeout=cfg.sensor_timeout, status_timeout=periods(0.1),
+                          arm_periods=periods(0.05), ramp_periods=periods(0.5),
+                          post_disp_max=0.1)
+    core = LoopCore(profile.x, controls, CoreConfig(rate=cfg.rate, limits=limits), idle_current=0.0)
+
+    plant = None
+    bus = None
+    log = None
+    result = None
+    rt_info: dict = {}
+    try:
+        if cfg.bus is None:
+            say(f"starting virtual plant ({cfg.plant}, {cfg.clock})")
+            plant = PlantProcess(cfg.plant, cfg.clock, rate=cfg.rate, config=cfg.plant_config,
+                                 seed=cfg.plant_seed).start()
+            bus_spec = plant.bus_spec
+        else:
+            bus_spec = cfg.bus
+        bus = open_bus(bus_spec)
+        if cfg.inject:
+            from rig.faults import FaultyBus
+            bus = FaultyBus(bus, cfg.inject, rate=cfg.rate)
+        meta = {"config": cfg.as_dict(), "bus": bus_spec, "controller": cfg.controller,
+                "profile": profile.metadata, "plant": cfg.plant, "clock": cfg.clock,
+                "rate_hz": cfg.rate, "git_revision": git_revision(),
+                "laws": [c.law.describe() if c is not None else None for c in controls]}
+        options = LoopOptions(rate=cfg.rate, clock=cfg.clock, start_timeout=cfg.start_timeout,
+                              max_duration=cfg.max_duration, on_progress=on_step)
+        loop = RigLoop(bus, core, Codec(), options, None, plant.alive if plant else None)
+        if cfg.log:
+            log = McapLog(cfg.log, bus_spec, _jsonable(meta), start_time=loop.now())
+            loop.log = log
+        want_rt = cfg.realtime_setup if cfg.realtime_setup is not None else cfg.clock == "realtime"
+        if want_rt:
+            report = rt.setup_realtime(cfg.cpu if cfg.cpu is not None else rt.default_cpu())
+            rt_info = report.as_dict()
+            for notice in report.notices:
+                print(f"rig run: notice: {notice}", file=sys.stderr)
+        say(f"running {cfg.controller} on {cfg.profile} for {profile.duration_s:.1f} s on {bus_spec}")
+        with SignalStop(loop):
+            result = loop.run()
+        if want_rt:
+            rt.restore_scheduler()
+        summary = summarise(cfg, result, profile, bus_spec, rt_info)
+        if log is not None:
+            log.close(summary=summary, t=loop.now())
+            log = None
+        return summary
+    finally:
+        if log is not None:  # an exception escaped: still leave a closed, readable log
+            log.close(summary={"exit_reason": "error"})
+        if bus is not None:
+            bus.shutdown()
+        if plant is not None:
+            plant.stop()
+
+
+def summarise(cfg: RunConfig, result, profile, bus_spec: str, rt_info: dict) -> dict:
+    """The `--json` object: config, exit reason, per-corner metrics, frame counts sent,
+    received and dropped by reason, deadline misses, latency, wall time."""
+    from rig.loop import latency_stats
+    from rig.metrics import active_corners, corner_metrics
+
+    history = result.history
+    corners = active_corners(history) or list(PLANT_CORNERS[cfg.plant])
+    bump = "bump" in str(cfg.profile)
+    stats = result.stats
+    dropped = {k: v for k, v in result.drops.items()}
+    dropped["total"] = sum(result.drops.values())
+    return {
+        "controller": cfg.controller, "profile": cfg.profile, "plant": cfg.plant,
+        "clock": cfg.clock, "rate_hz": cfg.rate, "duration_s": profile.duration_s,
+        "bus": bus_spec, "log": cfg.log,
+        "exit_reason": result.reason, "message": result.message, "final_mode": result.mode.name,
+        "ok": result.ok,
+        "metrics": corner_metrics(history, cfg.rate, bump=bump, corners=corners),
+        "frames": {
+            "sent": {**stats.sent, "total": stats.sent_total},
+            "received": {**stats.received, "total": stats.received_total},
+            "dropped": dropped,
+            "incomplete_samples": result.incomplete_samples,
+            "skipped_samples": result.skipped_samples,
+        },
+        "samples": stats.samples, "run_samples": len(history.get("t", [])),
+        "missed_periods": stats.missed_periods, "deadline_misses": stats.deadline_misses,
+        "latency": latency_stats(stats.latencies),
+        "wall_time_s": round(stats.wall_time, 3),
+        "realtime": rt_info,
+    }
+
+
+def _jsonable(o):
+    import json
+
+    return json.loads(json.dumps(o, default=lambda x: x.tolist() if hasattr(x, "tolist") else str(x)))

@@ -37,6 +37,7 @@ COUNTER_SIGNAL = "COUNTER"
 CRC_SIGNAL = "CRC"
 DROP_REASONS = ("bad_crc", "counter_skip", "counter_repeat", "wrong_length", "unknown_id", "stale")
 DEFAULT_STALE_CYCLES = 10.0
+_MAX_DROP_KEYS = 256
 
 UNIT_FACTORS: dict[str, tuple[float, str]] = {
     "": (1.0, ""),
@@ -448,7 +449,11 @@ class Codec:
 
     def _drop(self, reason: str, where: str) -> None:
         self.drops[reason] += 1
-        per = self.drops_by_message.setdefault(where, dict.fromkeys(DROP_REASONS, 0))
+        per = self.drops_by_message.get(where)
+        if per is None:
+            if len(self.drops_by_message) >= _MAX_DROP_KEYS:  # a flood of random IDs
+                where = "other"
+            per = self.drops_by_message.setdefault(where, dict.fromkeys(DROP_REASONS, 0))
         per[reason] += 1
         return None
 

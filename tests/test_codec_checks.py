@@ -310,3 +310,10 @@ def test_crc_position_comes_from_the_dbc(tmp_path):
 def test_missing_dbc_is_one_line_error(tmp_path):
     with pytest.raises(CodecError, match="cannot load DBC"):
         Codec(tmp_path / "missing.dbc")
+
+
+def test_drop_bookkeeping_stays_bounded_under_an_id_flood(rx):
+    for fid in range(0x400, 0x7FF):
+        rx.decode(can.Message(arbitration_id=fid, data=bytes(8), is_extended_id=False))
+    assert rx.drops["unknown_id"] == 0x7FF - 0x400
+    assert len(rx.drops_by_message) <= 257 and rx.drops_by_message["other"]["unknown_id"] > 0

@@ -202,9 +202,9 @@ def check_limits(profile: DriveProfile, limits: PostLimits | None = None) -> Non
     if broken:
         name, lim, unit, t, corner, peak = broken[0]
         msg = (f"profile breaks the post {name} limit {lim:g} {unit} at t={t:.3f} s on {corner} "
-               f"(peak {peak:.3g} {unit})")
+               f"(peak {peak:#.3g} {unit})")
         if len(broken) > 1:
-            msg += "; also breaks " + ", ".join(f"{b[0]} ({b[5]:.3g} > {b[1]:g} {b[2]})" for b in broken[1:])
+            msg += "; also breaks " + ", ".join(f"{b[0]} ({b[5]:#.3g} > {b[1]:g} {b[2]})" for b in broken[1:])
         raise ProfileError(msg)
 
 
@@ -498,7 +498,7 @@ def save_csv(profile: DriveProfile, path: str | Path) -> Path:
         fh.write("t_s," + ",".join(f"{c}_m" for c in CORNERS) + "\n")
         t = profile.t
         for k in range(profile.n):
-            fh.write(f"{t[k]!r}," + ",".join(repr(float(v)) for v in profile.x[k]) + "\n")
+            fh.write(f"{float(t[k])!r}," + ",".join(repr(float(v)) for v in profile.x[k]) + "\n")
     return path
 
 

@@ -1,0 +1,152 @@
+"""`rig profile NAME|FILE.csv`: build a drive profile for the 4 posts, check it against the post
+limits, write it as CSV and a PNG (time history + PSD), print a one-line summary."""
+from __future__ import annotations
+
+import json
+import math
+import sys
+from dataclasses import asdict
+from pathlib import Path
+
+from rig import CORNERS
+from rig.errors import ConfigError, ProfileError
+from rig.profiles import DEFAULT_RATE_HZ, PROFILES, PostLimits, check_limits, make_profile, save_csv
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "profile", help="build, check and save a post drive profile (bump, random, iso-A..H, sweep)",
+        description="Build a drive profile (or load FILE.csv), check it against the post stroke, velocity "
+                    "and acceleration limits, write CSV + PNG and print peak disp/vel/acc per corner. "
+                    f"Names: {', '.join(PROFILES)}.")
+    p.add_argument("name", metavar="NAME|FILE.csv", help="profile name or a drive CSV to check")
+    p.add_argument("--duration", type=float, default=None, metavar="S",
+                   help="length [s] (default: bump auto, random/iso 20, sweep 30)")
+    p.add_argument("--rate", type=float, default=DEFAULT_RATE_HZ, metavar="HZ", help="sample rate [Hz] (default 500)")
+    p.add_argument("--amplitude", type=float, default=None, metavar="M",
+                   help="random: peak displacement [m] (default 0.010); sweep: displacement amplitude [m]; bump: height [m]")
+    p.add_argument("--speed", type=float, default=None, metavar="KMH",
+                   help="vehicle speed [km/h] for bump (default 5) and iso-* (default 72)")
+    p.add_argument("--length", type=float, default=None, metavar="M", help="bump length [m] (default 0.5)")
+    p.add_argument("--wheelbase", type=float, default=None, metavar="M", help="wheelbase [m] (default 3.1, seed Table 4.12)")
+    p.add_argument("--coherence", type=float, default=None, help="iso-*: left/right correlation 0..1 (default 0)")
+    p.add_argument("--ramp", type=float, default=None, metavar="S", help="raised-cosine ramp in/out [s] (default 1)")
+    p.add_argument("--seed", type=int, default=0, help="RNG seed (default 0)")
+    p.add_argument("--stroke", type=float, default=None, metavar="M", help="post stroke limit [m] (default 0.100)")
+    p.add_argument("--max-velocity", type=float, default=None, metavar="MPS", help="post velocity limit [m/s] (default 1.5)")
+    p.add_argument("--max-acceleration", type=float, default=None, metavar="MPS2",
+                   help="post acceleration limit [m/s^2] (default 150)")
+    p.add_argument("--out", metavar="FILE.csv", default=None, help="CSV to write (default NAME.csv)")
+    p.add_argument("--plot", metavar="FILE.png", default=None, help="PNG to write (default: the CSV's name .png)")
+    p.add_argument("--check-only", action="store_true", help="check the limits, write nothing")
+    p.add_argument("--no-check", action="store_true", help="write the profile even if it breaks a limit")
+    p.add_argument("--json", action="store_true", help="print one JSON object instead of the summary line")
+    p.set_defaults(func=run)
+
+
+def _options(args) -> dict:
+    name = args.name
+    opts: dict = {}
+    kind = name.split("-")[0] if name in PROFILES else "file"
+    def need(flag: str, allowed: tuple[str, ...]) -> None:
+        if kind not in allowed:
+            raise ConfigError(f"{flag} does not apply to profile {name}")
+    if args.amplitude is not None:
+        need("--amplitude", ("random", "sweep", "bump", "seed"))
+        opts["height_m" if kind in ("bump", "seed") else "amplitude_m"] = args.amplitude
+    if args.speed is not None:
+        need("--speed", ("bump", "seed", "iso"))
+        if not (math.isfinite(args.speed) and args.speed > 0):
+            raise ConfigError(f"--speed must be a positive number of km/h, got {args.speed}")
+        opts["speed_mps"] = args.speed / 3.6
+    elif kind == "iso":
+        opts["speed_mps"] = 20.0
+    if args.length is not None:
+        need("--length", ("bump", "seed"))
+        opts["length_m"] = args.length
+    if args.wheelbase is not None:
+        need("--wheelbase", ("bump", "seed", "iso"))
+        opts["wheelbase_m"] = args.wheelbase
+    if args.coherence is not None:
+        need("--coherence", ("iso",))
+        opts["coherence"] = args.coherence
+    if args.ramp is not None:
+        need("--ramp", ("bump", "seed", "random", "sweep", "iso"))
+        opts["ramp_s"] = args.ramp
+    return opts
+
+
+def _limits(args) -> PostLimits:
+    base = PostLimits()
+    return PostLimits(
+        stroke_m=base.stroke_m if args.stroke is None else args.stroke,
+        velocity_mps=base.velocity_mps if args.max_velocity is None else args.max_velocity,
+        acceleration_mps2=base.acceleration_mps2 if args.max_acceleration is None else args.max_acceleration,
+    )
+
+
+def run(args) -> int:
+    if args.check_only and args.no_check:
+        raise ConfigError("--check-only and --no-check exclude each other")
+    limits = _limits(args)
+    opts = _options(args)
+    prof = make_profile(args.name, duration=args.duration, rate=args.rate, seed=args.seed, limits=limits,
+                        check=False, **opts)
+    verdict = "ok"
+    try:
+        check_limits(prof, limits)
+    except ProfileError as exc:
+        if not args.no_check:
+            raise
+        verdict = f"REFUSED: {exc}"
+    result = {"profile": prof.metadata.get("name", args.name), "duration_s": prof.duration_s,
+              "rate_hz": prof.rate_hz, "seed": args.seed, "limits": asdict(limits),
+              "peaks": prof.peaks(), "check": verdict}
+    if not args.check_only:
+        out = Path(args.out) if args.out else Path(f"{prof.metadata.get('name', 'profile')}.csv")
+        png = Path(args.plot) if args.plot else out.with_suffix(".png")
+        save_csv(prof, out)
+        plot_profile(prof, png)
+        result.update(csv=str(out), plot=str(png))
+        print(f"profile: wrote {out} and {png}", file=sys.stderr)
+    if args.json:
+        print(json.dumps(result, default=float))
+    else:
+        print(prof.summary() + f" [{verdict}]")
+    return 0
+
+
+def plot_profile(prof, path: Path) -> None:
+    """Time history (mm) and Welch PSD (m^2/Hz) of each post."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from scipy import signal
+
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(9, 7))
+    t = prof.t
+    for i, c in enumerate(CORNERS):
+        ax1.plot(t, prof.x[:, i] * 1e3, lw=0.8, label=c)
+    ax1.set_xlabel("t [s]")
+    ax1.set_ylabel("post displacement [mm]")
+    ax1.set_title(prof.summary()[:110], fontsize=8)
+    ax1.grid(True, alpha=0.3)
+    ax1.legend(fontsize=8, ncol=4)
+    nper = int(min(prof.n, 2 ** int(math.ceil(math.log2(max(prof.rate_hz * 10, 16))))))
+    for i, c in enumerate(CORNERS):
+        if prof.metadata.get("kind") == "bump":  # a transient: one periodogram of the whole record
+            f, p = signal.periodogram(prof.x[:, i], fs=prof.rate_hz)
+        else:
+            f, p = signal.welch(prof.x[:, i], fs=prof.rate_hz, nperseg=nper)
+        ok = (f > 0) & (p > 0)
+        if ok.any():
+            ax2.loglog(f[ok], p[ok], lw=0.8, label=c)
+    ax2.set_xlabel("f [Hz]")
+    ax2.set_ylabel("PSD [m^2/Hz]")
+    ax2.grid(True, which="both", alpha=0.3)
+    ax2.legend(fontsize=8, ncol=4)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)

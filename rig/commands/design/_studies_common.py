@@ -1,0 +1,74 @@
+"""Helpers shared by the `rig design ga-lqg | h2hinf | reduce` studies (not a subcommand)."""
+from __future__ import annotations
+
+import json
+import math
+import sys
+from concurrent.futures import Executor, ProcessPoolExecutor, ThreadPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from rig.errors import ConfigError
+
+
+def progress(study: str):
+    """A progress callback printing `study: message` lines on stderr."""
+    def say(message: str) -> None:
+        print(f"{study}: {message}", file=sys.stderr, flush=True)
+    return say
+
+
+def out_dir(path: str | None) -> Path | None:
+    """Create and return --out DIR (None when not given); ConfigError if it is a file."""
+    if not path:
+        return None
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise ConfigError(f"--out {path} exists and is not a directory")
+    p.mkdir(parents=True, exist_ok=True)
+    return p
+
+
+def positive_int(name: str, value: int, lo: int = 1) -> int:
+    if value is None or value < lo:
+        raise ConfigError(f"--{name} must be an integer >= {lo}, got {value}")
+    return value
+
+
+def make_executor(kind: str, workers: int) -> Executor | None:
+    """--executor process|thread|serial -> an Executor (None = serial in this process)."""
+    if kind == "serial":
+        return None
+    if kind == "thread":
+        return ThreadPoolExecutor(max_workers=workers)
+    if kind == "process":
+        return ProcessPoolExecutor(max_workers=workers)
+    raise ConfigError(f"--executor must be process, thread or serial, got {kind!r}")
+
+
+def jsonable(obj: Any) -> Any:
+    """Recursively turn numpy values and non-finite floats into JSON-safe values."""
+    if isinstance(obj, dict):
+        return {str(k): jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return jsonable(obj.tolist())
+    if isinstance(obj, (np.floating, float)):
+        v = float(obj)
+        return v if math.isfinite(v) else None
+    if isinstance(obj, np.integer):
+        return int(obj)
+    return obj
+
+
+def dump_json(obj: Any) -> str:
+    return json.dumps(jsonable(obj))
+
+
+def pct(ours: float, seed: float | None) -> str:
+    if seed in (None, 0) or ours is None or not math.isfinite(ours):
+        return "-"
+    return f"{100.0 * (ours / seed - 1.0):+.0f}%"

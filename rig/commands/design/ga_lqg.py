@@ -1,0 +1,128 @@
+"""`rig design ga-lqg`: integrated structure + LQG optimisation of seed 4.3 by a genetic
+algorithm; prints our Tables 4.2 and 4.3 next to the seed's and writes the convergence plot
+(Figure 4.7) as PNG."""
+from __future__ import annotations
+
+import json
+import sys
+import time
+
+from controllers.design import ga, ga_lqg
+from rig.commands.design._studies_common import (dump_json, make_executor, out_dir, pct,
+                                                 positive_int, progress)
+from rig.errors import ConfigError
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "ga-lqg", help="GA + LQG integrated optimisation of ks, kt, m1 (seed 4.3, Tables 4.2-4.3)",
+        description="Genetic algorithm over ks in [8000, 18000] N/m, kt in [80000, 180000] N/m, "
+                    "m1 in [30, 40] kg with an LQG controller designed per individual; index J of "
+                    "eq. 4.21 (weights 0.65/0.25/0.1, each RMS normalised by the initial passive car). "
+                    "RMS values from the closed-loop covariance (Lyapunov), not simulation.")
+    p.add_argument("--seed", type=int, default=0, help="RNG seed (default 0)")
+    p.add_argument("--population", type=int, default=100, help="population size (seed: 100)")
+    p.add_argument("--generations", type=int, default=200, help="generation cap (default 200)")
+    p.add_argument("--speed", type=float, default=20.0, help="design speed [m/s] (seed: 20)")
+    p.add_argument("--gq", type=float, default=256e-6, help="road Gq(n0) [m^3] (seed: 256e-6)")
+    p.add_argument("--cs", type=float, default=1000.0, help="passive damping cs [N s/m] (not in the seed; default 1000)")
+    p.add_argument("--rho", type=float, default=1e-7, help="LQG control weight [1/N^2] (default 1e-7)")
+    p.add_argument("--executor", choices=("process", "thread", "serial"), default="process",
+                   help="how individuals are evaluated (default: process pool)")
+    p.add_argument("--workers", type=int, default=2, help="pool workers (default 2)")
+    p.add_argument("--json", action="store_true", help="print the tables as one JSON object")
+    p.add_argument("--out", metavar="DIR", default=None, help="write ga_lqg_convergence.png and ga_lqg.json into DIR")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    positive_int("population", args.population, 2)
+    positive_int("generations", args.generations, 0)
+    positive_int("workers", args.workers)
+    for name in ("speed", "gq", "cs", "rho"):
+        v = getattr(args, name)
+        if not (v > 0):
+            raise ConfigError(f"--{name} must be > 0, got {v}")
+    out = out_dir(args.out)
+    say = progress("ga-lqg")
+    setup = ga_lqg.GALQGSetup(base=ga_lqg.Structure(cs=args.cs), gq_n0=args.gq, speed=args.speed,
+                              rho=args.rho)
+    config = ga.GAConfig(population=args.population, max_generations=args.generations)
+    t0 = time.monotonic()
+
+    def on_gen(g, rec):
+        if g % 5 == 0:
+            say(f"generation {g}: f_max {rec['f_max']:.4f} f_min {rec['f_min']:.4f} "
+                f"(delta f {rec['f_max'] - rec['f_min']:.3f}) Pm {rec['pm']:.3f}")
+
+    executor = make_executor(args.executor, args.workers)
+    try:
+        result, setup = ga_lqg.run_ga_lqg(setup, config, rng=args.seed, executor=executor, progress=on_gen)
+    finally:
+        if executor is not None:
+            executor.shutdown()
+    say(f"stopped after {result.generations} generations ({result.stop_reason}), "
+        f"{result.evaluations} LQG designs, {time.monotonic() - t0:.1f} s")
+    tables = ga_lqg.tables(result, setup)
+    tables["history"] = result.history
+    tables["seed"] = args.seed
+    if out:
+        png = out / "ga_lqg_convergence.png"
+        plot_convergence(result.history, png)
+        tables["plot"] = str(png)
+        (out / "ga_lqg.json").write_text(json.dumps(json.loads(dump_json(tables)), indent=2))
+        say(f"wrote {png}")
+    if args.json:
+        print(dump_json(tables))
+    else:
+        print(format_tables(tables))
+    return 0
+
+
+def format_tables(t: dict) -> str:
+    ours, seed = t["table_4_2"]["ours"], t["table_4_2"]["seed"]
+    lines = ["Table 4.2  structure before / after integrated optimisation (ours | seed)",
+             f"{'':<8} {'m2 kg':>14} {'m1 kg':>14} {'ks N/m':>18} {'kt N/m':>20}"]
+    for row in ("before", "after"):
+        o, s = ours[row], seed[row]
+        lines.append(f"{row:<8} {o['m2']:>6.0f} | {s['m2']:<5.0f} {o['m1']:>6.2f} | {s['m1']:<5.0f} "
+                     f"{o['ks']:>8.0f} | {s['ks']:<7.0f} {o['kt']:>9.0f} | {s['kt']:<8.0f}")
+    lines.append(f"J (eq. 4.21, passive initial car = 1): before {t['J_before']:.4f}, after {t['J_after']:.4f}; "
+                 f"{t['generations']} generations, stop: {t['stop_reason']}")
+    lines.append("")
+    lines.append("Table 4.3  RMS, method 1 = integrated, method 2 = LQG on the initial structure (ours | seed, diff)")
+    lines.append(f"{'v m/s':<6} {'method':<8} {'sigma Fd N':>26} {'sigma x2dd m/s^2':>26} {'sigma x2-x1 m':>28}")
+    for v, row in t["table_4_3"].items():
+        for mth in ("method1", "method2"):
+            o, s = row[mth], row[f"seed_{mth}"] or {}
+            cells = []
+            for k, fmt in (("tyre_load", "{:.1f}"), ("body_accel", "{:.4f}"), ("travel", "{:.4f}")):
+                sv = s.get(k)
+                cells.append(f"{fmt.format(o[k]):>9} | {fmt.format(sv) if sv else '-':<8} {pct(o[k], sv):>5}")
+            lines.append(f"{v:<6} {mth:<8} " + " ".join(cells))
+        p = row["passive"]
+        lines.append(f"{v:<6} {'passive':<8} {p['tyre_load']:>9.1f} {'':>15} {p['body_accel']:>9.4f} {'':>15} "
+                     f"{p['travel']:>9.4f}")
+    return "\n".join(lines)
+
+
+def plot_convergence(history: list[dict], path) -> None:
+    """Figure 4.7: J = 1/f of the best and the mean individual per generation."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    g = [h["generation"] for h in history]
+    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    ax.plot(g, [1.0 / h["f_max"] for h in history], label="best J")
+    ax.plot(g, [1.0 / h["f_mean"] if h["f_mean"] > 0 else float("nan") for h in history], "--", label="1 / mean f")
+    ax.set_xlabel("generation")
+    ax.set_ylabel("J (eq. 4.21)")
+    ax.set_title("GA + LQG convergence (cf. seed Figure 4.7)")
+    ax.grid(True, alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+

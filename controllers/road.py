@@ -56,7 +56,8 @@ class RoadGrade:
 
 # Table 4.1 as printed (Gq(n0) in 1e-6 m^3, sigma in 1e-3 m). OCR note: the seed's grade
 # letters E and H came through as Cyrillic look-alikes and B as a Cyrillic "В"; the numbers
-# are intact and agree with sqrt(Gq(n0) n0^2 (1/0.011 - 1/2.83)) to the printed digits.
+# are intact and agree with sqrt(Gq(n0) n0^2 (1/0.011 - 1/2.83)) to the printed digits, except
+# F: 121.80 is 2 x E's rounded 60.90; the closed form gives 121.806 (so 121.81).
 _TABLE_4_1 = {
     "A": (16.0, 3.81),
     "B": (64.0, 7.61),

@@ -23,6 +23,98 @@ class QuarterCarParams:
     m1: float = 40.0
 
 
+
+def _check_positive(obj: object, names: tuple[str, ...]) -> None:
+    """ValueError unless every named field is finite and > 0."""
+    for name in names:
+        value = getattr(obj, name)
+        if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0.0):
+            raise ValueError(f"{type(obj).__name__}.{name} must be finite and > 0, got {value!r}")
+
+
+@dataclass(frozen=True)
+class HalfCarParams:
+    """4-DOF half car (pitch plane) of eq. 4.1-4.3, Figure 4.1.
+
+    The seed's half-car section gives no numbers; the defaults are one side (half the body
+    mass and pitch inertia, one front and one rear corner) of the Table 4.12 car.
+    m2: body mass [kg]; i_pitch: pitch inertia Ic [kg m^2]; a, b: CG to front/rear axle [m];
+    m1f, m1r: wheel masses [kg]; ksf, ksr: suspension stiffness [N/m]; csf, csr: viscous
+    damping [N s/m]; ktf, ktr: tyre stiffness [N/m].
+    """
+
+    m2: float = 750.0
+    i_pitch: float = 1080.0
+    a: float = 1.4
+    b: float = 1.7
+    m1f: float = 59.0
+    m1r: float = 59.0
+    ksf: float = 35_000.0
+    ksr: float = 38_000.0
+    csf: float = 1000.0
+    csr: float = 1100.0
+    ktf: float = 190_000.0
+    ktr: float = 190_000.0
+
+    def __post_init__(self) -> None:
+        _check_positive(self, ("m2", "i_pitch", "a", "b", "m1f", "m1r", "ksf", "ksr", "ktf", "ktr"))
+        for name in ("csf", "csr"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"HalfCarParams.{name} must be finite and >= 0, got {value!r}")
+
+    @property
+    def distribution_coefficient(self) -> float:
+        """epsilon = rho_y^2 / (a b) = Ic / (m2 a b) (eq. 4.2)."""
+        return self.i_pitch / (self.m2 * self.a * self.b)
+
+    def sprung_mass_split(self) -> tuple[float, float, float]:
+        """(m2f, m2r, m2c) [kg] of eq. 4.2: the body as front, rear and centre point masses."""
+        rho2 = self.i_pitch / self.m2
+        wheelbase = self.a + self.b
+        return (
+            self.m2 * rho2 / (self.a * wheelbase),
+            self.m2 * rho2 / (self.b * wheelbase),
+            self.m2 * (1.0 - rho2 / (self.a * self.b)),
+        )
+
+
+@dataclass(frozen=True)
+class FullCarParams:
+    """7-DOF full car of eq. 4.54-4.61, Table 4.12 (left/right symmetric).
+
+    Corners A, B, C, D = FL, FR, RL, RR. m2: body mass [kg]; i_pitch, i_roll [kg m^2];
+    a, b: CG to front/rear axle [m]; t: half track [m] (Table 4.12 prints 0.45 m);
+    m1: each wheel mass [kg]; ks_front/ks_rear [N/m]; cs_front/cs_rear [N s/m]; kt [N/m].
+    """
+
+    m2: float = 1500.0
+    i_pitch: float = 2160.0
+    i_roll: float = 460.0
+    a: float = 1.4
+    b: float = 1.7
+    t: float = 0.45
+    m1: float = 59.0
+    ks_front: float = 35_000.0
+    ks_rear: float = 38_000.0
+    cs_front: float = 1000.0
+    cs_rear: float = 1100.0
+    kt: float = 190_000.0
+
+    def __post_init__(self) -> None:
+        _check_positive(self, ("m2", "i_pitch", "i_roll", "a", "b", "t", "m1", "ks_front", "ks_rear", "kt"))
+        for name in ("cs_front", "cs_rear"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"FullCarParams.{name} must be finite and >= 0, got {value!r}")
+
+    def half_car(self) -> HalfCarParams:
+        """One side of this car as the half car of eq. 4.3 (half body mass and pitch inertia)."""
+        return HalfCarParams(
+            m2=self.m2 / 2, i_pitch=self.i_pitch / 2, a=self.a, b=self.b, m1f=self.m1, m1r=self.m1,
+            ksf=self.ks_front, ksr=self.ks_rear, csf=self.cs_front, csr=self.cs_rear, ktf=self.kt, ktr=self.kt,
+        )
+
 @dataclass(frozen=True)
 class BinghamParams:
     """Bingham MR damper, eq. 4.32: F = cs*v + (a1*I^2 + a2*I + a3)*sgn(v).

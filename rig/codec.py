@@ -209,8 +209,10 @@ class Codec:
             lo, hi = _raw_bounds(s)
             k, off = conv.scale * factor, conv.offset * factor
             ranges[s.name] = tuple(sorted((lo * k + off, hi * k + off)))
-            if unit:  # physical signal: SI float on decode
-                dec_scaled.append((s.name, float(k), float(off)))
+            if unit:  # physical signal: SI float on decode, value = raw / divisor + offset
+                inv = 1.0 / k  # dividing by an exact integer (1000, 20000) rounds like the decimal
+                divisor = float(round(inv)) if abs(inv - round(inv)) < 1e-9 * abs(inv) else inv
+                dec_scaled.append((s.name, divisor, float(off)))
             elif conv.scale != 1 or conv.offset != 0:
                 raise CodecError(f"{name}.{s.name}: a scaled signal needs a unit")
             if conv.choices:
@@ -443,8 +445,8 @@ class Codec:
                 return self._drop("counter_repeat", spec.name)
             if delta > self.max_counter_delta:
                 return self._drop("counter_skip", spec.name)
-        for sig, k, off in spec.dec_scaled:
-            values[sig] = values[sig] * k + off
+        for sig, divisor, off in spec.dec_scaled:
+            values[sig] = values[sig] / divisor + off
         return Frame(spec.name, values, counter, timestamp, fid)
 
     def _drop(self, reason: str, where: str) -> None:

@@ -317,3 +317,11 @@ def test_drop_bookkeeping_stays_bounded_under_an_id_flood(rx):
         rx.decode(can.Message(arbitration_id=fid, data=bytes(8), is_extended_id=False))
     assert rx.drops["unknown_id"] == 0x7FF - 0x400
     assert len(rx.drops_by_message) <= 257 and rx.drops_by_message["other"]["unknown_id"] > 0
+
+
+def test_decoded_values_are_the_nearest_float_to_the_decimal(tx, rx):
+    """raw 1900 x 1 mA is 1.9 exactly as Python writes it (not 1.9000000000000001)."""
+    frame = rx.decode(tx.encode("RIG_DAMPER_CMD", corner_dict("COIL_CURRENT", (1.9, 0.3, 0.007, 4.095))))
+    assert corner_values(frame.values, "COIL_CURRENT") == (1.9, 0.3, 0.007, 4.095)
+    frame = rx.decode(tx.encode("DAQ_DEFLECTION", corner_dict("DEFLECTION", (0.0123, -0.0456, 0.1, 0.00005))))
+    assert corner_values(frame.values, "DEFLECTION") == (0.0123, -0.0456, 0.1, 0.00005)

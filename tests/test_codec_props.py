@@ -15,6 +15,8 @@ from rig.errors import CodecError
 CODEC = Codec()
 NAMES = CODEC.names
 PROPS = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+PER_MESSAGE = settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+every_message = pytest.mark.parametrize("name", NAMES)
 
 
 def _payload_signals(name):
@@ -41,10 +43,11 @@ def message_values(draw, names=NAMES):
     return name, values, draw(st.integers(0, 15))
 
 
-@PROPS
-@given(message_values())
-def test_round_trip_within_half_an_lsb(case):
-    name, values, counter = case
+@every_message
+@PER_MESSAGE
+@given(data=st.data())
+def test_round_trip_within_half_an_lsb(name, data):
+    _, values, counter = data.draw(message_values([name]))
     frame = Codec().decode(CODEC.encode(name, values, counter))
     assert frame is not None and frame.name == name and frame.counter == counter
     for signal in _payload_signals(name):
@@ -84,10 +87,11 @@ def test_decode_is_cantools_decode_in_si(case):
         assert frame.values[signal.name] == pytest.approx(reference[signal.name] * factor, rel=1e-12, abs=1e-15)
 
 
-@PROPS
-@given(message_values(), st.data())
-def test_crc_detects_any_single_bit_flip(case, data):
-    name, values, counter = case
+@every_message
+@PER_MESSAGE
+@given(data=st.data())
+def test_crc_detects_any_single_bit_flip(name, data):
+    _, values, counter = data.draw(message_values([name]))
     msg = CODEC.encode(name, values, counter)
     bit = data.draw(st.integers(0, 8 * len(msg.data) - 1))
     msg.data[bit // 8] ^= 1 << (bit % 8)
@@ -111,10 +115,11 @@ def test_crc_detects_any_burst_up_to_8_bits(case, data):
     assert rx.decode(msg) is None and rx.drops["bad_crc"] == 1
 
 
-@PROPS
-@given(message_values(), st.data())
-def test_any_length_change_is_rejected(case, data):
-    name, values, counter = case
+@every_message
+@PER_MESSAGE
+@given(data=st.data())
+def test_any_length_change_is_rejected(name, data):
+    _, values, counter = data.draw(message_values([name]))
     msg = CODEC.encode(name, values, counter)
     length = data.draw(st.integers(0, 64).filter(lambda n: n != len(msg.data)))
     payload = bytes(msg.data)

@@ -325,3 +325,40 @@ def test_decoded_values_are_the_nearest_float_to_the_decimal(tx, rx):
     assert corner_values(frame.values, "COIL_CURRENT") == (1.9, 0.3, 0.007, 4.095)
     frame = rx.decode(tx.encode("DAQ_DEFLECTION", corner_dict("DEFLECTION", (0.0123, -0.0456, 0.1, 0.00005))))
     assert corner_values(frame.values, "DEFLECTION") == (0.0123, -0.0456, 0.1, 0.00005)
+
+
+_MIXED = '''VERSION ""
+NS_ :
+BS_:
+BU_: A B
+BO_ 300 MIXED: 8 A
+ SG_ Y : 7|16@0- (0.05,0) [-1000|1000] "mm" B
+ SG_ X : 16|12@1+ (0.001,0) [0|4] "A" B
+ SG_ COUNTER : 28|4@1+ (1,0) [0|15] "" B
+ SG_ CRC : 39|8@0+ (1,0) [0|255] "" B
+ SG_ Z : 40|16@1- (1,0) [-3000|3000] "N" B
+BO_ 301 BIG: 4 A
+ SG_ Y : 7|16@0- (0.05,0) [-1000|1000] "mm" B
+ SG_ COUNTER : 19|4@0+ (1,0) [0|15] "" B
+ SG_ CRC : 31|8@0+ (1,0) [0|255] "" B
+'''
+
+
+def test_motorola_and_mixed_layouts_match_cantools(tmp_path):
+    from rig import e2e
+
+    path = tmp_path / "mixed.dbc"
+    path.write_text(_MIXED)
+    tx, rx = Codec(path), Codec(path)
+    for name, values, unit_values, crc_index in (
+        ("MIXED", {"Y": -0.5125, "X": 1.234, "Z": -1500.0}, {"Y": -512.5, "X": 1.234, "Z": -1500}, 4),
+        ("BIG", {"Y": 0.25}, {"Y": 250.0}, 3),
+    ):
+        msg = tx.encode(name, values, counter=9)
+        expected = bytearray(tx.message(name).encode({**unit_values, "COUNTER": 9, "CRC": 0}, strict=False))
+        e2e.protect(tx.frame_id(name), expected, crc_index)
+        assert bytes(msg.data) == bytes(expected)
+        frame = rx.decode(msg)
+        assert frame.counter == 9
+        for sig, v in values.items():
+            assert frame.values[sig] == pytest.approx(v)

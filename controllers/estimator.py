@@ -65,6 +65,7 @@ import numpy as np
 import scipy.linalg
 
 from controllers.models import QuarterCarModel, quarter_car
+from controllers.params import DEFAULT_DAMPER, BinghamParams, QuarterCarParams, damper_preset
 
 MEASUREMENTS = ("body_accel", "deflection", "tyre_load")
 DEFAULT_DT = 0.002
@@ -173,14 +174,27 @@ def steady_state_gain(corner: DiscreteCorner) -> tuple[np.ndarray, np.ndarray]:
     return K, P
 
 
+def corner_model(damper: BinghamParams | str = DEFAULT_DAMPER, params: QuarterCarParams | None = None) -> QuarterCarModel:
+    """The quarter car of eq. 4.34 with the damper's viscous cs in A (default: the
+    `automotive` preset on Table 4.5's car). The estimators use this when given no model."""
+    d = damper_preset(damper) if isinstance(damper, str) else damper
+    return quarter_car(params, cs=d.cs)
+
+
 def _build(model: QuarterCarModel | None, dt: float, noise: EstimatorNoise | None, hold: str) -> DiscreteCorner:
-    return discretise(model if model is not None else quarter_car(), dt, noise, hold)
+    return discretise(model if model is not None else corner_model(), dt, noise, hold)
+
+
+def _nan_check(accel: float, deflection: float, tyre_load: float, x0: float, u: float) -> None:
+    if accel != accel or deflection != deflection or tyre_load != tyre_load or x0 != x0 or u != u:
+        raise ValueError("estimator input is NaN (use predict_only for a missing sample)")
 
 
 class CornerKalman:
     """Generic time-varying Kalman filter (filterpy.kalman.KalmanFilter) for one corner.
 
-    model: quarter_car(...) of the corner (default Table 4.5, cs 1317 N s/m); dt [s];
+    model: quarter_car(...) of the corner (default corner_model(): Table 4.5 car with the
+    automotive damper's cs; pass corner_model("seed") for Table 4.5's cs 1317 N s/m); dt [s];
     noise: EstimatorNoise; hold "foh" or "zoh"; p0 [m^2]: initial displacement variance
     (velocities 100 p0 [m^2/s^2], force error 1e4 N^2).
     step(...) returns x[k|k] = [x2, x2-x1, x2', x2'-x1'] as a numpy array.
@@ -230,8 +244,10 @@ class CornerKalman:
     def step(self, accel: float, deflection: float, tyre_load: float, x0: float, u: float) -> np.ndarray:
         """One DAQ sample: accel [m/s^2], deflection [m], tyre load [N], post x0 [m], u [N].
 
-        Predicts to the sample, updates with it, returns x[k|k] (4 states).
+        Predicts to the sample, updates with it, returns x[k|k] (4 states). NaN in ->
+        ValueError, state unchanged.
         """
+        _nan_check(accel, deflection, tyre_load, x0, u)
         self._predict(u, x0)
         J = self.corner.J
         self.kf.update(np.array([[accel - J[0, 0] * u], [deflection], [tyre_load - J[2, 1] * x0]]))
@@ -239,6 +255,7 @@ class CornerKalman:
 
     def predict_only(self, u: float, x0: float | None = None) -> np.ndarray:
         """A missing sample: predict to it (x0 held if None) and return x[k|k-1] (4 states)."""
+        _nan_check(0.0, 0.0, 0.0, 0.0 if x0 is None else x0, u)
         w = x0 if x0 is not None else (self._prev[1] if self._prev is not None else 0.0)
         self._predict(u, w)
         return self.kf.x[:4, 0].copy()
@@ -286,7 +303,12 @@ class SteadyStateEstimator:
     def step(
         self, accel: float, deflection: float, tyre_load: float, x0: float, u: float
     ) -> tuple[float, float, float, float]:
-        """One DAQ sample (units as CornerKalman.step); returns x[k|k] (4 floats)."""
+        """One DAQ sample (units as CornerKalman.step); returns x[k|k] (4 floats).
+
+        NaN in -> ValueError, state unchanged.
+        """
+        if accel != accel or deflection != deflection or tyre_load != tyre_load or x0 != x0 or u != u:
+            _nan_check(accel, deflection, tyre_load, x0, u)
         a, b, c, d, e = self.state
         prev = self._prev
         up, wp = prev if prev is not None else (u, x0)
@@ -307,6 +329,7 @@ class SteadyStateEstimator:
 
     def predict_only(self, u: float, x0: float | None = None) -> tuple[float, float, float, float]:
         """A missing sample: predict to it (x0 held if None) and return x[k|k-1] (4 floats)."""
+        _nan_check(0.0, 0.0, 0.0, 0.0 if x0 is None else x0, u)
         prev = self._prev
         w = x0 if x0 is not None else (prev[1] if prev is not None else 0.0)
         up, wp = prev if prev is not None else (u, w)

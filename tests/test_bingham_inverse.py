@@ -139,3 +139,17 @@ def test_achievable_is_what_the_damper_delivers():
     assert inv.achievable(-500.0, 0.3) == pytest.approx(p.a3)  # against motion: residual only
     assert inv.achievable(-1e6, -0.3) == pytest.approx(-p.coulomb_force(p.i_max))
     assert controllable_force(1.0, 0.3, p) == pytest.approx(p.coulomb_force(1.0))
+
+
+@settings(max_examples=300, deadline=None)
+@given(params_st, st.floats(-5.0, 5.0), st.floats(-1e5, 1e5))
+def test_fast_inverse_agrees_with_reference_everywhere(p, v, u):
+    assert BinghamInverse(p)(u, v) == current_for_force(u, v, p)
+
+
+@settings(max_examples=200, deadline=None)
+@given(params_st, st.floats(-5.0, 5.0), st.floats(-1e5, 1e5))
+def test_delivered_force_never_adds_energy(p, v, u):
+    """Whatever is asked, the damper's controllable force opposes the motion (u v >= 0)."""
+    delivered = controllable_force(current_for_force(u, v, p), v, p)
+    assert delivered * v >= 0.0

@@ -269,3 +269,27 @@ def test_damper_force_estimate_beats_the_belief(run):
     err_belief = np.sqrt(((belief - u_true) ** 2).mean())
     err_est = np.sqrt(((est["steady_force"][SETTLE:] - u_true) ** 2).mean())
     assert err_est < 0.5 * err_belief
+
+
+@pytest.mark.parametrize("cls", [SteadyStateEstimator, CornerKalman])
+@pytest.mark.parametrize("index", range(5))
+def test_nan_input_raises_and_leaves_state_alone(cls, index):
+    est = cls(MODEL)
+    est.step(0.1, 0.001, 10.0, 0.002, 50.0)
+    before = est.state
+    args = [0.1, 0.001, 10.0, 0.002, 50.0]
+    args[index] = float("nan")
+    with pytest.raises(ValueError):
+        est.step(*args)
+    assert est.state == before
+    with pytest.raises(ValueError):
+        est.predict_only(float("nan"))
+    assert est.state == before
+
+
+def test_default_model_uses_the_default_damper():
+    from controllers.estimator import corner_model
+
+    assert SteadyStateEstimator().corner.F == pytest.approx(discretise(corner_model("automotive")).F)
+    assert corner_model("seed").cs == DAMPER_PRESETS["seed"].cs
+    assert corner_model().cs == DAMPER_PRESETS["automotive"].cs

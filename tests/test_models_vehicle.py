@@ -40,7 +40,6 @@ def test_half_car_matrices_match_eq_4_3():
     np.testing.assert_allclose(m.K, expected_k)
     np.testing.assert_allclose(m.M, np.diag([p.m2, p.i_pitch, p.m1f, p.m1r]))
     # road enters the wheels through the tyre stiffness; f pushes body up, wheel down
-    assert _row(m, "x1_F_dot") @ np.zeros(8) == 0.0
     assert m.E[m.states.index("x1_F_dot"), 0] == pytest.approx(p.ktf / p.m1f)
     assert m.B[m.states.index("x2_dot"), 0] == pytest.approx(1 / p.m2)
     assert m.B[m.states.index("theta_dot"), 0] == pytest.approx(-a / p.i_pitch)

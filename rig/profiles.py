@@ -202,10 +202,15 @@ def check_limits(profile: DriveProfile, limits: PostLimits | None = None) -> Non
     if broken:
         name, lim, unit, t, corner, peak = broken[0]
         msg = (f"profile breaks the post {name} limit {lim:g} {unit} at t={t:.3f} s on {corner} "
-               f"(peak {peak:#.3g} {unit})")
+               f"(peak {_fmt(peak)} {unit})")
         if len(broken) > 1:
-            msg += "; also breaks " + ", ".join(f"{b[0]} ({b[5]:#.3g} > {b[1]:g} {b[2]})" for b in broken[1:])
+            msg += "; also breaks " + ", ".join(f"{b[0]} ({_fmt(b[5])} > {b[1]:g} {b[2]})" for b in broken[1:])
         raise ProfileError(msg)
+
+
+def _fmt(v: float) -> str:
+    """3 significant figures without exponent clutter: 1.55, 15.0, 123.4, 7500."""
+    return f"{v:.3g}" if v < 10 else (f"{v:.1f}" if v < 1000 else f"{v:.0f}")
 
 
 # ---------------------------------------------------------------------------------------

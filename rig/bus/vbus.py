@@ -18,10 +18,11 @@ How it works (hubless, shared-memory ring + doorbells):
   ``stats["overrun"]``); it never slows anyone down. A member that dies leaves a FIFO
   without a reader: the next sender gets EPIPE/ENXIO and removes it. No sockets, no network.
 
-Wire/slot format (little endian, ``SLOT``): seq u64, timestamp f64 [s, epoch], sender u32,
+Slot format (little endian, ``SLOT``): seq u64, timestamp f64 [s, epoch], sender id u32,
 arbitration id u32, flags u8 (``FLAG_*``: extended, remote, error, fd, brs, esi), dlc u8,
-data length u8, pad, then 64 data bytes. The slot's seq is written last (seqlock), so a
-reader that is overtaken while copying detects it. This relies on x86-64 store ordering.
+data length u8, 5 pad bytes, then 64 data bytes. A writer fills the slot, then publishes it
+by advancing the head; a reader that was overtaken while copying sees the head a full ring
+ahead and drops the copy. This relies on x86-64 store/load ordering (TSO).
 """
 from __future__ import annotations
 
@@ -48,18 +49,40 @@ HEADER_SIZE = 4096
 SLOT_SIZE = 96
 DATA_OFFSET = 32
 DEFAULT_NSLOTS = 16384
-# header: magic, version, slot_size, nslots | head, gen, next_id, last_ts(f64)
-HEADER = struct.Struct("<IIII QQQd")
-HEAD_OFF, GEN_OFF, NEXT_ID_OFF, LAST_TS_OFF = 16, 24, 32, 40
+# header: magic, version, slot_size, nslots | head, last timestamp (f64), gen, next member id
+HEADER = struct.Struct("<IIIIQdQQ")
+HEAD_OFF, LAST_TS_OFF, GEN_OFF, NEXT_ID_OFF = 16, 24, 32, 40
+HEAD_TS = struct.Struct("<Qd")  # head and last timestamp, written together
 U64 = struct.Struct("<Q")
-F64 = struct.Struct("<d")
-SLOT = struct.Struct("<QdIIBBB")  # seq, ts, sender, arb id, flags, dlc, length
-INVALID_SEQ = 0xFFFFFFFFFFFFFFFF
+# slot: seq, timestamp, sender id, arbitration id, flags, dlc, length, pad, data
+SLOT = struct.Struct("<QdIIBBB5x64s")
+SLOT_FIELDS = struct.Struct("<QdIIBBB")
 
 FLAG_EXTENDED, FLAG_REMOTE, FLAG_ERROR, FLAG_FD, FLAG_BRS, FLAG_ESI = (1, 2, 4, 8, 16, 32)
+# flags byte -> (extended, remote, error, fd, brs, esi)
+FLAG_BITS = tuple(tuple(bool(f & (1 << k)) for k in range(6)) for f in range(256))
 FD_LENGTHS = frozenset((0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64))
 CHANNEL_RE = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.-]{0,63}$")
 DEFAULT_LOCK_TIMEOUT_S = 1.0
+
+# hot-path bindings (module globals are one dict lookup each)
+_flock = fcntl.flock
+_LOCK_EX_NB = fcntl.LOCK_EX | fcntl.LOCK_NB
+_LOCK_UN = fcntl.LOCK_UN
+_now = time.time
+_u64_at = U64.unpack_from
+_head_ts_at = HEAD_TS.unpack_from
+_head_ts_into = HEAD_TS.pack_into
+_slot_into = SLOT.pack_into
+_fields_at = SLOT_FIELDS.unpack_from
+_new_object = object.__new__
+_MESSAGE_SLOTS = {
+    "__weakref__", "arbitration_id", "bitrate_switch", "channel", "data", "dlc",
+    "error_state_indicator", "is_error_frame", "is_extended_id", "is_fd", "is_remote_frame",
+    "is_rx", "timestamp",
+}
+# Build Messages without __init__ only while python-can's Message has exactly these slots.
+_FAST_MESSAGE = set(getattr(Message, "__slots__", ())) == _MESSAGE_SLOTS
 
 
 def base_dir() -> Path:
@@ -128,6 +151,7 @@ class VirtualRigBus(BusABC):
         self.stats = {"overrun": 0, "bell_dropped": 0, "stale_removed": 0, "lock_waits": 0}
         self._bells: dict[str, int] = {}  # fifo name -> write fd
         self._closed = True
+        self._id_filters: list[tuple[int, int, bool | None]] | None = None
         try:
             self._open(int(nslots))
         except OSError as exc:
@@ -171,7 +195,7 @@ class VirtualRigBus(BusABC):
         size = os.fstat(fd).st_size
         if size == 0:
             os.ftruncate(fd, HEADER_SIZE + nslots * SLOT_SIZE)
-            os.pwrite(fd, HEADER.pack(MAGIC, VERSION, SLOT_SIZE, nslots, 0, 0, 1, 0.0), 0)
+            os.pwrite(fd, HEADER.pack(MAGIC, VERSION, SLOT_SIZE, nslots, 0, 0.0, 0, 1), 0)
         magic, version, slot_size, ring_slots = struct.unpack("<IIII", os.pread(fd, 16, 0))
         if (magic, version, slot_size) != (MAGIC, VERSION, SLOT_SIZE) or size not in (
             0,
@@ -268,56 +292,56 @@ class VirtualRigBus(BusABC):
         """
         if self._closed:
             raise CanOperationError("rigvbus: bus is shut down")
+        arb = msg.arbitration_id
         data = msg.data
-        length = len(data) if data is not None else 0
-        flags = 0
-        if msg.is_extended_id:
-            flags |= FLAG_EXTENDED
+        length = len(data)
+        flags = (
+            msg.is_extended_id
+            | msg.is_remote_frame << 1
+            | msg.is_error_frame << 2
+            | msg.is_fd << 3
+            | msg.bitrate_switch << 4
+            | msg.error_state_indicator << 5
+        )
+        if (length > 8 or arb > 0x7FF or flags & FLAG_REMOTE) and self._check(msg, flags, length):
+            length = 0  # remote frame: dlc only
+            data = b""
+        dlc = msg.dlc if flags & FLAG_REMOTE else length
+        mm = self._mm
+        fd = self._fd
+        with self._send_lock:
+            try:
+                _flock(fd, _LOCK_EX_NB)
+            except BlockingIOError:
+                self._lock_slow(self._lock_timeout if timeout is None else timeout)
+            try:
+                if _u64_at(mm, GEN_OFF)[0] != self._gen:
+                    self._rescan_locked()
+                seq, last = _head_ts_at(mm, HEAD_OFF)
+                ts = _now()
+                if ts < last:
+                    ts = last
+                _slot_into(mm, HEADER_SIZE + (seq % self._nslots) * SLOT_SIZE,
+                           seq, ts, self._id, arb, flags, dlc, length, data)
+                _head_ts_into(mm, HEAD_OFF, seq + 1, ts)  # publish (x86-64 keeps store order)
+            finally:
+                _flock(fd, _LOCK_UN)
+            self._ring_bells()
+
+    @staticmethod
+    def _check(msg: Message, flags: int, length: int) -> bool:
+        """Validate an unusual frame (slow path); True if it is a remote frame."""
+        if flags & FLAG_EXTENDED:
             if msg.arbitration_id > 0x1FFFFFFF:
                 raise ValueError(f"extended id 0x{msg.arbitration_id:X} > 29 bits")
         elif msg.arbitration_id > 0x7FF:
             raise ValueError(f"standard id 0x{msg.arbitration_id:X} > 11 bits")
-        if msg.is_fd:
-            flags |= FLAG_FD
+        if flags & FLAG_FD:
             if length not in FD_LENGTHS:
                 raise ValueError(f"CAN FD frame of {length} bytes is not a valid FD length")
-            if msg.bitrate_switch:
-                flags |= FLAG_BRS
-            if msg.error_state_indicator:
-                flags |= FLAG_ESI
         elif length > 8:
             raise ValueError(f"classic CAN frame of {length} bytes (max 8)")
-        if msg.is_remote_frame:
-            flags |= FLAG_REMOTE
-            length = 0
-        if msg.is_error_frame:
-            flags |= FLAG_ERROR
-        dlc = msg.dlc if msg.is_remote_frame else length
-        with self._send_lock:
-            fd = self._fd
-            try:
-                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except BlockingIOError:
-                self._lock_slow(self._lock_timeout if timeout is None else timeout)
-            mm = self._mm
-            try:
-                if U64.unpack_from(mm, GEN_OFF)[0] != self._gen:
-                    self._rescan_locked()
-                seq = U64.unpack_from(mm, HEAD_OFF)[0]
-                ts = time.time()
-                last = F64.unpack_from(mm, LAST_TS_OFF)[0]
-                if ts < last:
-                    ts = last
-                off = HEADER_SIZE + (seq % self._nslots) * SLOT_SIZE
-                SLOT.pack_into(mm, off, INVALID_SEQ, ts, self._id, msg.arbitration_id, flags, dlc, length)
-                if length:
-                    mm[off + DATA_OFFSET : off + DATA_OFFSET + length] = data
-                U64.pack_into(mm, off, seq)
-                F64.pack_into(mm, LAST_TS_OFF, ts)
-                U64.pack_into(mm, HEAD_OFF, seq + 1)
-            finally:
-                fcntl.flock(fd, fcntl.LOCK_UN)
-            self._ring_bells()
+        return bool(flags & FLAG_REMOTE)
 
     def _lock_slow(self, timeout: float) -> None:
         """Wait for the channel lock without blocking forever (its holder may be stopped)."""
@@ -361,12 +385,16 @@ class VirtualRigBus(BusABC):
 
     # -------------------------------------------------------------------- receiving
     def _read_ring(self) -> Message | None:
-        """Next frame for this member from the ring, or None when caught up."""
+        """Next frame for this member from the ring, or None when caught up.
+
+        Slot r is intact if, after copying it, the head is still less than a ring ahead
+        (the writer starts overwriting slot r only when the head reaches r + nslots).
+        """
         mm = self._mm
         nslots = self._nslots
         while True:
             r = self._next
-            head = U64.unpack_from(mm, HEAD_OFF)[0]
+            head = _u64_at(mm, HEAD_OFF)[0]
             if r >= head:
                 return None
             if head - r >= nslots:  # overtaken: skip to half a ring behind the head
@@ -375,36 +403,63 @@ class VirtualRigBus(BusABC):
                 self._next = newr
                 continue
             off = HEADER_SIZE + (r % nslots) * SLOT_SIZE
-            seq, ts, sender, arb, flags, dlc, length = SLOT.unpack_from(mm, off)
-            data = mm[off + DATA_OFFSET : off + DATA_OFFSET + length]
+            _seq, ts, sender, arb, flags, dlc, length = _fields_at(mm, off)
+            data = bytearray(mm[off + DATA_OFFSET : off + DATA_OFFSET + length])
             self._next = r + 1
-            if seq != r or U64.unpack_from(mm, off)[0] != r:
+            if _u64_at(mm, HEAD_OFF)[0] - r >= nslots:
                 self.stats["overrun"] += 1  # overwritten while we copied it
                 continue
             own = sender == self._id
             if own and not self.receive_own_messages:
                 continue
-            return Message(
-                timestamp=ts,
-                arbitration_id=arb,
-                is_extended_id=bool(flags & FLAG_EXTENDED),
-                is_remote_frame=bool(flags & FLAG_REMOTE),
-                is_error_frame=bool(flags & FLAG_ERROR),
-                channel=self.channel,
-                dlc=dlc,
-                data=data,
-                is_fd=bool(flags & FLAG_FD),
-                is_rx=not own,
-                bitrate_switch=bool(flags & FLAG_BRS),
-                error_state_indicator=bool(flags & FLAG_ESI),
-            )
+            if self._id_filters is not None and not self._accepts(arb, flags):
+                continue
+            ext, rtr, err, fd, brs, esi = FLAG_BITS[flags]
+            if _FAST_MESSAGE:  # Message.__init__ is the costliest step on a cold CPU
+                msg = _new_object(Message)
+                msg.timestamp = ts
+                msg.arbitration_id = arb
+                msg.is_extended_id = ext
+                msg.is_remote_frame = rtr
+                msg.is_error_frame = err
+                msg.channel = self.channel
+                msg.dlc = dlc
+                msg.data = data
+                msg.is_fd = fd
+                msg.is_rx = not own
+                msg.bitrate_switch = brs
+                msg.error_state_indicator = esi
+                return msg
+            return Message(ts, arb, ext, rtr, err, self.channel, dlc, data, fd, not own, brs, esi)
+
+    def _apply_filters(self, filters: can.typechecking.CanFilters | None) -> None:
+        """python-can hook: filter in the ring reader, before a Message is built."""
+        if not filters:
+            self._id_filters = None
+            return
+        self._id_filters = [
+            (f["can_id"], f["can_mask"], f.get("extended")) for f in filters
+        ]
+
+    def _accepts(self, arb: int, flags: int) -> bool:
+        ext = bool(flags & FLAG_EXTENDED)
+        for can_id, mask, want_ext in self._id_filters:
+            if want_ext is not None and want_ext != ext:
+                continue
+            if not (arb ^ can_id) & mask:
+                return True
+        return False
+
+    def recv(self, timeout: float | None = None) -> Message | None:
+        """Next frame (filtered in the reader), or None after ``timeout`` s (None: wait)."""
+        return self._recv_internal(timeout)[0]
 
     def _recv_internal(self, timeout: float | None) -> tuple[Message | None, bool]:
         if self._closed:
             raise CanOperationError("rigvbus: bus is shut down")
         msg = self._read_ring()
         if msg is not None:
-            return msg, False
+            return msg, True
         deadline = None if timeout is None else time.monotonic() + timeout
         while True:
             wait_ms = None if deadline is None else max(0.0, deadline - time.monotonic()) * 1e3
@@ -416,7 +471,7 @@ class VirtualRigBus(BusABC):
                 pass
             msg = self._read_ring()
             if msg is not None:
-                return msg, False
+                return msg, True
             if deadline is not None and time.monotonic() >= deadline:
                 return None, False
 

@@ -237,6 +237,15 @@ def ramp_window(n: int, rate_hz: float, ramp_s: float = DEFAULT_RAMP_S) -> np.nd
     return w
 
 
+def _ramp(ramp_s: float | None, duration: float | None) -> float:
+    """The ramp length [s]: as given, or the default 1 s shortened to a quarter of a short duration."""
+    if ramp_s is not None:
+        return ramp_s
+    if duration is None or not (isinstance(duration, (int, float)) and duration > 0):
+        return DEFAULT_RAMP_S
+    return min(DEFAULT_RAMP_S, duration / 4)
+
+
 def _n_for(duration: float, rate: float) -> int:
     if not (isinstance(duration, (int, float)) and math.isfinite(duration) and duration > 0):
         raise ProfileError(f"duration must be positive, got {duration!r} s")
@@ -258,11 +267,12 @@ def _positive(name: str, v: Any) -> float:
 def bump_profile(duration: float | None, rate: float, rng: np.random.Generator, *,
                  height_m: float = DEFAULT_BUMP["height_m"], length_m: float = DEFAULT_BUMP["length_m"],
                  speed_mps: float = DEFAULT_BUMP["speed_mps"], wheelbase_m: float = SEED_WHEELBASE_M,
-                 ramp_s: float = DEFAULT_RAMP_S, lead_s: float = 0.5, settle_s: float = 3.0,
+                 ramp_s: float | None = None, lead_s: float = 0.5, settle_s: float = 3.0,
                  name: str = "bump") -> DriveProfile:
     """Bump of eq. 4.44 under both axles: the front posts (FL = FR) see it at t_f = ramp + lead,
     the rear posts (RL = RR) a wheelbase later, t_f + wheelbase/speed. duration None gives
     t_f + wheelbase/speed + length/speed + settle + ramp."""
+    ramp_s = _ramp(ramp_s, duration)
     length_m = _positive("bump length", length_m)
     speed_mps = _positive("speed", speed_mps)
     wheelbase_m = _positive("wheelbase", wheelbase_m)
@@ -293,13 +303,14 @@ def seed_bump_profile(duration: float | None, rate: float, rng: np.random.Genera
 
 def random_profile(duration: float | None, rate: float, rng: np.random.Generator, *,
                    amplitude_m: float = 0.010, amplitude_kind: str = "peak", f_lo_hz: float = 0.1,
-                   f_hi_hz: float = 20.0, shape: str = "displacement", ramp_s: float = DEFAULT_RAMP_S,
+                   f_hi_hz: float = 20.0, shape: str = "displacement", ramp_s: float | None = None,
                    name: str = "random") -> DriveProfile:
     """Band-limited random drive (seed 4.4.4: 10 mm, 0.1-20 Hz): four independent posts, each
     zero-phase band-limited by inverse FFT (brick wall, flat displacement PSD by default; shape
     'velocity' gives a road-like 1/f^2 displacement PSD), ramped, then scaled so that its
     peak |x| (amplitude_kind 'peak', default) or its RMS ('rms') equals amplitude_m exactly."""
     duration = 20.0 if duration is None else duration
+    ramp_s = _ramp(ramp_s, duration)
     amplitude_m = _positive("amplitude", amplitude_m)
     if amplitude_kind not in ("peak", "rms"):
         raise ProfileError(f"amplitude kind must be 'peak' or 'rms', got {amplitude_kind!r}")
@@ -324,7 +335,7 @@ def random_profile(duration: float | None, rate: float, rng: np.random.Generator
 def iso_profile(duration: float | None, rate: float, rng: np.random.Generator, *, grade: str = "B",
                 speed_mps: float = 20.0, wheelbase_m: float = SEED_WHEELBASE_M, coherence: float = 0.0,
                 n_band: tuple[float, float] = (road.N_MIN, road.N_MAX), f_band_hz: tuple[float, float] = (0.1, 20.0),
-                ramp_s: float = DEFAULT_RAMP_S, name: str | None = None) -> DriveProfile:
+                ramp_s: float | None = None, name: str | None = None) -> DriveProfile:
     """ISO 8608 road of Table 4.1 at a speed (eq. 4.4, 4.9-4.10, inverse FFT): Gq(f) = Gq(n0) n0^2 u / f^2
     over f = u n_band intersected with the rig band f_band_hz (default 0.1-20 Hz). Left and
     right tracks are two realisations with correlation coefficient ``coherence`` (0 =
@@ -332,6 +343,7 @@ def iso_profile(duration: float | None, rate: float, rng: np.random.Generator, *
     their track a wheelbase later (delay wheelbase/speed, exact fractional delay in the
     frequency domain), then all posts are ramped."""
     duration = 20.0 if duration is None else duration
+    ramp_s = _ramp(ramp_s, duration)
     g = road.grade(grade) if not isinstance(grade, road.RoadGrade) else grade
     speed_mps = _positive("speed", speed_mps)
     wheelbase_m = _positive("wheelbase", wheelbase_m)
@@ -364,13 +376,14 @@ def iso_profile(duration: float | None, rate: float, rng: np.random.Generator, *
 def sweep_profile(duration: float | None, rate: float, rng: np.random.Generator, *,
                   amplitude_m: float = 0.010, f_start_hz: float = 0.5, f_end_hz: float = 20.0,
                   max_velocity_mps: float | None = 0.5, max_acceleration_mps2: float | None = 75.0,
-                  ramp_s: float = DEFAULT_RAMP_S, name: str = "sweep") -> DriveProfile:
+                  ramp_s: float | None = None, name: str = "sweep") -> DriveProfile:
     """Logarithmic sine sweep on all four posts in phase (heave), f(t) = f0 (f1/f0)^(t'/T') over
     the span between the ramps. The displacement amplitude at frequency f is
     min(amplitude, max_velocity/(2 pi f), max_acceleration/(2 pi f)^2): constant displacement
     at low frequency, then constant velocity, then constant acceleration. Set a cap to None to
     drop it. The default caps (0.5 m/s, 75 m/s^2) sit well inside the default post limits."""
     duration = 30.0 if duration is None else duration
+    ramp_s = _ramp(ramp_s, duration)
     amplitude_m = _positive("amplitude", amplitude_m)
     if not (0 < f_start_hz < f_end_hz <= rate / 2):
         raise ProfileError(f"sweep must satisfy 0 < {f_start_hz} < {f_end_hz} <= rate/2 = {rate / 2:g} Hz")

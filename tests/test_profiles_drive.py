@@ -334,3 +334,13 @@ def test_names_and_sample_accessor():
     k = int(round((p.metadata["t_front_s"] + 0.5 * 0.5 / (5 / 3.6)) * p.rate_hz))
     assert p.sample(k)[0] == pytest.approx(0.05, rel=1e-3)
     assert math.isclose(p.duration_s, p.metadata["duration_s"], abs_tol=1e-9)
+
+
+def test_short_runs_get_a_shorter_ramp_and_explicit_ramps_are_kept():
+    p = make_profile("random", duration=2.0, seed=0)
+    assert p.metadata["ramp_s"] == 0.5
+    assert p.x[0].tolist() == [0, 0, 0, 0] and np.abs(p.x[-1]).max() < 1e-15
+    assert make_profile("random", duration=20.0, seed=0).metadata["ramp_s"] == 1.0
+    assert make_profile("random", duration=20.0, seed=0, ramp_s=3.0).metadata["ramp_s"] == 3.0
+    with pytest.raises(ProfileError, match="shorter than the two ramps"):
+        make_profile("random", duration=2.0, seed=0, ramp_s=1.5)

@@ -1,0 +1,224 @@
+"""The plant process on a bus: receive commands, run `Plant`, send the DAQ/node frames.
+
+Clocks (docs/contract.md, "Plant protocol"):
+
+- ``realtime``: paced by time.monotonic at the sample rate. At each tick the frames of
+  sample n (encoded in advance) go out; commands are received until shortly before the next
+  tick (`STEP_MARGIN_S`), the plant steps with the latest valid commands, encodes sample n+1,
+  then receives (blocking waits, then a short spin of `[plant] realtime_spin_s`) until the
+  tick. A late plant catches up; more than `RESYNC_PERIODS` behind it re-phases its clock
+  (counted in `overruns`). Sample counters always stay consecutive.
+- ``lockstep``: waits for a RIG_HEARTBEAT, then publishes sample n and waits for a valid
+  RIG_DAMPER_CMD with SAMPLE_ECHO == n mod 16 (frames before it, e.g. RIG_DRIVE_CMD, are
+  applied as they come); then steps. Without that command within `lockstep_timeout_s` (wall)
+  it steps anyway with the previous commands (counted in `lockstep_timeouts`), so the
+  watchdogs trip in simulated time.
+
+Frames with a bad CRC, wrong length, unknown ID, stale age or counter fault are counted by
+the codec and ignored. Frames that other plant-side nodes send (DAQ, status) are ignored
+without decoding. Nothing a frame holds can raise out of the loop.
+"""
+from __future__ import annotations
+
+import signal
+import sys
+import time
+from typing import TextIO
+
+import can
+
+from rig.codec import Codec
+from rig.errors import BusError
+from rig.plant.sim import Plant
+
+STEP_MARGIN_S = 0.0003
+RESYNC_PERIODS = 5
+POLL_S = 0.1  # longest blocking wait, so a stop request is seen quickly
+PLANT_SENT = ("DAQ_ACCEL_BODY", "DAQ_ACCEL_WHEEL", "DAQ_DEFLECTION", "DAQ_POST", "DAQ_TYRE_LOAD", "BENCH_FORCE",
+              "DRV_STATUS", "SHAKER_STATUS")
+
+
+class PlantRunner:
+    """Runs a `Plant` on `bus` with `clock` ('realtime' or 'lockstep') until `stop()`."""
+
+    def __init__(self, plant: Plant, bus: can.BusABC, codec: Codec, clock: str = "realtime",
+                 lockstep_timeout_s: float = 0.5, spin_s: float = 0.0001, max_samples: int | None = None):
+        if clock not in ("realtime", "lockstep"):
+            raise ValueError(f"unknown clock {clock!r}")
+        self.plant = plant
+        self.bus = bus
+        self.codec = codec
+        self.clock = clock
+        self.lockstep_timeout_s = lockstep_timeout_s
+        self.spin_s = spin_s
+        self.max_samples = max_samples
+        self.stopping = False
+        self.seen_heartbeat = False
+        self.lockstep_timeouts = 0
+        self.overruns = 0
+        self.tx_errors = 0
+        self.sent = 0
+        self.received = 0
+        self._hb_id = codec.frame_id("RIG_HEARTBEAT")
+        self._dmp_id = codec.frame_id("RIG_DAMPER_CMD")
+        self._drv_id = codec.frame_id("RIG_DRIVE_CMD")
+        self._ignore = frozenset(codec.frame_id(n) for n in PLANT_SENT if n in codec.names)
+        self._frames: list[can.Message] = []
+
+    # ------------------------------------------------------------------ frames
+    def stop(self, *_args) -> None:
+        self.stopping = True
+
+    def handle(self, msg: can.Message) -> bool:
+        """Apply one received frame; True when it is a valid RIG_DAMPER_CMD answering the
+        current sample (lockstep's go signal)."""
+        self.received += 1
+        aid = msg.arbitration_id
+        if aid in self._ignore:
+            return False
+        try:
+            fr = self.codec.decode(msg, now=time.time())
+        except Exception:  # never let a frame end the plant
+            self.codec.drops["wrong_length"] = self.codec.drops.get("wrong_length", 0) + 1
+            return False
+        if fr is None:
+            return False
+        plant = self.plant
+        if aid == self._dmp_id:
+            plant.on_damper_cmd(fr.values)
+            return fr.values["SAMPLE_ECHO"] == plant.n % 16
+        if aid == self._drv_id:
+            plant.on_drive_cmd(fr.values)
+        elif aid == self._hb_id:
+            self.seen_heartbeat = True
+            plant.on_heartbeat(int(fr.values["MODE"]))
+        return False
+
+    def encode_sample(self) -> None:
+        """Encode the frames of the plant's current sample (sent by `send_sample`)."""
+        counter = self.plant.n % 16
+        enc = self.codec.encode
+        frames = []
+        for name, values in self.plant.sample():
+            if name.startswith("DAQ_") or name == "BENCH_FORCE":
+                frames.append(enc(name, values, counter))
+            else:
+                frames.append(enc(name, values))
+        self._frames = frames
+
+    def encode_and_send_sample(self) -> None:
+        """Encode and send frame by frame (lockstep: the controller starts on the first frame
+        while the plant encodes the next)."""
+        counter = self.plant.n % 16
+        enc, send = self.codec.encode, self.bus.send
+        for name, values in self.plant.sample():
+            msg = enc(name, values, counter) if (name.startswith("DAQ_") or name == "BENCH_FORCE") else enc(name, values)
+            try:
+                send(msg)
+                self.sent += 1
+            except can.CanError:
+                self.tx_errors += 1
+
+    def send_sample(self) -> None:
+        send = self.bus.send
+        for msg in self._frames:
+            try:
+                send(msg)
+                self.sent += 1
+            except can.CanError:
+                self.tx_errors += 1
+
+    def _receive_until(self, deadline: float) -> None:
+        recv, mono, spin = self.bus.recv, time.monotonic, self.spin_s
+        while not self.stopping:
+            rem = deadline - mono()
+            if rem <= 0.0:
+                return
+            timeout = rem - spin if rem > spin else 0.0
+            msg = recv(timeout=min(timeout, POLL_S))
+            if msg is not None:
+                self.handle(msg)
+
+    def _done(self) -> bool:
+        return self.stopping or (self.max_samples is not None and self.plant.n >= self.max_samples)
+
+    # ------------------------------------------------------------------ clocks
+    def run(self) -> None:
+        if self.clock == "lockstep":
+            self.run_lockstep()
+        else:
+            self.run_realtime()
+
+    def run_realtime(self) -> None:
+        plant, dt = self.plant, self.plant.dt
+        self.encode_sample()
+        tick = time.monotonic()
+        while not self._done():
+            self.send_sample()
+            tick += dt
+            self._receive_until(tick - STEP_MARGIN_S)
+            plant.step()
+            self.encode_sample()
+            self._receive_until(tick)
+            late = time.monotonic() - tick
+            if late > RESYNC_PERIODS * dt:
+                self.overruns += 1
+                tick = time.monotonic()
+
+    def run_lockstep(self) -> None:
+        plant, recv, mono = self.plant, self.bus.recv, time.monotonic
+        while not self.stopping and not self.seen_heartbeat:
+            msg = recv(timeout=POLL_S)
+            if msg is not None:
+                self.handle(msg)
+        handle = self.handle
+        while not self._done():
+            self.encode_and_send_sample()
+            deadline = mono() + self.lockstep_timeout_s
+            answered = False
+            while not self.stopping:
+                msg = recv(timeout=POLL_S if deadline - mono() > POLL_S else max(0.0, deadline - mono()))
+                if msg is not None:
+                    if handle(msg):
+                        answered = True
+                        break
+                elif mono() >= deadline:
+                    break
+            if self.stopping:
+                break
+            if not answered:
+                self.lockstep_timeouts += 1
+            plant.step()
+
+    # ------------------------------------------------------------------ report
+    def summary(self) -> str:
+        drops = ", ".join(f"{k} {v}" for k, v in self.codec.drops.items())
+        p = self.plant
+        return (f"samples {p.n} ({p.n * p.dt:.3f} s simulated), frames sent {self.sent}, received {self.received}, "
+                f"dropped: {drops}; lockstep timeouts {self.lockstep_timeouts}, overruns {self.overruns}, "
+                f"tx errors {self.tx_errors}, driver watchdog trips {p.driver.trips}, shaker trips {p.shaker.trips or 0}")
+
+
+def serve(plant: Plant, bus_spec: str | None, clock: str, *, lockstep_timeout_s: float, spin_s: float,
+          out: TextIO = sys.stdout, err: TextIO = sys.stderr, max_samples: int | None = None,
+          codec: Codec | None = None) -> int:
+    """Open the bus, print ``ready``, run until SIGTERM/SIGINT (or max_samples), close the bus,
+    print the counts on `err`. Returns the exit code (0)."""
+    from rig.bus import open_bus
+
+    codec = codec or Codec()
+    bus = open_bus(bus_spec)
+    runner = PlantRunner(plant, bus, codec, clock, lockstep_timeout_s=lockstep_timeout_s, spin_s=spin_s,
+                         max_samples=max_samples)
+    old = {s: signal.signal(s, runner.stop) for s in (signal.SIGTERM, signal.SIGINT)}
+    try:
+        print("ready", file=out, flush=True)
+        runner.run()
+    except can.CanError as exc:
+        raise BusError(f"bus {bus_spec}: {' '.join(str(exc).split())}") from None
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+        bus.shutdown()
+        print(f"rig plant: {runner.summary()}", file=err, flush=True)
+    return 0

@@ -1,0 +1,162 @@
+"""The plant on simulated time, without a bus or a clock: model + coil lags + driver + shaker +
+sensors. `rig.plant.runner` feeds it decoded frames and sends what it returns.
+
+Timing: sample n is the state at t_n = n dt. Frames handled before `step()` act from t_n
+(lockstep: the controller's answer to sample n; real time: the latest commands). `step()`
+advances to t_{n+1}; `sample()` then returns the frames of sample n+1.
+
+Sensors: Gaussian noise (std per signal kind, `[sensors]`) is added to the true value; the
+codec then quantises to the DBC resolution on encode. Signals of corners a model does not
+have are 0 (no noise). Noise comes in blocks from numpy's PCG64 seeded by `plant.seed`.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from rig import CORNERS
+from rig.plant.lag import CoilLag
+from rig.plant.models import make_model
+from rig.plant.nodes import Driver, Shaker
+from rig.plant.settings import PlantSettings
+
+NOISE_KEYS = {
+    "accel": "accel_std_mps2",
+    "disp": "disp_std_m",
+    "load": "load_std_n",
+    "force": "force_std_n",
+    "vel": "vel_std_mps",
+}
+_BLOCK = 512
+
+
+class Plant:
+    """See module doc. `drv_period_s`/`shaker_period_s` are the status frames' cycle times."""
+
+    def __init__(self, settings: PlantSettings, drv_period_s: float = 0.010, shaker_period_s: float = 0.020):
+        self.settings = settings
+        self.model = model = make_model(settings)
+        self.dt = dt = settings.dt
+        self.n = 0
+        self.t = 0.0
+        self.corners = model.corners
+        self.damper = settings.damper
+        self.coils = [CoilLag(settings.lag) for _ in model.corners]
+        drv = settings.section("driver")
+        self.driver = Driver(len(CORNERS), drv["watchdog_s"], drv["failsafe_current_a"], self.damper.i_min,
+                             self.damper.i_max)
+        sh, posts = settings.section("shaker"), settings.section("posts")
+        self.shaker = Shaker(len(CORNERS), posts["stroke_m"], sh["feedback_limit_m"], sh["drive_timeout_s"],
+                             sh["hold_s"], sh["ramp_rate_mps"], dt)
+        self.drv_every = max(1, round(drv_period_s / dt))
+        self.shaker_every = max(1, round(shaker_period_s / dt))
+        # sensors
+        sens = settings.section("sensors")
+        self.noise_on = bool(sens["noise"])
+        std = []
+        active = set(model.corners)
+        is_car = len(model.noise_kinds) == 4 * len(CORNERS)
+        for k, kind in enumerate(model.noise_kinds):
+            on = (k % len(CORNERS)) in active if is_car else True
+            std.append(sens[NOISE_KEYS[kind]] if on else 0.0)
+        self.std = np.array(std)
+        self.cur_std = np.array([sens["current_std_a"] if c in active else 0.0 for c in range(len(CORNERS))])
+        self.rng = np.random.default_rng(settings.seed)
+        self._noise: list[list[float]] = []
+        self._cnoise: list[list[float]] = []
+        self.frames_layout = model.sample_frames
+        self._fb4 = [0.0] * len(CORNERS)
+        self.setpoints = [0.0] * len(CORNERS)
+        self.currents_cmd = [0.0] * len(CORNERS)
+
+    # ---------------------------------------------------------------- inputs
+    def on_heartbeat(self, mode: int) -> None:
+        self.driver.on_heartbeat(self.t, mode)
+        self.shaker.on_heartbeat(self.t, mode)
+
+    def on_damper_cmd(self, values: dict) -> None:
+        self.driver.on_command(self.t, (values["COIL_CURRENT_FL"], values["COIL_CURRENT_FR"],
+                                        values["COIL_CURRENT_RL"], values["COIL_CURRENT_RR"]))
+
+    def on_drive_cmd(self, values: dict) -> None:
+        self.shaker.on_drive(self.t, (values["POST_SETPOINT_FL"], values["POST_SETPOINT_FR"],
+                                      values["POST_SETPOINT_RL"], values["POST_SETPOINT_RR"]))
+
+    # ---------------------------------------------------------------- time
+    def step(self) -> None:
+        """Apply the node logic at t_n and advance the physics to t_{n+1}."""
+        t, dt = self.t, self.dt
+        cmd = self.driver.update(t)
+        self.currents_cmd = cmd
+        fb = self._fb4
+        pos = self.model.post_state()[0]
+        corners = self.corners
+        for k, c in enumerate(corners):
+            fb[c] = pos[k]
+        sp4 = self.shaker.update(t, fb)
+        self.setpoints = sp4
+        fmr = self.damper.coulomb_force
+        f0, f1, sp = [], [], []
+        t1 = t + dt
+        for k, c in enumerate(corners):
+            coil = self.coils[k]
+            coil.command(t, cmd[c])
+            f0.append(fmr(coil.i))
+            f1.append(fmr(coil.advance(t1)))
+            sp.append(sp4[c])
+        self.model.step(sp, f0, f1)
+        self.n += 1
+        self.t = self.n * dt
+
+    def currents(self) -> list[float]:
+        """True coil currents now, per corner of rig.CORNERS (0 where the model has none) [A]."""
+        out = [0.0] * len(CORNERS)
+        for k, c in enumerate(self.corners):
+            out[c] = self.coils[k].i
+        return out
+
+    # ---------------------------------------------------------------- outputs
+    def truth(self) -> list[float]:
+        """True values of the sample signals now (flattened in `frames_layout` order)."""
+        return self.model.measure([coil.i for coil in self.coils])
+
+    def _noise_row(self) -> list[float]:
+        if not self._noise:
+            block = self.rng.standard_normal((_BLOCK, len(self.std))) * self.std
+            self._noise = block.tolist()
+            self._noise.reverse()
+        return self._noise.pop()
+
+    def _cnoise_row(self) -> list[float]:
+        if not self._cnoise:
+            block = self.rng.standard_normal((_BLOCK, len(CORNERS))) * self.cur_std
+            self._cnoise = block.tolist()
+            self._cnoise.reverse()
+        return self._cnoise.pop()
+
+    def sample(self) -> list[tuple[str, dict]]:
+        """Frames of sample n in send order: the DAQ (or bench) frames, then DRV_STATUS and
+        SHAKER_STATUS when due (every drv_every / shaker_every samples). Values SI."""
+        vals = self.truth()
+        if self.noise_on:
+            nz = self._noise_row()
+            vals = [v + e for v, e in zip(vals, nz)]
+        out = []
+        k = 0
+        for name, sigs in self.frames_layout:
+            m = len(sigs)
+            out.append((name, dict(zip(sigs, vals[k:k + m]))))
+            k += m
+        n = self.n
+        if n % self.drv_every == 0:
+            out.append(("DRV_STATUS", self.drv_status()))
+        if n % self.shaker_every == 0:
+            out.append(("SHAKER_STATUS", {"STATE": self.shaker.state, "CAUSE": self.shaker.cause}))
+        return out
+
+    def drv_status(self) -> dict:
+        cur = self.currents()
+        if self.noise_on:
+            cur = [max(0.0, c + e) for c, e in zip(cur, self._cnoise_row())]  # std 0 off-model
+        d = self.driver
+        return {"COIL_CURRENT_FL": cur[0], "COIL_CURRENT_FR": cur[1], "COIL_CURRENT_RL": cur[2],
+                "COIL_CURRENT_RR": cur[3], "WATCHDOG": int(d.watchdog), "FAULT": 0, "FAILSAFE": int(d.failsafe)}

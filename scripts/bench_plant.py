@@ -1,0 +1,123 @@
+#!/usr/bin/env python3
+"""Plant benchmark: lockstep simulation speed as a multiple of real time (issue 3).
+
+For each model (quarter, full) at the default sample rate:
+  - in-process: Plant.step() + sample() + codec encode, no bus (the plant's own cost);
+  - lockstep over the bus: a `rig plant --clock lockstep` subprocess answered by a minimal
+    controller in this process (decodes every frame, sends heartbeat, drive and damper
+    command for each sample), for --seconds of simulated time.
+Prints the figures (targets: >= 50x quarter, >= 10x full). No assertions.
+
+    .venv/bin/python scripts/bench_plant.py [--seconds 10] [--bus-interface rigvbus]
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import secrets
+import signal
+import subprocess
+import sys
+import time
+
+from rig.bus import open_bus
+from rig.codec import Codec
+from rig.plant.settings import build_settings
+from rig.plant.sim import Plant
+
+
+def in_process(model: str, samples: int) -> float:
+    """Simulated seconds per wall second of the plant alone (step + sample + encode)."""
+    settings = build_settings(model=model)
+    codec = Codec()
+    plant = Plant(settings)
+    sp = {f"POST_SETPOINT_{c}": 0.0 for c in ("FL", "FR", "RL", "RR")}
+    t0 = time.perf_counter()
+    for n in range(samples):
+        v = 0.01 * math.sin(2 * math.pi * 1.5 * n * plant.dt)
+        for k in sp:
+            sp[k] = v
+        plant.on_drive_cmd(sp)
+        plant.step()
+        for name, values in plant.sample():
+            codec.encode(name, values, plant.n % 16)
+    wall = time.perf_counter() - t0
+    return samples * plant.dt / wall
+
+
+def lockstep(model: str, seconds: float, interface: str) -> tuple[float, float]:
+    """(speed factor, wall s) of a lockstep run over the bus with a minimal controller."""
+    channel = f"benchplant-{os.getpid()}-{secrets.token_hex(3)}"
+    spec = f"{interface}:{channel}"
+    proc = subprocess.Popen([sys.executable, "-m", "rig.cli", "plant", "--model", model, "--clock", "lockstep",
+                             "--bus", spec], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        line = proc.stdout.readline()
+        if line.strip() != "ready":
+            raise SystemExit(f"plant did not start: {proc.stderr.read().strip().splitlines()[-1:]}")
+        codec = Codec()
+        bus = open_bus(spec)
+        try:
+            rate = build_settings(model=model).sample_rate_hz
+            samples = int(seconds * rate)
+            last_id = codec.frame_id("DAQ_ACCEL_BODY")
+            first_id = codec.frame_id("DAQ_POST")
+            hb = {"MODE": 2}
+            drive = {f"POST_SETPOINT_{c}": 0.0 for c in ("FL", "FR", "RL", "RR")}
+            damper = {f"COIL_CURRENT_{c}": 0.5 for c in ("FL", "FR", "RL", "RR")}
+            bus.send(codec.encode("RIG_HEARTBEAT", hb))
+            done = 0
+            t0 = None
+            while done < samples:
+                msg = bus.recv(timeout=5.0)
+                if msg is None:
+                    raise SystemExit("plant went quiet")
+                fr = codec.decode(msg)
+                if fr is None:
+                    continue
+                aid = msg.arbitration_id
+                if aid == first_id:  # sample starts: heartbeat and drive need no sensor data
+                    v = 0.01 * math.sin(2 * math.pi * 1.5 * done / rate)
+                    for k in drive:
+                        drive[k] = v
+                    bus.send(codec.encode("RIG_HEARTBEAT", hb))
+                    bus.send(codec.encode("RIG_DRIVE_CMD", drive))
+                elif aid == last_id:  # sample complete: answer it
+                    if t0 is None:
+                        t0 = time.perf_counter()
+                    damper["SAMPLE_ECHO"] = fr.counter
+                    bus.send(codec.encode("RIG_DAMPER_CMD", damper))
+                    done += 1
+            wall = time.perf_counter() - t0
+        finally:
+            bus.shutdown()
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        try:
+            proc.wait(10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+    return seconds / wall, wall
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[1])
+    ap.add_argument("--seconds", type=float, default=10.0, help="simulated seconds per lockstep run (default 10)")
+    ap.add_argument("--bus-interface", default="rigvbus", help="python-can interface for the lockstep run")
+    args = ap.parse_args()
+    targets = {"quarter": 50.0, "full": 10.0}
+    print(f"plant benchmark, default rate {build_settings().sample_rate_hz:g} Hz")
+    for model, target in targets.items():
+        speed = in_process(model, 5000)
+        print(f"  {model:8s} in-process step+sample+encode: {speed:8.1f}x real time", flush=True)
+        factor, wall = lockstep(model, args.seconds, args.bus_interface)
+        ok = "meets" if factor >= target else "MISSES"
+        print(f"  {model:8s} lockstep over {args.bus_interface}: {factor:8.1f}x real time "
+              f"({args.seconds:g} s simulated in {wall:.2f} s wall; target >= {target:g}x: {ok})", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -54,10 +54,12 @@ class Plant:
         self.noise_on = bool(sens["noise"])
         std = []
         active = set(model.corners)
-        is_car = len(model.noise_kinds) == 4 * len(CORNERS)
-        for k, kind in enumerate(model.noise_kinds):
-            on = (k % len(CORNERS)) in active if is_car else True
-            std.append(sens[NOISE_KEYS[kind]] if on else 0.0)
+        kinds = iter(model.noise_kinds)
+        for _name, sigs in model.sample_frames:
+            per_corner = len(sigs) == len(CORNERS)  # car frames: one signal per corner
+            for k in range(len(sigs)):
+                on = (k in active) if per_corner else True
+                std.append(sens[NOISE_KEYS[next(kinds)]] if on else 0.0)
         self.std = np.array(std)
         self.cur_std = np.array([sens["current_std_a"] if c in active else 0.0 for c in range(len(CORNERS))])
         self.rng = np.random.default_rng(settings.seed)

@@ -1,0 +1,81 @@
+"""Coil-current lag: pure delay then first-order lag, rising and falling apart (Table 4.4)."""
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from controllers.params import LagParams
+from rig.plant.lag import CoilLag
+
+LAG = LagParams(dead_time_rise=0.008, time_constant_rise=0.013, dead_time_fall=0.010, time_constant_fall=0.016)
+
+
+def response(lag: LagParams, i0: float, i1: float, times, t_step=0.0, dt=0.002):
+    coil = CoilLag(lag, current=i0)
+    coil.command(t_step, i1)
+    out = []
+    for t in times:
+        out.append(coil.advance(t))
+    return out
+
+
+def test_rising_step_is_dead_time_plus_exponential():
+    ts = [k * 0.001 for k in range(1, 100)]
+    got = response(LAG, 0.0, 2.0, ts)
+    for t, i in zip(ts, got):
+        expected = 0.0 if t <= 0.008 else 2.0 * (1 - math.exp(-(t - 0.008) / 0.013))
+        assert i == pytest.approx(expected, abs=1e-12)
+    # 63 % at dead time + time constant (the issue's "about 21 ms rising")
+    assert got[20] == pytest.approx(2.0 * (1 - math.exp(-1)), abs=1e-12)  # t = 21 ms
+
+
+def test_falling_step_uses_fall_values():
+    ts = [k * 0.001 for k in range(1, 100)]
+    got = response(LAG, 1.5, 0.0, ts)
+    for t, i in zip(ts, got):
+        expected = 1.5 if t <= 0.010 else 1.5 * math.exp(-(t - 0.010) / 0.016)
+        assert i == pytest.approx(expected, abs=1e-12)
+
+
+def test_exact_whatever_the_step_grid():
+    """Dead times that are not multiples of the sample period are exact: the result does not
+    depend on how the time axis is cut."""
+    lag = LagParams(0.0093, 0.0071, 0.0127, 0.0202)
+    a = CoilLag(lag)
+    b = CoilLag(lag)
+    a.command(0.0, 1.0)
+    b.command(0.0, 1.0)
+    a.command(0.05, 0.25)
+    b.command(0.05, 0.25)
+    for k in range(1, 61):
+        a.advance(k * 0.002)
+    for k in range(1, 181):
+        b.advance(k * 0.002 / 3)
+    assert a.i == pytest.approx(b.i, abs=1e-12)
+    t = 0.12
+    # rising from 9.3 ms; the rise-delayed target drops at 59.3 ms (hold), the fall starts at 62.7 ms
+    i_at_fall = 1.0 * (1 - math.exp(-0.05 / 0.0071))
+    expected_fall = 0.25 + (i_at_fall - 0.25) * math.exp(-(t - 0.05 - 0.0127) / 0.0202)
+    assert a.i == pytest.approx(expected_fall, abs=1e-12)
+
+
+def test_falling_command_holds_between_the_two_dead_times():
+    """After a down step, the rise-delayed target already fell but the fall delay has not run
+    out: the current holds (no response before the fall dead time)."""
+    coil = CoilLag(LAG, current=1.0)
+    coil.command(0.0, 0.0)
+    assert coil.advance(0.0095) == 1.0
+    assert coil.advance(0.0101) < 1.0
+
+
+def test_zero_time_constant_is_a_pure_delay_and_settles():
+    coil = CoilLag(LagParams(0.004, 0.0, 0.006, 0.0))
+    coil.command(0.0, 1.2)
+    assert coil.advance(0.0039) == 0.0
+    assert coil.advance(0.0041) == 1.2
+    coil.command(0.01, 0.3)
+    assert coil.advance(0.0159) == 1.2
+    assert coil.advance(0.0161) == 0.3
+    coil.advance(1.0)
+    assert coil._pending is False and coil.i == 0.3

@@ -218,8 +218,15 @@ class VirtualRigBus(BusABC):
         U64.pack_into(mm, GEN_OFF, U64.unpack_from(mm, GEN_OFF)[0] + 1)
         self._rescan_locked()
 
-    def _rescan_locked(self) -> None:
-        """Open a doorbell to every live member, drop those that left (lock held)."""
+    def _rescan_locked(self, fresh: bool = False) -> None:
+        """Open a doorbell to every live member, drop those that left (lock held).
+
+        ``fresh`` reopens every doorbell, which finds members that died since we opened theirs.
+        """
+        if fresh:
+            for wfd in self._bells.values():
+                os.close(wfd)
+            self._bells.clear()
         self._gen = U64.unpack_from(self._mm, GEN_OFF)[0]
         names = {n for n in os.listdir(self._dir) if n.endswith(".fifo")}
         names.discard(self._fifo_name)
@@ -258,7 +265,7 @@ class VirtualRigBus(BusABC):
             mm = self._mm
             os.unlink(self._dir / self._fifo_name)
             U64.pack_into(mm, GEN_OFF, U64.unpack_from(mm, GEN_OFF)[0] + 1)
-            self._rescan_locked()  # removes members that died
+            self._rescan_locked(fresh=True)  # finds members that died
             if not self._bells:
                 os.unlink(self._dir / "ring")
                 try:

@@ -1,0 +1,389 @@
+"""The virtual bus: vcan semantics among processes, python-can tools on it, robustness.
+
+Integration tests run over every available bus (``bus_params``); tests of rigvbus internals
+(ring, doorbells, directory) run on rigvbus only.
+"""
+from __future__ import annotations
+
+import fcntl
+import json
+import os
+import select
+import signal
+import stat
+import subprocess
+import sys
+import struct
+import termios
+import threading
+import time
+from pathlib import Path
+
+import can
+import pytest
+from can.exceptions import CanInitializationError, CanOperationError
+
+from bus_params import bus_spec, fresh_channel, fresh_spec  # noqa: F401  (fixture)
+from rig.bus import open_bus, parse_spec
+from rig.bus import vbus
+
+PEER = Path(__file__).with_name("bus_peer.py")
+
+
+class Peer:
+    """A bus member in a child process (tests/bus_peer.py); always reaped by ``close``."""
+
+    def __init__(self, mode: str, spec: str, *args: object):
+        self.proc = subprocess.Popen(
+            [sys.executable, str(PEER), mode, spec, *map(str, args)],
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        )
+        line = self.proc.stdout.readline()
+        if line.strip() != "ready":
+            self.close()
+            raise AssertionError(f"peer {mode} did not start: {self.proc.stderr.read()}")
+
+    def go(self) -> None:
+        self.proc.stdin.write("\n")
+        self.proc.stdin.flush()
+
+    def output(self, timeout: float = 30.0) -> list[str]:
+        out, err = self.proc.communicate(timeout=timeout)
+        assert self.proc.returncode == 0, err
+        return out.splitlines()
+
+    def close(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.kill()
+        self.proc.communicate()
+
+
+@pytest.fixture
+def peers():
+    started: list[Peer] = []
+
+    def start(mode: str, spec: str, *args: object) -> Peer:
+        peer = Peer(mode, spec, *args)
+        started.append(peer)
+        return peer
+
+    yield start
+    for peer in started:
+        peer.close()
+
+
+@pytest.fixture
+def buses():
+    """Open buses through this and they are shut down at the end of the test."""
+    opened: list[can.BusABC] = []
+
+    def open_(spec: str, **kwargs) -> can.BusABC:
+        bus = open_bus(spec, **kwargs)
+        opened.append(bus)
+        return bus
+
+    yield open_
+    for bus in opened:
+        bus.shutdown()
+
+
+def frame(can_id: int, data: bytes = b"", **kwargs) -> can.Message:
+    return can.Message(arbitration_id=can_id, data=data, is_extended_id=can_id > 0x7FF, **kwargs)
+
+
+def drain(bus: can.BusABC, timeout: float = 0.2) -> list[can.Message]:
+    got = []
+    while (msg := bus.recv(timeout)) is not None:
+        got.append(msg)
+    return got
+
+
+# ------------------------------------------------------------------ integration suite
+def test_two_senders_every_receiver_sees_all_frames_in_one_order(bus_spec, peers):
+    n = 1000
+    receivers = [peers("recv", bus_spec, 2 * n, 30) for _ in range(2)]
+    senders = [peers("send", bus_spec, n, 0x100), peers("send", bus_spec, n, 0x200)]
+    for s in senders:
+        s.go()
+    seen = [[json.loads(line) for line in r.output()] for r in receivers]
+    for s in senders:
+        assert s.output() == ["sent"]
+    for frames in seen:
+        assert len(frames) == 2 * n
+        for can_id in (0x100, 0x200):
+            indices = [int.from_bytes(bytes.fromhex(f["data"]), "little")
+                       for f in frames if f["id"] == can_id]
+            assert indices == list(range(n))  # complete and in send order
+        stamps = [f["ts"] for f in frames]
+        assert stamps == sorted(stamps)  # timestamps never go backwards
+        assert all(f["rx"] for f in frames)
+    order = [[(f["id"], f["data"]) for f in frames] for frames in seen]
+    assert order[0] == order[1]  # one bus order, as on a wire
+    if bus_spec.startswith("rigvbus"):
+        assert [f["ts"] for f in seen[0]] == [f["ts"] for f in seen[1]]
+
+
+def test_receive_own_messages(bus_spec, buses):
+    own = buses(bus_spec, receive_own_messages=True)
+    other = buses(bus_spec)
+    own.send(frame(0x321, b"\x01\x02"))
+    echo = own.recv(1.0)
+    assert (echo.arbitration_id, bytes(echo.data), echo.is_rx) == (0x321, b"\x01\x02", False)
+    rx = other.recv(1.0)
+    assert (rx.arbitration_id, rx.is_rx) == (0x321, True)
+    other.send(frame(0x322))
+    assert other.recv(0.1) is None  # no own frames unless asked for
+    assert own.recv(1.0).arbitration_id == 0x322
+
+
+def test_members_join_and_leave_at_any_time(bus_spec, buses):
+    a, b = buses(bus_spec), buses(bus_spec)
+    a.send(frame(0x10))
+    late = buses(bus_spec)
+    a.send(frame(0x11))
+    assert [m.arbitration_id for m in drain(late)] == [0x11]  # only what came after joining
+    b.shutdown()
+    a.send(frame(0x12))
+    assert [m.arbitration_id for m in drain(late)] == [0x12]
+    a.shutdown()
+    newcomer = buses(bus_spec)
+    late.send(frame(0x13))
+    assert [m.arbitration_id for m in drain(newcomer)] == [0x13]
+
+
+def test_killed_member_disturbs_no_one(bus_spec, buses, peers):
+    a, b = buses(bus_spec), buses(bus_spec)
+    victim = peers("hold", bus_spec)
+    a.send(frame(0x20, b"\x00"))  # the victim is a member now
+    victim.proc.send_signal(signal.SIGKILL)
+    victim.proc.wait()
+    for i in range(200):
+        a.send(frame(0x21, bytes([i])))
+    got = drain(b)
+    assert [m.data[0] for m in got if m.arbitration_id == 0x21] == list(range(200))
+    if bus_spec.startswith("rigvbus"):
+        assert a.stats["stale_removed"] >= 1
+        assert not [n for n in os.listdir(a._dir) if n.endswith(f"-{victim.proc.pid}.fifo")]
+
+
+def test_filters(bus_spec, buses):
+    tx = buses(bus_spec)
+    rx = buses(bus_spec, can_filters=[{"can_id": 0x100, "can_mask": 0x7F0, "extended": False}])
+    for can_id in (0x100, 0x10F, 0x110, 0x200):
+        tx.send(frame(can_id))
+    tx.send(can.Message(arbitration_id=0x100, is_extended_id=True))
+    assert [m.arbitration_id for m in drain(rx)] == [0x100, 0x10F]
+    rx.set_filters(None)
+    tx.send(frame(0x200))
+    assert [m.arbitration_id for m in drain(rx)] == [0x200]
+
+
+def test_frame_kinds_and_fd_flags_survive(bus_spec, buses):
+    tx, rx = buses(bus_spec, fd=True), buses(bus_spec, fd=True)
+    sent = [
+        frame(0x7FF, bytes(range(8))),
+        frame(0x1ABCDEF0, b"\xaa"),
+        can.Message(arbitration_id=0x55, is_extended_id=False, is_remote_frame=True, dlc=4),
+        can.Message(arbitration_id=0x66, is_extended_id=False, data=bytes(range(64)),
+                    is_fd=True, bitrate_switch=True),
+        can.Message(arbitration_id=0x67, is_extended_id=False, data=bytes(12), is_fd=True,
+                    error_state_indicator=True),
+    ]
+    for msg in sent:
+        tx.send(msg)
+    got = drain(rx)
+    assert len(got) == len(sent)
+    for s, g in zip(sent, got):
+        assert g.equals(s, timestamp_delta=None, check_channel=False, check_direction=False)
+
+
+def test_python_can_logger_records_frames_from_another_process(bus_spec, tmp_path):
+    interface, channel = parse_spec(bus_spec)
+    log = tmp_path / "bus.log"
+    logger = subprocess.Popen(
+        [sys.executable, "-m", "can.logger", "-i", interface, "-c", channel, "-f", str(log)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    try:
+        assert logger.stdout.readline().startswith("Connected to")  # it is on the bus
+        sender = subprocess.run(
+            [sys.executable, "-c",
+             "import sys, can; from rig.bus import open_bus\n"
+             "bus = open_bus(sys.argv[1])\n"
+             "for i in range(20): bus.send(can.Message(arbitration_id=0x300 + i, "
+             "data=bytes([i] * 8), is_extended_id=False))\n"
+             "bus.shutdown()", bus_spec],
+            capture_output=True, text=True, timeout=30,
+        )
+        assert sender.returncode == 0, sender.stderr
+        _wait_until_logger_woke(bus_spec)
+        time.sleep(0.5)  # grace for its Notifier thread to read the rest before SIGINT
+        logger.send_signal(signal.SIGINT)
+        logger.communicate(timeout=10)
+    finally:
+        if logger.poll() is None:
+            logger.kill()
+            logger.communicate()
+    frames = [m for m in can.LogReader(str(log)) if 0x300 <= m.arbitration_id < 0x314]
+    assert [m.arbitration_id for m in frames] == [0x300 + i for i in range(20)]
+    assert [bytes(m.data) for m in frames] == [bytes([i] * 8) for i in range(20)]
+    stamps = [m.timestamp for m in frames]
+    assert stamps == sorted(stamps) and stamps[0] > 1e9  # real epoch timestamps
+
+
+def _wait_until_logger_woke(spec: str, timeout: float = 10.0) -> None:
+    """rigvbus: wait until every doorbell of the channel is drained (its members read)."""
+    if not spec.startswith("rigvbus"):
+        return
+    directory = vbus.channel_dir(parse_spec(spec)[1])
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        pending = 0
+        for name in os.listdir(directory):
+            if name.endswith(".fifo"):
+                fd = os.open(directory / name, os.O_RDONLY | os.O_NONBLOCK)
+                try:
+                    pending += struct.unpack("i", fcntl.ioctl(fd, termios.FIONREAD, b"\0" * 4))[0]
+                finally:
+                    os.close(fd)
+        if not pending:
+            return
+        time.sleep(0.02)
+
+
+def test_fileno_is_readable_exactly_when_a_frame_waits(bus_spec, buses):
+    tx, rx = buses(bus_spec), buses(bus_spec)
+    drain(rx, 0.05)
+    assert select.select([rx], [], [], 0.05)[0] == []
+    tx.send(frame(0x42))
+    assert select.select([rx], [], [], 2.0)[0] == [rx]
+    assert rx.recv(0).arbitration_id == 0x42
+
+
+# ------------------------------------------------------------------ rigvbus internals
+@pytest.fixture
+def spec() -> str:
+    return fresh_spec("rigvbus")
+
+
+def test_directories_and_files_are_private(spec, buses):
+    bus = buses(spec)
+    for path in (bus._dir.parent, bus._dir):
+        assert stat.S_IMODE(os.stat(path).st_mode) == 0o700
+    for name in os.listdir(bus._dir):
+        assert stat.S_IMODE(os.stat(bus._dir / name).st_mode) == 0o600
+
+
+def test_loose_base_dir_is_tightened_and_foreign_one_refused(tmp_path, monkeypatch, buses):
+    base = tmp_path / "base"
+    base.mkdir(mode=0o777)
+    os.chmod(base, 0o777)
+    monkeypatch.setenv("RIGVBUS_DIR", str(base))
+    buses("rigvbus:x1")
+    assert stat.S_IMODE(os.stat(base).st_mode) == 0o700
+    if os.getuid() != 0:
+        pytest.skip("needs root to hand the directory to another user")
+    foreign = tmp_path / "foreign"
+    foreign.mkdir(mode=0o700)
+    os.chown(foreign, 4242, 4242)
+    monkeypatch.setenv("RIGVBUS_DIR", str(foreign))
+    with pytest.raises(CanInitializationError, match="belongs to uid 4242"):
+        vbus.VirtualRigBus("x2")
+
+
+def test_bad_channel_names_are_refused():
+    for name in ("", "../x", "a/b", ".hidden", "x" * 65):
+        with pytest.raises(CanInitializationError, match="bad channel name"):
+            vbus.VirtualRigBus(name)
+
+
+def test_last_member_removes_channel_and_killed_ones_are_swept(spec, buses, peers):
+    victim = peers("hold", spec)
+    bus = buses(spec)
+    directory = bus._dir
+    victim.proc.send_signal(signal.SIGKILL)
+    victim.proc.wait()
+    bus.shutdown()  # last live member: sweeps the dead one's doorbell, removes the channel
+    assert not directory.exists()
+
+
+def test_stopped_member_never_blocks_senders(spec, buses, peers):
+    tx = buses(spec)
+    rx = buses(spec)
+    sleeper = peers("hold", spec)
+    sleeper.proc.send_signal(signal.SIGSTOP)
+    try:
+        n = 70000  # more doorbells than a pipe holds, more frames than the ring holds
+        for i in range(n):
+            tx.send(frame(0x77, i.to_bytes(4, "little")))
+    finally:
+        sleeper.proc.send_signal(signal.SIGCONT)
+    assert tx.stats["bell_dropped"] > 0
+    got = [int.from_bytes(m.data, "little") for m in drain(rx, 0.05)]
+    assert got[-1] == n - 1 and got == list(range(got[0], n))  # the newest, in order
+    assert rx.stats["overrun"] == got[0] > 0  # lost frames are counted, not hidden
+
+
+def test_small_ring_overrun_keeps_order_and_counts_losses(spec, buses):
+    tx = buses(spec, nslots=16)
+    rx = buses(spec)
+    for i in range(100):
+        tx.send(frame(0x1, bytes([i])))
+    got = [m.data[0] for m in drain(rx, 0.05)]
+    assert got == list(range(100 - len(got), 100)) and 0 < len(got) < 16
+    assert rx.stats["overrun"] == 100 - len(got)
+
+
+def test_send_gives_up_when_channel_lock_is_stuck(spec, buses):
+    bus = buses(spec)
+    fd = os.open(bus._dir / "ring", os.O_RDWR)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)  # as if a member were stopped inside send()
+        with pytest.raises(CanOperationError, match="lock held"):
+            bus.send(frame(0x1), timeout=0.05)
+    finally:
+        os.close(fd)
+    bus.send(frame(0x2))  # free again
+
+
+def test_invalid_frames_are_refused(spec, buses):
+    bus = buses(spec)
+    with pytest.raises(ValueError, match="max 8"):
+        bus.send(frame(0x1, bytes(9)))
+    with pytest.raises(ValueError, match="FD length"):
+        bus.send(can.Message(arbitration_id=1, data=bytes(9), is_fd=True, is_extended_id=False))
+    with pytest.raises(ValueError, match="11 bits"):
+        bus.send(can.Message(arbitration_id=0x800, is_extended_id=False))
+
+
+def test_threads_share_one_bus(spec, buses):
+    tx, rx = buses(spec), buses(spec)
+
+    def burst(can_id: int) -> None:
+        for i in range(2000):
+            tx.send(frame(can_id, i.to_bytes(2, "little")))
+
+    threads = [threading.Thread(target=burst, args=(cid,)) for cid in (0x1, 0x2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    got = drain(rx, 0.05)
+    for cid in (0x1, 0x2):
+        assert [int.from_bytes(m.data, "little") for m in got if m.arbitration_id == cid] == list(
+            range(2000)
+        )
+
+
+def test_plugin_is_registered_and_detects_open_channels(spec, buses):
+    channel = parse_spec(spec)[1]
+    bus = can.Bus(interface="rigvbus", channel=channel, bitrate=500000, single_handle=True)
+    try:
+        assert isinstance(bus, vbus.VirtualRigBus)
+        configs = can.detect_available_configs(interfaces=["rigvbus"])
+        assert {"interface": "rigvbus", "channel": channel} in configs
+    finally:
+        bus.shutdown()
+    with pytest.raises(CanOperationError):
+        bus.send(frame(0x1))
+    bus.shutdown()  # twice is fine

@@ -107,11 +107,15 @@ class SimResult:
             return {k: math.inf for k in ("body_accel", "deflection", "tyre_defl", "tyre_load")}
         return {k: float(np.max(np.abs(getattr(self, k)))) for k in ("body_accel", "deflection", "tyre_defl", "tyre_load")}
 
-    def settling_time(self, name: str, band: float) -> float:
-        """Time [s] from the input's start t0 after which |response| stays within band."""
+    def settling_time(self, name: str, band: float, final_window: float = 0.2) -> float:
+        """Time [s] from the input's start t0 after which the response stays within band of
+        its final value (the mean over the last final_window seconds: Coulomb friction can
+        hold a small static deflection)."""
         if self.diverged:
             return math.inf
-        y = np.abs(getattr(self, name))
+        y = getattr(self, name)
+        n_final = max(1, int(round(final_window / self.road.h)))
+        y = np.abs(y - float(np.mean(y[-n_final:])))
         out = np.nonzero(y > band)[0]
         if len(out) == 0:
             return 0.0

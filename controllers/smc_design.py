@@ -21,25 +21,25 @@ no road feed-forward (the seed's G gives GE/GB ~ 160 kN per metre of post displa
 pushes the body with 9.6 kN on a 6 cm bump). The skyhook-like reference goes into K:
 
 K design ('skyhook-lmi', the default). The sliding motion x' = A x + B K x(t - tau) is made
-the skyhook reference car: K = (0, 0, c_sky, -cs), i.e. the total damper force cs v + u
-follows c_sky x2' (the damper's viscous term is replaced by a damper to the sky), with
+the skyhook reference car: K = (0, 0, c_sky, 0), i.e. the controllable force is a damper to
+the sky, u = c_sky x2', on top of the damper's own viscous cs v, with
 c_sky = 2 zeta sqrt(ks m2) for a body damping ratio zeta (default 0.6: 3036 N s/m for
 Table 4.5). For tau > 0 the gain must be certified by the delay-dependent LMI
 (controllers.delay.lmi_stable, Fridman's descriptor/Jensen criterion) at safety * tau
 (default 1.25 tau); if it is not, c_sky is reduced by bisection until it is. The exact delay
-margin (controllers.delay.exact_margin) is reported beside it in ``info``. Controller II is
-the same design with tau = 0 (no ring buffer, certified for tau = 0 only).
+margin (controllers.delay.exact_margin) is reported by `rig design delay-margin`. Controller
+II is the same design with tau = 0 (no ring buffer, certified for tau = 0 only).
+(Cancelling the viscous term as well, K = (0, 0, c_sky, -cs), rides slightly better with an
+ideal actuator but leaves controller II with a wheel-hop crossing at 1-3 ms of lag.)
 Alternatives kept for comparison: ``lqr_reference`` (the LQR of a skyhook-weighted ride cost:
 it cancels most of the suspension spring, which a semi-active damper cannot do, and does
 much worse through an MR damper) and controllers.delay.lmi_design (the seed's feasp step:
 some K certified for tau, with no regard to ride comfort).
 
-Reaching law: beta = 20 /s (designed). beta does not affect controller I's loop (its
-reaching mode is decoupled), but it sets controller II's: for the designed K the exact
-margin of controller II is 44 ms at beta = 20 /s and collapses to 3-4 ms (a crossing at the
-wheel-hop frequency) for beta >= 25 /s, including the seed's 34 /s. alpha = 0.15 N and
-phi = 1 N s keep the seed's alpha; inside the boundary layer the linear rate is
-beta + alpha/phi.
+Reaching law: the seed's beta = 34 /s, alpha = 0.15 N, with phi = 1 N s (inside the
+boundary layer the linear rate is beta + alpha/phi). beta does not affect controller I's
+loop (its reaching mode is decoupled) but sets controller II's: for the designed K its exact
+margin is 33 ms at beta = 34 /s (46 ms at 20 /s), against 130 ms for controller I.
 """
 from __future__ import annotations
 
@@ -149,7 +149,7 @@ def lqr_reference(
     return -np.asarray(Kc, dtype=float)[0]
 
 
-DESIGN_BETA = 20.0
+DESIGN_BETA = SEED_BETA
 """Designed reaching rate beta [1/s] (module docstring)."""
 
 
@@ -160,7 +160,7 @@ def _design_cached(params: QuarterCarParams, cs: float, tau: float, beta: float,
 
     m = quarter_car(params, cs=cs)
     c_ref = 2.0 * zeta * math.sqrt(params.ks * params.m2)
-    k_of = lambda c: np.array([0.0, 0.0, c, -cs])  # noqa: E731
+    k_of = lambda c: np.array([0.0, 0.0, c, 0.0])  # noqa: E731
     c_sky = c_ref
     info: dict = {"method": "skyhook-lmi", "zeta": zeta, "c_sky_ref": c_ref}
     if tau > 0:

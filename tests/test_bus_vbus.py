@@ -13,8 +13,6 @@ import signal
 import stat
 import subprocess
 import sys
-import struct
-import termios
 import threading
 import time
 from pathlib import Path
@@ -163,7 +161,7 @@ def test_killed_member_disturbs_no_one(bus_spec, buses, peers):
     assert [m.data[0] for m in got if m.arbitration_id == 0x21] == list(range(200))
     if bus_spec.startswith("rigvbus"):
         assert a.stats["stale_removed"] >= 1
-        assert not [n for n in os.listdir(a._dir) if n.endswith(f"-{victim.proc.pid}.fifo")]
+        assert not [n for n in os.listdir(a._dir) if n.endswith(f"-{victim.proc.pid}.sock")]
 
 
 def test_filters(bus_spec, buses):
@@ -216,8 +214,7 @@ def test_python_can_logger_records_frames_from_another_process(bus_spec, tmp_pat
             capture_output=True, text=True, timeout=30,
         )
         assert sender.returncode == 0, sender.stderr
-        _wait_until_logger_woke(bus_spec)
-        time.sleep(0.5)  # grace for its Notifier thread to read the rest before SIGINT
+        time.sleep(1.0)  # grace for the logger's Notifier thread to read them before SIGINT
         logger.send_signal(signal.SIGINT)
         logger.communicate(timeout=10)
     finally:
@@ -229,26 +226,6 @@ def test_python_can_logger_records_frames_from_another_process(bus_spec, tmp_pat
     assert [bytes(m.data) for m in frames] == [bytes([i] * 8) for i in range(20)]
     stamps = [m.timestamp for m in frames]
     assert stamps == sorted(stamps) and stamps[0] > 1e9  # real epoch timestamps
-
-
-def _wait_until_logger_woke(spec: str, timeout: float = 10.0) -> None:
-    """rigvbus: wait until every doorbell of the channel is drained (its members read)."""
-    if not spec.startswith("rigvbus"):
-        return
-    directory = vbus.channel_dir(parse_spec(spec)[1])
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        pending = 0
-        for name in os.listdir(directory):
-            if name.endswith(".fifo"):
-                fd = os.open(directory / name, os.O_RDONLY | os.O_NONBLOCK)
-                try:
-                    pending += struct.unpack("i", fcntl.ioctl(fd, termios.FIONREAD, b"\0" * 4))[0]
-                finally:
-                    os.close(fd)
-        if not pending:
-            return
-        time.sleep(0.02)
 
 
 def test_fileno_is_readable_exactly_when_a_frame_waits(bus_spec, buses):
@@ -313,12 +290,12 @@ def test_stopped_member_never_blocks_senders(spec, buses, peers):
     sleeper = peers("hold", spec)
     sleeper.proc.send_signal(signal.SIGSTOP)
     try:
-        n = 70000  # more doorbells than a pipe holds, more frames than the ring holds
+        n = 20000  # more frames than the ring holds
         for i in range(n):
             tx.send(frame(0x77, i.to_bytes(4, "little")))
     finally:
         sleeper.proc.send_signal(signal.SIGCONT)
-    assert tx.stats["bell_dropped"] > 0
+    assert tx.stats["bell_full"] > 0
     got = [int.from_bytes(m.data, "little") for m in drain(rx, 0.05)]
     assert got[-1] == n - 1 and got == list(range(got[0], n))  # the newest, in order
     assert rx.stats["overrun"] == got[0] > 0  # lost frames are counted, not hidden

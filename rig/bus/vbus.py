@@ -10,13 +10,16 @@ How it works (hubless, shared-memory ring + doorbells):
   dies), stamps it (``time.time()``, never earlier than the previous frame), writes it into
   the next slot and advances the head. The ring order *is* the bus order: every member sees
   the same frames in the same order with the same timestamp, as on a wire.
-* Every member has a FIFO ``m<id>-<pid>.fifo`` as its doorbell. After writing, the sender
-  writes one byte to every other member's FIFO (non-blocking; a full pipe means a wake-up is
-  already pending). A member reads frames from the ring at its own pace; ``fileno()`` is its
-  doorbell, so ``select``/``Notifier`` work.
+* Every member binds a Unix datagram socket ``m<id>-<pid>.sock`` as its doorbell. After
+  writing, the sender sends a 1-byte datagram to every other member (non-blocking, on a
+  socket connected to that member; a full queue means wake-ups are pending already). A
+  member reads frames from the ring at its own pace and waits for its doorbell with one
+  blocking ``recv`` bounded by ``SO_RCVTIMEO``; ``fileno()`` is that socket, so
+  ``select``/``Notifier`` work.
 * A member that falls more than a ring behind loses the oldest frames (counted in
-  ``stats["overrun"]``); it never slows anyone down. A member that dies leaves a FIFO
-  without a reader: the next sender gets EPIPE/ENXIO and removes it. No sockets, no network.
+  ``stats["overrun"]``); it never slows anyone down. A member that dies leaves a socket file
+  nobody listens on: the next sender gets ECONNREFUSED and removes it. Nothing is reachable
+  from the network: the sockets are files in a directory only the owner can enter.
 
 Slot format (little endian, ``SLOT``): seq u64, timestamp f64 [s, epoch], sender id u32,
 arbitration id u32, flags u8 (``FLAG_*``: extended, remote, error, fd, brs, esi), dlc u8,
@@ -31,7 +34,7 @@ import fcntl
 import mmap
 import os
 import re
-import select
+import socket
 import stat
 import struct
 import threading
@@ -148,8 +151,11 @@ class VirtualRigBus(BusABC):
         self._can_protocol = CanProtocol.CAN_FD if fd else CanProtocol.CAN_20
         self._lock_timeout = float(lock_timeout)
         self._send_lock = threading.Lock()
-        self.stats = {"overrun": 0, "bell_dropped": 0, "stale_removed": 0, "lock_waits": 0}
-        self._bells: dict[str, int] = {}  # fifo name -> write fd
+        self.stats = {"overrun": 0, "bell_full": 0, "stale_removed": 0, "lock_waits": 0}
+        self._bells: dict[str, socket.socket] = {}  # member socket name -> connected socket
+        self._rx: socket.socket | None = None
+        self._own_bell: socket.socket | None = None
+        self._rcvtimeo: float | None = -1.0  # SO_RCVTIMEO now set on self._rx (None: forever)
         self._closed = True
         self._id_filters: list[tuple[int, int, bool | None]] | None = None
         try:
@@ -164,7 +170,6 @@ class VirtualRigBus(BusABC):
     def _open(self, nslots: int) -> None:
         self._fd = -1
         self._mm: mmap.mmap | None = None
-        self._rfd = self._keep_wfd = -1
         base = base_dir()
         for _attempt in range(50):
             _private_dir(base)
@@ -207,13 +212,14 @@ class VirtualRigBus(BusABC):
         self._mm = mm
         self._id = U64.unpack_from(mm, NEXT_ID_OFF)[0]
         U64.pack_into(mm, NEXT_ID_OFF, self._id + 1)
-        self._fifo_name = f"m{self._id}-{os.getpid()}.fifo"
-        fifo = self._dir / self._fifo_name
-        os.mkfifo(fifo, 0o600)
-        self._rfd = os.open(fifo, os.O_RDONLY | os.O_NONBLOCK)
-        self._keep_wfd = os.open(fifo, os.O_WRONLY | os.O_NONBLOCK)  # no EOF when peers go
-        self._poll = select.poll()
-        self._poll.register(self._rfd, select.POLLIN)
+        self._sock_name = f"m{self._id}-{os.getpid()}.sock"
+        path = str(self._dir / self._sock_name)
+        if len(path.encode()) > 107:
+            raise OSError(errno.ENAMETOOLONG, f"socket path {path} longer than 107 bytes")
+        self._rx = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+        self._rx.bind(path)
+        os.chmod(path, 0o600)
+        self._own_bell = self._connect(path)
         self._next = U64.unpack_from(mm, HEAD_OFF)[0]
         U64.pack_into(mm, GEN_OFF, U64.unpack_from(mm, GEN_OFF)[0] + 1)
         self._rescan_locked()
@@ -224,22 +230,32 @@ class VirtualRigBus(BusABC):
         ``fresh`` reopens every doorbell, which finds members that died since we opened theirs.
         """
         if fresh:
-            for wfd in self._bells.values():
-                os.close(wfd)
+            for sock in self._bells.values():
+                sock.close()
             self._bells.clear()
         self._gen = U64.unpack_from(self._mm, GEN_OFF)[0]
-        names = {n for n in os.listdir(self._dir) if n.endswith(".fifo")}
-        names.discard(self._fifo_name)
+        names = {n for n in os.listdir(self._dir) if n.endswith(".sock")}
+        names.discard(self._sock_name)
         for gone in set(self._bells) - names:
-            os.close(self._bells.pop(gone))
+            self._bells.pop(gone).close()
         for name in names - set(self._bells):
             try:
-                self._bells[name] = os.open(self._dir / name, os.O_WRONLY | os.O_NONBLOCK)
-            except OSError as exc:
-                if exc.errno == errno.ENXIO:  # no reader: its member died
-                    self._remove_stale(name)
-                elif exc.errno != errno.ENOENT:
-                    raise
+                self._bells[name] = self._connect(str(self._dir / name))
+            except ConnectionRefusedError:  # nobody bound: its member died
+                self._remove_stale(name)
+            except FileNotFoundError:  # left meanwhile
+                pass
+
+    @staticmethod
+    def _connect(path: str) -> socket.socket:
+        sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+        try:
+            sock.connect(path)
+        except OSError:
+            sock.close()
+            raise
+        sock.setblocking(False)
+        return sock
 
     def _remove_stale(self, name: str) -> None:
         self.stats["stale_removed"] += 1
@@ -263,7 +279,7 @@ class VirtualRigBus(BusABC):
         fcntl.flock(self._fd, fcntl.LOCK_EX)
         try:
             mm = self._mm
-            os.unlink(self._dir / self._fifo_name)
+            os.unlink(self._dir / self._sock_name)
             U64.pack_into(mm, GEN_OFF, U64.unpack_from(mm, GEN_OFF)[0] + 1)
             self._rescan_locked(fresh=True)  # finds members that died
             if not self._bells:
@@ -278,17 +294,19 @@ class VirtualRigBus(BusABC):
             fcntl.flock(self._fd, fcntl.LOCK_UN)
 
     def _close_fds(self) -> None:
-        for wfd in self._bells.values():
-            os.close(wfd)
+        for sock in self._bells.values():
+            sock.close()
         self._bells.clear()
+        for sock in (self._rx, self._own_bell):
+            if sock is not None:
+                sock.close()
+        self._rx = self._own_bell = None
         if self._mm is not None:
             self._mm.close()
             self._mm = None
-        for attr in ("_rfd", "_keep_wfd", "_fd"):
-            fd = getattr(self, attr, -1)
-            if fd >= 0:
-                os.close(fd)
-                setattr(self, attr, -1)
+        if getattr(self, "_fd", -1) >= 0:
+            os.close(self._fd)
+            self._fd = -1
 
     # ---------------------------------------------------------------------- sending
     def send(self, msg: Message, timeout: float | None = None) -> None:
@@ -371,23 +389,24 @@ class VirtualRigBus(BusABC):
                     time.sleep(5e-5)
 
     def _ring_bells(self) -> None:
+        """One datagram to every other member (and to ourselves for own messages)."""
         stale = None
-        for name, wfd in self._bells.items():
+        for name, sock in self._bells.items():
             try:
-                os.write(wfd, b"\x01")
-            except BlockingIOError:  # pipe full: that member has wake-ups pending already
-                self.stats["bell_dropped"] += 1
-            except BrokenPipeError:  # reader gone: the member died
+                sock.send(b"\x01")
+            except BlockingIOError:  # its queue is full: wake-ups are pending already
+                self.stats["bell_full"] += 1
+            except OSError:  # ECONNREFUSED: the member died (or left and closed)
                 stale = stale or []
                 stale.append(name)
         if self.receive_own_messages:
             try:
-                os.write(self._keep_wfd, b"\x01")
+                self._own_bell.send(b"\x01")
             except BlockingIOError:
                 pass
         if stale:
             for name in stale:
-                os.close(self._bells.pop(name))
+                self._bells.pop(name).close()
                 self._remove_stale(name)
 
     # -------------------------------------------------------------------- receiving
@@ -467,24 +486,42 @@ class VirtualRigBus(BusABC):
         msg = self._read_ring()
         if msg is not None:
             return msg, True
+        rx = self._rx
+        if timeout is not None and timeout <= 0:
+            while True:  # no waiting: drain the doorbells and look once more
+                try:
+                    rx.recv(16, socket.MSG_DONTWAIT)
+                except BlockingIOError:
+                    msg = self._read_ring()
+                    return msg, msg is not None
         deadline = None if timeout is None else time.monotonic() + timeout
         while True:
-            wait_ms = None if deadline is None else max(0.0, deadline - time.monotonic()) * 1e3
-            if not self._poll.poll(wait_ms):
-                return None, False
+            if timeout != self._rcvtimeo:
+                self._set_rcvtimeo(timeout)
             try:
-                os.read(self._rfd, 65536)  # drain the doorbell
+                rx.recv(16)  # one syscall: wait for a doorbell (SO_RCVTIMEO bounds it)
             except BlockingIOError:
-                pass
+                if deadline is None or time.monotonic() >= deadline:
+                    return None, False
             msg = self._read_ring()
             if msg is not None:
                 return msg, True
-            if deadline is not None and time.monotonic() >= deadline:
-                return None, False
+            if deadline is not None:
+                timeout = deadline - time.monotonic()
+                if timeout <= 0:
+                    return None, False
+
+    def _set_rcvtimeo(self, timeout: float | None) -> None:
+        """Bound the blocking doorbell recv to ``timeout`` s (None: no bound)."""
+        t = 0.0 if timeout is None else max(timeout, 1e-6)
+        sec = int(t)
+        usec = int(round((t - sec) * 1e6))
+        self._rx.setsockopt(socket.SOL_SOCKET, socket.SO_RCVTIMEO, struct.pack("@ll", sec, usec))
+        self._rcvtimeo = timeout
 
     def fileno(self) -> int:
-        """The doorbell FIFO: readable when frames may be waiting (for select/Notifier)."""
-        return self._rfd
+        """The doorbell socket: readable when frames may be waiting (for select/Notifier)."""
+        return self._rx.fileno()
 
     @property
     def members(self) -> int:

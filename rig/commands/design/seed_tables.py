@@ -1,0 +1,105 @@
+"""`rig design seed-tables`: our Tables 4.6, 4.7, 4.8 (seed 4.4.3) from the in-process
+closed-loop simulation, beside the seed's printed numbers (controllers.seed_tables)."""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+
+from rig.errors import ConfigError
+
+DESCRIPTION = """\
+Simulates passive (constant minimum current), controller I (SMC with the lag-compensating
+ring buffer, K designed for 28 ms) and controller II (same law designed with tau = 0) on the
+quarter car of eq. 4.34 with the damper lag as the pure dead time of eq. 4.34:
+  Table 4.6  bump of eq. 4.44 (30 km/h, 0.1 m, 0.06 m), 28 ms lag: peaks, settling times;
+  Table 4.7  controller I,  random road of 4.4.3.2 (grade B, 70 km/h), RMS over lags 0-45 ms;
+  Table 4.8  controller II, same road.
+Each under both actuator assumptions: an ideal force actuator and the MR damper. Extra rows at
+0.9x and 1.1x each controller's exact delay margin show where it loses stability.
+The seed's numbers are printed beside ours (Table 4.7's 30 ms deflection 0.225 is a known slip).
+"""
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("seed-tables", help="our Tables 4.6-4.8 beside the seed's",
+                              description=DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--damper", default="seed", help="damper preset: seed (Table 4.5, default) or automotive")
+    p.add_argument("--gains", choices=("designed", "seed"), default="designed", help="SMC gains; default designed")
+    p.add_argument("--duration", type=float, default=20.0, help="random-road length [s] (first 2 s skipped); default 20")
+    p.add_argument("--json", action="store_true", help="print one JSON object instead of tables")
+    p.set_defaults(func=run)
+
+
+def _jsonable(obj):
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if hasattr(obj, "item"):
+        return _jsonable(obj.item())
+    return obj
+
+
+def _f(x, nd=3) -> str:
+    return "  div." if x is None else f"{x:.{nd}f}"
+
+
+def format_tables(t: dict) -> str:
+    """Plain-text rendering of controllers.seed_tables.seed_tables()."""
+    lines = [f"damper {t['damper']}, {t['gains']} gains, lag model: {t['lag_model']}"]
+    m = t["margins"]
+    lines.append("delay margins: " + ", ".join(
+        f"controller {c}: exact {_ms(v['exact_margin_s'])}, LMI {_ms(v['lmi_margin_s'])}" for c, v in m.items())
+        + f"  (seed: {1000 * t['seed_critical_lag_s']:.0f} ms)")
+    p = t["passive_random_rms"]
+    lines.append(f"passive random-road RMS: accel {p['body_accel_mps2']:.3f} m/s^2, deflection "
+                 f"{p['deflection_cm']:.3f} cm, tyre {p['tyre_defl_cm']:.3f} cm")
+    for act, rows in t["table_4_6"].items():
+        lines.append(f"\nTable 4.6 (bump, 28 ms, actuator {act})      ours: peak  settle   seed: peak  settle  | peak gain ours/seed")
+        for resp, laws in rows.items():
+            for name, r in laws.items():
+                gain = ""
+                if name != "passive":
+                    seed_gain = 100 * (1 - r["seed_peak"] / laws["passive"]["seed_peak"])
+                    ours = r.get("peak_improvement_pct")
+                    gain = f"{_f(ours, 1):>7}% / {seed_gain:.1f}%"
+                lines.append(f"  {resp:16s} {name:14s} {_f(r['peak'], 2):>8} {_f(r['settling_s'], 2):>7}   "
+                             f"{r['seed_peak']:>9.2f} {r['seed_settling_s']:>7.2f}  | {gain}")
+    for key, title in (("table_4_7", "Table 4.7 controller I"), ("table_4_8", "Table 4.8 controller II")):
+        for act, rows in t[key].items():
+            lines.append(f"\n{title} (random road, actuator {act})")
+            lines.append("  lag ms   accel  defl cm  tyre cm  stable |  seed: accel  defl cm  tyre cm")
+            for r in rows:
+                s = r["seed"]
+                seed = (f"{s['body_accel_mps2']:>12.3f} {s['deflection_cm']:>8.3f} {s['tyre_defl_cm']:>8.3f}" if s else "")
+                lines.append(f"  {r['lag_ms']:6.1f} {_f(r['body_accel_mps2']):>7} {_f(r['deflection_cm']):>8} "
+                             f"{_f(r['tyre_defl_cm']):>8} {'yes' if r['stable'] else 'NO':>7} | {seed}")
+    return "\n".join(lines)
+
+
+def _ms(x) -> str:
+    return "inf" if x is None else f"{1000 * x:.1f} ms"
+
+
+def run(args) -> int:
+    from controllers.params import DAMPER_PRESETS
+    from controllers.seed_tables import seed_tables
+
+    if args.damper not in DAMPER_PRESETS:
+        raise ConfigError(f"unknown damper preset {args.damper!r}; known: {', '.join(DAMPER_PRESETS)}")
+    if not (math.isfinite(args.duration) and 5.0 <= args.duration <= 600.0):
+        raise ConfigError(f"--duration must be between 5 and 600 s, got {args.duration}")
+
+    def progress(msg: str) -> None:
+        print(f"seed-tables: {msg}", file=sys.stderr, flush=True)
+
+    t = seed_tables(args.damper, args.gains, args.duration, progress)
+    if args.json:
+        print(json.dumps(_jsonable(t)))
+    else:
+        print(format_tables(t))
+    return 0

@@ -364,3 +364,18 @@ def test_plugin_is_registered_and_detects_open_channels(spec, buses):
     with pytest.raises(CanOperationError):
         bus.send(frame(0x1))
     bus.shutdown()  # twice is fine
+
+
+def test_channels_whose_members_all_died_are_swept(tmp_path, monkeypatch, buses, peers):
+    monkeypatch.setenv("RIGVBUS_DIR", str(tmp_path / "base"))
+    dead, live = "dead-ch", "live-ch"
+    victim = peers("hold", f"rigvbus:{dead}")
+    buses(f"rigvbus:{live}")
+    victim.proc.send_signal(signal.SIGKILL)
+    victim.proc.wait()
+    base = vbus.base_dir()
+    assert vbus.sweep_dead_channels(base) == []  # too young to judge
+    for name in (dead, live):
+        os.utime(base / name, (1e9, 1e9))
+    assert vbus.sweep_dead_channels(base) == [dead]
+    assert sorted(os.listdir(base)) == [live]

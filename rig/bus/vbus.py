@@ -113,6 +113,60 @@ def _private_dir(path: Path) -> None:
         os.chmod(path, 0o700)
 
 
+def _alive(sock_path: Path) -> bool:
+    """Whether a member still listens on this doorbell socket."""
+    probe = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    try:
+        probe.connect(str(sock_path))
+        return True
+    except (ConnectionRefusedError, FileNotFoundError):
+        return False
+    except OSError:
+        return True  # cannot tell: treat as alive
+    finally:
+        probe.close()
+
+
+def sweep_dead_channels(base: Path, keep: str = "", min_age_s: float = 10.0) -> list[str]:
+    """Remove channel directories whose members all died (killed without shutdown).
+
+    A channel is removed only if it is older than ``min_age_s``, nobody holds its lock and
+    no doorbell socket answers; a member joining meanwhile notices and starts afresh.
+    Returns the names removed.
+    """
+    removed = []
+    now = time.time()
+    try:
+        entries = list(os.scandir(base))
+    except OSError:
+        return removed
+    for entry in entries[:200]:
+        if entry.name == keep or not entry.is_dir(follow_symlinks=False):
+            continue
+        path = Path(entry.path)
+        try:
+            if now - entry.stat(follow_symlinks=False).st_mtime < min_age_s:
+                continue
+            fd = os.open(path / "ring", os.O_RDWR)
+        except OSError:
+            continue
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            names = os.listdir(path)
+            if any(_alive(path / n) for n in names if n.endswith(".sock")):
+                continue
+            for n in names:
+                if n.endswith((".sock", ".fifo")) or n == "ring":
+                    os.unlink(path / n)
+            os.rmdir(path)
+            removed.append(entry.name)
+        except OSError:
+            pass
+        finally:
+            os.close(fd)
+    return removed
+
+
 def channel_dir(channel: str) -> Path:
     """The directory of one channel (not created)."""
     return base_dir() / channel
@@ -192,6 +246,7 @@ class VirtualRigBus(BusABC):
                 self._join_locked(nslots)
             finally:
                 fcntl.flock(fd, fcntl.LOCK_UN)
+            sweep_dead_channels(base, keep=self.channel)
             return
         raise OSError(errno.EAGAIN, "channel directory keeps disappearing")
 

@@ -5,13 +5,18 @@ session that records the data lives in rig/identify.py.
 
 Lag definitions (stated in the output and the README). For one current step commanded at
 t_cmd, with the force settled at F_before before and F_after at the end of the hold,
-r(t) = (F(t) - F_before) / (F_after - F_before) is the normalised force response and
-  * t10, t63, t90: time from t_cmd until r first reaches 0.10, 0.63, 0.90 (linear
-    interpolation between samples);
-  * dead_time, time_constant: the dead-time-plus-first-order model
-    r(t) = 1 - exp(-(t - t_cmd - dead_time) / time_constant) for t > t_cmd + dead_time,
-    fitted by least squares to the samples from t_cmd to the end of the transition;
+r(t) = (F(t) - F_before) / (F_after - F_before) is the normalised force response. The coil
+current follows a dead time then a first-order lag, g(t) = 1 - exp(-(t - t_cmd - dead_time)
+/ time_constant), and the Bingham force (eq. 4.32) is quadratic in the current, so the
+force response is exactly r = b g + (1 - b) g^2 with one shape factor b in [0, 2]
+(b = 1 when F is linear in I). b comes from the settled force levels of the whole test
+(a quadratic through |F| against current); dead time and time constant are then fitted by
+least squares, and
+  * dead_time, time_constant: the fitted current lag [s];
+  * t10, t63, t90: time from t_cmd until the fitted r reaches 0.10, 0.63, 0.90 [s];
   * response lag (the Table 4.4 figure) = t63.
+Reading the times off the fit instead of off the raw samples keeps sensor noise (1 N on a
+30 N step for the seed damper) from moving the first crossing by whole samples.
 """
 from __future__ import annotations
 
@@ -39,6 +44,7 @@ class StepLag:
     t63: float
     t90: float
     fit_rms: float
+    shape: float = 1.0
 
     @property
     def rising(self) -> bool:
@@ -64,30 +70,17 @@ class NoResponseError(ValueError):
     """The force did not respond to a current step (no fake lag is reported)."""
 
 
-def _interpolate(t: np.ndarray, r: np.ndarray, k: int, level: float) -> float:
+def _first_crossing(t: np.ndarray, r: np.ndarray, level: float) -> float:
+    """Time where r first reaches level, linearly interpolated; nan if never (initial guesses)."""
+    above = np.nonzero(r >= level)[0]
+    if above.size == 0:
+        return math.nan
+    k = int(above[0])
+    if k == 0:
+        return float(t[0])
     r0, r1 = r[k - 1], r[k]
     frac = (level - r0) / (r1 - r0) if r1 != r0 else 0.0
     return float(t[k - 1] + frac * (t[k] - t[k - 1]))
-
-
-def _first_crossing(t: np.ndarray, r: np.ndarray, level: float) -> float:
-    """Time where r reaches level; nan if never.
-
-    With noise, the first upward crossing comes early and the last one late; the midpoint of
-    the two (each interpolated between samples) is unbiased, and on a clean monotone record
-    both are the same point.
-    """
-    above = r >= level
-    if not above.any():
-        return math.nan
-    first = int(np.argmax(above))
-    if first == 0:
-        return float(t[0])
-    below = np.nonzero(~above)[0]
-    last = int(below[-1]) + 1  # first sample of the final stretch above level
-    if last >= r.size:
-        return _interpolate(t, r, first, level)
-    return 0.5 * (_interpolate(t, r, first, level) + _interpolate(t, r, last, level))
 
 
 def fopdt_response(t: np.ndarray, dead_time: float, time_constant: float) -> np.ndarray:
@@ -96,22 +89,25 @@ def fopdt_response(t: np.ndarray, dead_time: float, time_constant: float) -> np.
     return 1.0 - np.exp(-shifted / max(time_constant, 1e-6))
 
 
-def analyse_step(
-    t: np.ndarray,
-    force: np.ndarray,
-    t_cmd: float,
-    current_from: float,
-    current_to: float,
-    settle_window: float = 0.1,
-    min_force_change: float = 10.0,
-) -> StepLag:
-    """Lag figures of one step (see module docstring for the definitions).
+def force_response(t: np.ndarray, dead_time: float, time_constant: float, shape: float) -> np.ndarray:
+    """Normalised force response r = b g + (1 - b) g^2 of a Bingham damper whose current
+    follows the first-order-plus-dead-time response g (module docstring)."""
+    g = fopdt_response(t, dead_time, time_constant)
+    return shape * g + (1.0 - shape) * g * g
 
-    t [s] and force [N] cover the hold before the step and the hold after it; t_cmd [s] is
-    when the new current was commanded. F_before is the mean over the settle_window before
-    t_cmd, F_after the mean over the last settle_window of the record. Raises
-    NoResponseError when |F_after - F_before| < min_force_change [N].
-    """
+
+def response_time(level: float, dead_time: float, time_constant: float, shape: float) -> float:
+    """Time [s] at which force_response reaches level (0 < level < 1)."""
+    if abs(1.0 - shape) < 1e-9:
+        g = level
+    else:
+        g = (-shape + math.sqrt(shape * shape + 4.0 * (1.0 - shape) * level)) / (2.0 * (1.0 - shape))
+    return dead_time - time_constant * math.log(1.0 - g)
+
+
+def settled_forces(t: np.ndarray, force: np.ndarray, t_cmd: float, settle_window: float = 0.1) -> tuple[float, float]:
+    """(F_before, F_after) [N]: mean force over settle_window [s] before t_cmd and over the
+    last settle_window of the record."""
     t = np.asarray(t, dtype=float)
     force = np.asarray(force, dtype=float)
     if t.shape != force.shape or t.size < 8:
@@ -122,7 +118,66 @@ def analyse_step(
     after = force[t >= t[-1] - settle_window]
     if before.size == 0 or after.size == 0:
         raise ValueError("step record too short for the settle window")
-    f_before, f_after = float(before.mean()), float(after.mean())
+    return float(before.mean()), float(after.mean())
+
+
+def within_window_slope(force_windows: list[np.ndarray], velocity_windows: list[np.ndarray]) -> float:
+    """Viscous coefficient cs [N s/m] from settled windows at constant current: the pooled
+    within-window regression of force on measured rod velocity. On a bench driven by a
+    quantised displacement setpoint the rod speed ripples, and cs times that ripple is most
+    of the force noise; removing it leaves the coil's force."""
+    num = den = 0.0
+    for f, v in zip(force_windows, velocity_windows):
+        ok = np.isfinite(f) & np.isfinite(v)
+        if ok.sum() < 3:
+            continue
+        dv = v[ok] - v[ok].mean()
+        num += float(dv @ (f[ok] - f[ok].mean()))
+        den += float(dv @ dv)
+    return num / den if den > 0 else 0.0
+
+
+def coulomb_curve(currents: np.ndarray, settled_force_magnitudes: np.ndarray) -> tuple[float, float, float]:
+    """Quadratic c2 I^2 + c1 I + c0 through the settled |force| at each current [N]; at
+    constant rod speed this is F_MR(I) of eq. 4.32 plus the constant viscous part."""
+    c2, c1, c0 = np.polyfit(np.asarray(currents, float), np.asarray(settled_force_magnitudes, float), 2)
+    return float(c2), float(c1), float(c0)
+
+
+def bingham_shape(curve: tuple[float, float, float], current_from: float, current_to: float) -> float:
+    """Shape factor b of r = b g + (1 - b) g^2 for a step on the quadratic force curve:
+    b = F'(I0) (I1 - I0) / (F(I1) - F(I0)), clipped to [0, 2]."""
+    c2, c1, _ = curve
+    delta_i = current_to - current_from
+    delta_f = c2 * (current_to**2 - current_from**2) + c1 * delta_i
+    if abs(delta_f) < 1e-12:
+        return 1.0
+    return float(np.clip((2.0 * c2 * current_from + c1) * delta_i / delta_f, 0.0, 2.0))
+
+
+def analyse_step(
+    t: np.ndarray,
+    force: np.ndarray,
+    t_cmd: float,
+    current_from: float,
+    current_to: float,
+    settle_window: float = 0.1,
+    min_force_change: float = 10.0,
+    shape: float | None = None,
+) -> StepLag:
+    """Lag figures of one step (see module docstring for the definitions).
+
+    t [s] and force [N] cover the hold before the step and the hold after it; t_cmd [s] is
+    when the new current was commanded. F_before is the mean over the settle_window before
+    t_cmd, F_after the mean over the last settle_window of the record. shape: the force
+    curve's factor b (bingham_shape) when known from the settled levels of the whole test;
+    None fits it too, which is less well conditioned under noise. Raises NoResponseError
+    when |F_after - F_before| < min_force_change [N] or the force never gets to 90 % of
+    its change.
+    """
+    t = np.asarray(t, dtype=float)
+    force = np.asarray(force, dtype=float)
+    f_before, f_after = settled_forces(t, force, t_cmd, settle_window)
     change = f_after - f_before
     if abs(change) < min_force_change:
         raise NoResponseError(
@@ -132,25 +187,34 @@ def analyse_step(
     mask = t >= t_cmd
     ts = t[mask] - t_cmd
     r = (force[mask] - f_before) / change
-    t10, t63, t90 = (_first_crossing(ts, r, lvl) for lvl in (0.10, 0.63, 0.90))
-    if math.isnan(t90):
+    raw10, raw63, raw90 = (_first_crossing(ts, r, lvl) for lvl in (0.10, 0.63, 0.90))
+    if math.isnan(raw90):
         raise NoResponseError(
             f"force never reached 90 % of its change after the {current_from:g}-{current_to:g} A step"
         )
-    # Fit over the transition and a little settled tail (up to 3x t90).
-    fit_mask = ts <= 3.0 * t90 + 0.01
+    fit_mask = ts <= 4.0 * raw90 + 0.02
     tf, rf = ts[fit_mask], r[fit_mask]
-    guess_dead = max(t10 - 0.1 * (t63 - t10), 0.0)
-    guess_tc = max(t63 - guess_dead, 1e-3)
-    sol = least_squares(
-        lambda p: fopdt_response(tf, p[0], p[1]) - rf,
-        x0=[guess_dead, guess_tc],
-        bounds=([0.0, 1e-4], [1.0, 1.0]),
-        x_scale=[0.01, 0.01],
-    )
-    dead, tc = (float(v) for v in sol.x)
+    guess_dead = max(raw10 - 0.1 * (raw63 - raw10), 0.0)
+    guess_tc = max(raw63 - guess_dead, 1e-3)
+    if shape is None:
+        sol = least_squares(
+            lambda p: force_response(tf, p[0], p[1], p[2]) - rf,
+            x0=[guess_dead, guess_tc, 1.0],
+            bounds=([0.0, 1e-4, 0.0], [1.0, 1.0, 2.0]),
+            x_scale=[0.01, 0.01, 1.0],
+        )
+        dead, tc, shape = (float(v) for v in sol.x)
+    else:
+        sol = least_squares(
+            lambda p: force_response(tf, p[0], p[1], shape) - rf,
+            x0=[guess_dead, guess_tc],
+            bounds=([0.0, 1e-4], [1.0, 1.0]),
+            x_scale=[0.01, 0.01],
+        )
+        dead, tc = (float(v) for v in sol.x)
+    t10, t63, t90 = (response_time(lvl, dead, tc, shape) for lvl in (0.10, 0.63, 0.90))
     fit_rms = float(np.sqrt(np.mean(sol.fun**2)))
-    return StepLag(current_from, current_to, change, dead, tc, t10, t63, t90, fit_rms)
+    return StepLag(current_from, current_to, change, dead, tc, t10, t63, t90, fit_rms, shape)
 
 
 def summarise_lags(steps: list[StepLag]) -> dict[str, dict[str, dict[str, float]]]:

@@ -54,10 +54,23 @@ def test_exact_whatever_the_step_grid():
         b.advance(k * 0.002 / 3)
     assert a.i == pytest.approx(b.i, abs=1e-12)
     t = 0.12
-    # rising from 9.3 ms; the rise-delayed target drops at 59.3 ms (hold), the fall starts at 62.7 ms
-    i_at_fall = 1.0 * (1 - math.exp(-0.05 / 0.0071))
+    # rising from 9.3 ms; the down step given at 50 ms takes effect after the fall dead time,
+    # at 62.7 ms: the coil keeps rising toward 1 A until then, then falls
+    i_at_fall = 1.0 * (1 - math.exp(-(0.05 + 0.0127 - 0.0093) / 0.0071))
     expected_fall = 0.25 + (i_at_fall - 0.25) * math.exp(-(t - 0.05 - 0.0127) / 0.0202)
     assert a.i == pytest.approx(expected_fall, abs=1e-12)
+
+
+def test_fall_dead_time_shorter_than_rise_is_not_undone():
+    """Td_rise > Td_fall: a down step must start falling after Td_fall and not be pulled back
+    up by the older command while Td_rise runs (found by the bench lag identification)."""
+    lag = LagParams(0.012, 0.008, 0.006, 0.022)
+    coil = CoilLag(lag, current=1.0)
+    coil.command(0.0, 0.0)
+    assert coil.advance(0.0059) == 1.0
+    i_mid = coil.advance(0.011)
+    assert i_mid == pytest.approx(math.exp(-(0.011 - 0.006) / 0.022), abs=1e-12)
+    assert coil.advance(0.04) == pytest.approx(math.exp(-(0.04 - 0.006) / 0.022), abs=1e-12)
 
 
 def test_falling_command_holds_between_the_two_dead_times():

@@ -1,16 +1,16 @@
 """Coil-current response of the damper driver: a pure delay, then a first-order lag, with
 separate values for rising and falling current (seed 4.4.2.1, Table 4.4).
 
-Model (exact, not discretised): with c(t) the commanded current (piecewise constant, a change
-takes effect at the time it is given to `command`), let r(t) = c(t - Td_rise) and
-f(t) = c(t - Td_fall). The coil current i(t) obeys
+Model (exact, not discretised): the commanded current c(t) is piecewise constant. Each
+change k (time t_k, value c_k) reaches the coil's target after its own dead time:
+Td_rise if c_k is above the value before it, Td_fall if below. The target e(t) is the value
+of the change that took effect last (largest t_k + Td_k <= t). The coil current obeys
 
-    di/dt = (r - i) / T_rise   while r > i          (rising)
-    di/dt = (f - i) / T_fall   while f < i          (falling)
-    di/dt = 0                  otherwise            (between the two delayed targets)
+    di/dt = (e - i) / T_rise   while e > i          (rising)
+    di/dt = (e - i) / T_fall   while e < i          (falling)
 
 so a step 0 -> I reaches 63 % of I after Td_rise + T_rise, a step I -> 0 after
-Td_fall + T_fall. Between breakpoints (change times + dead times) the targets are constant
+Td_fall + T_fall, whichever dead time is the longer. Between breakpoints (change times + dead times) the targets are constant
 and i moves monotonically toward its target, so `advance` integrates each piece exactly.
 A time constant of 0 means an instantaneous response after the dead time.
 """
@@ -45,12 +45,18 @@ class CoilLag:
             self._hist.append((t, value))
             self._pending = True
 
-    def _cmd_at(self, tau: float) -> float:
+    def _target_at(self, tau: float) -> float:
+        """Value of the command change that took effect last at time tau (module docstring)."""
         hist = self._hist
-        for k in range(len(hist) - 1, -1, -1):
-            if hist[k][0] <= tau:
-                return hist[k][1]
-        return hist[0][1]
+        best_time, best = -math.inf, hist[0][1]
+        previous = hist[0][1]
+        for k in range(1, len(hist)):
+            tc, value = hist[k]
+            effect = tc + (self.td_r if value > previous else self.td_f)
+            if best_time <= effect <= tau:
+                best_time, best = effect, value
+            previous = value
+        return best
 
     def advance(self, t1: float) -> float:
         """Integrate exactly from the last time to `t1`; return the current i(t1) [A]."""
@@ -77,13 +83,11 @@ class CoilLag:
             ta, tb = cuts[k], cuts[k + 1]
             if tb <= ta:
                 continue
-            mid = 0.5 * (ta + tb)
-            r = self._cmd_at(mid - self.td_r)
-            f = self._cmd_at(mid - self.td_f)
-            if r > i:
-                i = r if self.tau_r <= 0.0 else r + (i - r) * math.exp(-(tb - ta) / self.tau_r)
-            elif f < i:
-                i = f if self.tau_f <= 0.0 else f + (i - f) * math.exp(-(tb - ta) / self.tau_f)
+            e = self._target_at(0.5 * (ta + tb))
+            if e > i:
+                i = e if self.tau_r <= 0.0 else e + (i - e) * math.exp(-(tb - ta) / self.tau_r)
+            elif e < i:
+                i = e if self.tau_f <= 0.0 else e + (i - e) * math.exp(-(tb - ta) / self.tau_f)
         self.i = i
         # settled: no change within its dead time window and i at the command
         last_t, last_v = hist[-1]

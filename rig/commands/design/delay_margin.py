@@ -22,7 +22,9 @@ no current limits); road input w = 0 (it does not change stability).
   controller I  (ring buffer over the last tau s, equal to the plant lag): the loop's
     characteristic function factors into (lambda + beta_eff)/lambda * (1 - K (lambda I - A)^-1 B
     e^{-lambda tau}); the reaching mode is decoupled and the analysed loop is
-    x' = A x + B K x(t - tau).
+    x' = A x + B K x(t - tau). The margin assumes the window follows the plant lag (the law
+    is given the identified lag); a window fixed at --tau with a different plant lag is a
+    different loop, not analysed here. --tau sets the lag K is LMI-certified for (x1.25).
   controller II (no ring buffer): state [x, s], s' = GB u(t - tau) - GB K x,
     u = K x - (beta_eff/GB) s, i.e. x' = A0 x + b k x(t - tau) with b = [B; GB],
     k = [K, -beta_eff/GB].

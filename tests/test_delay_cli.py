@@ -1,0 +1,51 @@
+"""`rig design delay-margin` and `rig design seed-tables` (short): JSON contract, LMI <= exact,
+and the Tables 4.7/4.8 shape."""
+import json
+
+import pytest
+
+from rig.cli import main
+
+
+def _json(capsys, argv):
+    assert main(argv) == 0
+    return json.loads(capsys.readouterr().out)
+
+
+@pytest.mark.parametrize("controller", ["I", "II"])
+@pytest.mark.parametrize("gains", ["designed", "seed"])
+def test_delay_margin_json(capsys, controller, gains):
+    d = _json(capsys, ["design", "delay-margin", "--controller", controller, "--gains", gains, "--json"])
+    assert {"exact_margin_s", "lmi_margin_s", "seed_critical_lag_s"} <= set(d)
+    if d["exact_margin_s"] is not None and d["lmi_margin_s"] is not None:
+        assert 0 < d["lmi_margin_s"] <= d["exact_margin_s"]
+    if controller == "II":
+        assert d["exact_margin_s"] is not None  # the reaching law fighting the lag bounds it
+    if controller == "I" and gains == "designed":
+        assert d["exact_margin_s"] > 0.1 and d["stable_at_tau"]
+
+
+def test_delay_margin_bad_input_is_one_line(capsys):
+    assert main(["design", "delay-margin", "--tau", "-0.5"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith("rig design: error:") and "Traceback" not in "".join(err)
+
+
+def test_seed_tables_shape(capsys):
+    t = _json(capsys, ["design", "seed-tables", "--damper", "automotive", "--duration", "6", "--json"])
+    m = t["margins"]
+    assert m["II"]["exact_margin_s"] < m["I"]["exact_margin_s"]
+    rows_i = {r["lag_ms"]: r for r in t["table_4_7"]["ideal"]}
+    rows_ii = {r["lag_ms"]: r for r in t["table_4_8"]["ideal"]}
+    # controller II degrades faster than controller I over 0-30 ms ...
+    grow_i = rows_i[30.0]["body_accel_mps2"] / rows_i[0.0]["body_accel_mps2"]
+    grow_ii = rows_ii[30.0]["body_accel_mps2"] / rows_ii[0.0]["body_accel_mps2"]
+    assert grow_ii > grow_i
+    # ... and each loses stability near its computed margin (rows at 0.9x and 1.1x)
+    for rows, key in ((t["table_4_7"]["ideal"], "I"), (t["table_4_8"]["ideal"], "II")):
+        tau = 1000 * m[key]["exact_margin_s"]
+        near = {round(r["lag_ms"] / tau, 1): r["stable"] for r in rows if abs(r["lag_ms"] / tau - 1) < 0.15}
+        assert near == {0.9: True, 1.1: False}
+    assert all(r["stable"] for r in t["table_4_7"]["ideal"] if r["lag_ms"] <= 45)
+    assert not rows_ii[45.0]["stable"]
+    assert set(t["table_4_6"]) == {"ideal", "mr"}

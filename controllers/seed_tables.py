@@ -92,6 +92,12 @@ def _stable(res: sim.SimResult) -> bool:
     return q4 < 2.0 * q2
 
 
+def bump_runs(damper: str = "seed", gains: str = "designed", actuator: str = "ideal") -> dict[str, sim.SimResult]:
+    """The three bump simulations of Table 4.6 (for plots)."""
+    bump = sim.bump_input(3.0)
+    return {name: _run(name, actuator, damper, NOMINAL_LAG, bump, gains) for name in LAWS}
+
+
 def table_4_6(damper: str = "seed", gains: str = "designed", progress: Callable[[str], None] | None = None) -> dict:
     """Bump peaks and settling times, both actuators (module docstring)."""
     bump = sim.bump_input(3.0)

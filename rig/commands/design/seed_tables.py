@@ -29,6 +29,7 @@ def register(subparsers) -> None:
     p.add_argument("--gains", choices=("designed", "seed"), default="designed", help="SMC gains; default designed")
     p.add_argument("--duration", type=float, default=20.0, help="random-road length [s] (first 2 s skipped); default 20")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of tables")
+    p.add_argument("--out", default=None, help="directory for PNG plots (bump histories, RMS over lag); none by default")
     p.set_defaults(func=run)
 
 
@@ -81,6 +82,60 @@ def format_tables(t: dict) -> str:
     return "\n".join(lines)
 
 
+def write_plots(t: dict, out: str, damper: str, gains: str) -> list[str]:
+    """bump_<actuator>.png (Figures 4.13-4.15 analogue) and rms_vs_lag.png (Tables 4.7/4.8)."""
+    from pathlib import Path
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from controllers.seed_tables import bump_runs
+
+    d = Path(out)
+    if d.exists() and not d.is_dir():
+        raise ConfigError(f"--out {out} exists and is not a directory")
+    d.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for act in ("ideal", "mr"):
+        runs = bump_runs(damper, gains, act)
+        fig, axes = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
+        for name, r in runs.items():
+            axes[0].plot(r.t, r.body_accel, label=name)
+            axes[1].plot(r.t, 100 * r.deflection, label=name)
+            axes[2].plot(r.t, 100 * r.tyre_defl, label=name)
+        for ax, lab in zip(axes, ("body accel [m/s^2]", "deflection [cm]", "tyre defl. [cm]")):
+            ax.set_ylabel(lab)
+            ax.grid(True, alpha=0.3)
+        axes[0].legend()
+        axes[2].set_xlabel("t [s]")
+        fig.suptitle(f"bump eq. 4.44, 28 ms lag, {act} actuator, damper {damper}")
+        path = d / f"bump_{act}.png"
+        fig.savefig(path, dpi=100)
+        plt.close(fig)
+        paths.append(str(path))
+    fig, ax = plt.subplots(figsize=(8, 5))
+    for key, lab in (("table_4_7", "I"), ("table_4_8", "II")):
+        for act, style in (("ideal", "-"), ("mr", "--")):
+            rows = [r for r in t[key][act] if r["lag_ms"] <= 50 and r["body_accel_mps2"] is not None]
+            ax.plot([r["lag_ms"] for r in rows], [r["body_accel_mps2"] for r in rows], style, marker="o",
+                    label=f"controller {lab}, {act}")
+        seed = [(r["lag_ms"], r["seed"]["body_accel_mps2"]) for r in t[key]["ideal"] if r["seed"]]
+        ax.plot(*zip(*seed), ":", marker="x", label=f"seed controller {lab}")
+    ax.axhline(t["passive_random_rms"]["body_accel_mps2"], color="k", lw=0.8, label="passive")
+    ax.set_xlabel("lag [ms]")
+    ax.set_ylabel("RMS body acceleration [m/s^2]")
+    ax.set_title(f"Tables 4.7/4.8, damper {damper} (missing points: diverged)")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    path = d / "rms_vs_lag.png"
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    paths.append(str(path))
+    return paths
+
+
 def _ms(x) -> str:
     return "inf" if x is None else f"{1000 * x:.1f} ms"
 
@@ -98,6 +153,9 @@ def run(args) -> int:
         print(f"seed-tables: {msg}", file=sys.stderr, flush=True)
 
     t = seed_tables(args.damper, args.gains, args.duration, progress)
+    if args.out:
+        for path in write_plots(t, args.out, args.damper, args.gains):
+            progress(f"wrote {path}")
     if args.json:
         print(json.dumps(_jsonable(t)))
     else:

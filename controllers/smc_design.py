@@ -212,12 +212,14 @@ def design_smc(
     return _design_cached(params or QuarterCarParams(), float(cs), float(tau), float(beta), float(safety), float(zeta))
 
 
-def resolve_gains(gains, tau: float, params: QuarterCarParams | None, damper: BinghamParams) -> SMCGains:
-    """'designed' -> design_smc(...) for tau; 'seed' -> seed_gains(tau); SMCGains as is."""
+def resolve_gains(gains, tau: float, params: QuarterCarParams | None, damper: BinghamParams,
+                  zeta: float | None = None) -> SMCGains:
+    """'designed' -> design_smc(...) for tau (and zeta, default 0.6); 'seed' -> seed_gains(tau);
+    SMCGains as is."""
     if isinstance(gains, SMCGains):
         return gains
     if gains == "designed":
-        return design_smc(params, damper, tau)
+        return design_smc(params, damper, tau) if zeta is None else design_smc(params, damper, tau, zeta=zeta)
     if gains == "seed":
         return seed_gains(tau)
     raise ValueError(f"SMC gains must be 'designed', 'seed' or SMCGains, got {gains!r}")

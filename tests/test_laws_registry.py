@@ -169,3 +169,13 @@ def test_smc_ideal_actuator_keeps_s_at_zero_on_the_lagged_plant():
     assert x_max > 0.01
     # |G x| is ~ m2 * |x2'| ~ 3 N s here; s stays orders of magnitude smaller
     assert s_max < 0.02 * 320 * x_max
+
+
+def test_zeta_sets_the_skyhook_reference_gain():
+    import math
+
+    k = make_law("controller_i", zeta=0.8).gains.K
+    assert k[:2] == (0.0, 0.0) and k[3] == 0.0
+    assert k[2] == pytest.approx(2 * 0.8 * math.sqrt(20_000.0 * 320.0))
+    with pytest.raises(ValueError):
+        make_law("controller_ii", zeta=0.0)

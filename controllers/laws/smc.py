@@ -43,7 +43,8 @@ class SMCLaw(ControlLaw):
 
     Options: tau [s] (the lag designed for, also the ring-buffer window; default 0.028),
     gains ('designed' or 'seed', or an SMCGains), and overrides G, K (4 floats each),
-    alpha [N], beta [1/s], phi (boundary layer, units of s), plus the ControlLaw options.
+    alpha [N], beta [1/s], phi (boundary layer, units of s), zeta (body damping ratio of the
+    designed skyhook reference, default 0.6), plus the ControlLaw options.
     """
 
     name = "smc"
@@ -58,13 +59,14 @@ class SMCLaw(ControlLaw):
         beta: float | None = None,
         phi: float | None = None,
         anti_windup: bool = True,
+        zeta: float | None = None,
         **common,
     ) -> None:
         super().__init__(**common)
         from controllers import smc_design  # local: smc_design imports the laws' helpers
 
         self.tau = check_positive("smc tau", tau, allow_zero=True)
-        g = smc_design.resolve_gains(gains, tau=self.tau, params=self.params, damper=self.damper)
+        g = smc_design.resolve_gains(gains, tau=self.tau, params=self.params, damper=self.damper, zeta=zeta)
         g = g.replace(G=G, K=K, alpha=alpha, beta=beta, phi=phi)
         self.gains = g
         mats = smc_design.surface_terms(g, self.params, self.damper.cs)

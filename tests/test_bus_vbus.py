@@ -237,6 +237,26 @@ def test_fileno_is_readable_exactly_when_a_frame_waits(bus_spec, buses):
     assert rx.recv(0).arbitration_id == 0x42
 
 
+def test_asyncio_notifier_reads_through_fileno(bus_spec, buses):
+    import asyncio
+
+    tx, rx = buses(bus_spec), buses(bus_spec)
+
+    async def main() -> list[int]:
+        reader = can.AsyncBufferedReader()
+        notifier = can.Notifier(rx, [reader], loop=asyncio.get_running_loop())
+        assert [type(r) for r in notifier._readers] == [int]  # the event loop, not a thread
+        try:
+            for i in range(5):
+                tx.send(frame(0x500 + i))
+            return [(await asyncio.wait_for(reader.get_message(), 5.0)).arbitration_id
+                    for _ in range(5)]
+        finally:
+            notifier.stop()
+
+    assert asyncio.run(main()) == [0x500 + i for i in range(5)]
+
+
 # ------------------------------------------------------------------ rigvbus internals
 @pytest.fixture
 def spec() -> str:

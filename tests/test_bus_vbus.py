@@ -399,3 +399,17 @@ def test_channels_whose_members_all_died_are_swept(tmp_path, monkeypatch, buses,
         os.utime(base / name, (1e9, 1e9))
     assert vbus.sweep_dead_channels(base) == [dead]
     assert sorted(os.listdir(base)) == [live]
+
+
+def test_bus_inherited_through_fork_refuses_to_send(spec, buses):
+    bus = buses(spec)
+    pid = os.fork()
+    if pid == 0:  # child: the inherited bus must not write the parent's ring
+        try:
+            bus.send(frame(0x1))
+            code = 1
+        except CanOperationError:
+            code = 0
+        os._exit(code)
+    _, status = os.waitpid(pid, 0)
+    assert os.WEXITSTATUS(status) == 0

@@ -73,6 +73,7 @@ _flock = fcntl.flock
 _LOCK_EX_NB = fcntl.LOCK_EX | fcntl.LOCK_NB
 _LOCK_UN = fcntl.LOCK_UN
 _now = time.time
+_getpid = os.getpid
 _u64_at = U64.unpack_from
 _head_ts_at = HEAD_TS.unpack_from
 _head_ts_into = HEAD_TS.pack_into
@@ -211,6 +212,7 @@ class VirtualRigBus(BusABC):
         self._own_bell: socket.socket | None = None
         self._rcvtimeo: float | None = -1.0  # SO_RCVTIMEO now set on self._rx (None: forever)
         self._closed = True
+        self._pid = os.getpid()
         self._id_filters: list[tuple[int, int, bool | None]] | None = None
         try:
             self._open(int(nslots))
@@ -357,7 +359,10 @@ class VirtualRigBus(BusABC):
                 sock.close()
         self._rx = self._own_bell = None
         if self._mm is not None:
-            self._mm.close()
+            try:
+                self._mm.close()
+            except BufferError:  # another thread is inside recv(): the GC unmaps it later
+                pass
             self._mm = None
         if getattr(self, "_fd", -1) >= 0:
             os.close(self._fd)
@@ -370,8 +375,11 @@ class VirtualRigBus(BusABC):
         Raises ``ValueError`` for a frame that cannot exist (length, id range) and
         ``CanOperationError`` when the bus is closed or the channel lock stays taken.
         """
-        if self._closed:
-            raise CanOperationError("rigvbus: bus is shut down")
+        if self._closed or _getpid() != self._pid:
+            raise CanOperationError(
+                "rigvbus: bus is shut down" if self._closed
+                else "rigvbus: bus was opened before fork(); open it in this process"
+            )
         arb = msg.arbitration_id
         data = msg.data
         length = len(data)

@@ -14,12 +14,14 @@ Clocks (docs/contract.md, "Plant protocol"):
   it steps anyway with the previous commands (counted in `lockstep_timeouts`), so the
   watchdogs trip in simulated time.
 
-Frames with a bad CRC, wrong length, unknown ID, stale age or counter fault are counted by
-the codec and ignored. Frames that other plant-side nodes send (DAQ, status) are ignored
+Frames with a bad CRC, wrong length, unknown ID, stale age (real time only: in lockstep
+time is simulated and the SAMPLE_ECHO says a command is current) or counter fault are
+counted by the codec and ignored. Frames that other plant-side nodes send (DAQ, status) are ignored
 without decoding. Nothing a frame holds can raise out of the loop.
 """
 from __future__ import annotations
 
+import select
 import signal
 import sys
 import time
@@ -64,6 +66,15 @@ class PlantRunner:
         self._drv_id = codec.frame_id("RIG_DRIVE_CMD")
         self._ignore = frozenset(codec.frame_id(n) for n in PLANT_SENT if n in codec.names)
         self._frames: list[can.Message] = []
+        # Stale-age check on wall time in real time only. In lockstep the plant's time is
+        # simulated: a command that answers the current sample is current however late it
+        # comes on a loaded machine (the echo, not the age, says it is fresh).
+        self.check_age = clock == "realtime"
+        try:
+            fd = bus.fileno()
+        except (NotImplementedError, AttributeError, OSError):
+            fd = -1
+        self._fd = fd if isinstance(fd, int) and fd >= 0 else None
 
     # ------------------------------------------------------------------ frames
     def stop(self, *_args) -> None:
@@ -77,7 +88,7 @@ class PlantRunner:
         if aid in self._ignore:
             return False
         try:
-            fr = self.codec.decode(msg, now=time.time())
+            fr = self.codec.decode(msg, now=time.time() if self.check_age else None)
         except Exception:  # never let a frame end the plant
             self.codec.drops["wrong_length"] = self.codec.drops.get("wrong_length", 0) + 1
             return False
@@ -128,14 +139,26 @@ class PlantRunner:
             except can.CanError:
                 self.tx_errors += 1
 
+    def _recv(self, timeout: float) -> can.Message | None:
+        """One frame or None after `timeout` s. Waits in select() on the bus's fileno when it
+        has one: microsecond timer precision (a socket receive timeout rounds up to the
+        kernel tick, several ms), which the real-time pacing needs."""
+        msg = self.bus.recv(0.0)
+        if msg is not None or timeout <= 0.0:
+            return msg
+        if self._fd is None:
+            return self.bus.recv(timeout)
+        ready, _, _ = select.select((self._fd,), (), (), timeout)
+        return self.bus.recv(0.0) if ready else None
+
     def _receive_until(self, deadline: float) -> None:
-        recv, mono, spin = self.bus.recv, time.monotonic, self.spin_s
+        recv, mono, spin = self._recv, time.monotonic, self.spin_s
         while not self.stopping:
             rem = deadline - mono()
             if rem <= 0.0:
                 return
             timeout = rem - spin if rem > spin else 0.0
-            msg = recv(timeout=min(timeout, POLL_S))
+            msg = recv(min(timeout, POLL_S))
             if msg is not None:
                 self.handle(msg)
 
@@ -166,9 +189,9 @@ class PlantRunner:
                 tick = time.monotonic()
 
     def run_lockstep(self) -> None:
-        plant, recv, mono = self.plant, self.bus.recv, time.monotonic
+        plant, recv, mono = self.plant, self._recv, time.monotonic
         while not self.stopping and not self.seen_heartbeat:
-            msg = recv(timeout=POLL_S)
+            msg = recv(POLL_S)
             if msg is not None:
                 self.handle(msg)
         handle = self.handle
@@ -177,7 +200,7 @@ class PlantRunner:
             deadline = mono() + self.lockstep_timeout_s
             answered = False
             while not self.stopping:
-                msg = recv(timeout=POLL_S if deadline - mono() > POLL_S else max(0.0, deadline - mono()))
+                msg = recv(min(POLL_S, max(0.0, deadline - mono())))
                 if msg is not None:
                     if handle(msg):
                         answered = True

@@ -37,6 +37,8 @@ class RunConfig:
     realtime_setup: bool | None = None
     cpu: int | None = None
     inject: tuple[str, ...] = ()
+    profile_options: dict = field(default_factory=dict)
+    law_options: dict = field(default_factory=dict)
     sensor_timeout: int = 10
     start_timeout: float = 10.0
     max_duration: float | None = None
@@ -64,45 +66,59 @@ def build_profile(cfg: RunConfig):
     """The drive profile, checked against the post limits (ProfileError names the limit)."""
     from rig.profiles import make_profile
 
-    options = {}
+    options = dict(cfg.profile_options)
     if cfg.amplitude_m is not None:
         options["amplitude_m"] = cfg.amplitude_m
     return make_profile(cfg.profile, duration=cfg.duration, rate=cfg.rate, seed=cfg.seed, **options)
 
 
+def build_core(cfg: RunConfig):
+    """(LoopCore, DriveProfile, controls) for a run config. Deterministic: the same config
+    gives the same core (rig.replay relies on it). ProfileError / RigError when refused."""
+    from rig.control import build_controls
+    from rig.core import CoreConfig, LoopCore
+    from rig.safety import SafetyLimits
+
+    if cfg.plant not in PLANT_CORNERS:
+        raise RigError(f"unknown plant {cfg.plant!r}; expected quarter or full")
+    profile = build_profile(cfg)
+    try:
+        controls = build_controls(cfg.controller, cfg.plant, cfg.rate, cfg.damper,
+                                  law_options=cfg.law_options)
+    except ValueError as exc:
+        raise RigError(str(exc)) from None
+    active = PLANT_CORNERS[cfg.plant]
+    controls = [c if corner in active else None for corner, c in zip(CORNERS, controls)]
+
+    def periods(seconds: float) -> int:
+        return max(1, int(round(seconds * cfg.rate)))
+
+    limits = SafetyLimits(sensor_timeout=cfg.sensor_timeout, status_timeout=periods(0.1),
+                          arm_periods=periods(0.05), ramp_periods=periods(0.5),
+                          post_disp_max=0.1)
+    core = LoopCore(profile.x, controls, CoreConfig(rate=cfg.rate, limits=limits), idle_current=0.0)
+    return core, profile, controls
+
+
 def execute(cfg: RunConfig, progress: Callable[[str], None] | None = None,
-            on_step: Callable[[int, int], None] | None = None) -> dict:
-    """Run one experiment and return its summary dict (see :func:`summarise`).
+            on_step: Callable[[int, int], None] | None = None,
+            history_out: dict | None = None) -> dict:
+    """Run one experiment and return its summary dict (see :func:`summarise`); the RUN
+    time series go into ``history_out`` when given.
 
     Raises RigError (one line) for anything refused before the run starts: bad controller,
     over-limit profile, plant that will not start, bus that will not open.
     """
     from rig.bus import open_bus
     from rig.codec import Codec
-    from rig.control import build_controls
-    from rig.core import CoreConfig, LoopCore
     from rig.loop import LoopOptions, RigLoop, SignalStop
     from rig.mcaplog import McapLog
-    from rig.safety import SafetyLimits
     from rig.virtual_rig import PlantProcess
 
     say = progress or (lambda _m: None)
-    if cfg.plant not in PLANT_CORNERS:
-        raise RigError(f"unknown plant {cfg.plant!r}; expected quarter or full")
     if cfg.clock not in ("realtime", "lockstep"):
         raise RigError(f"unknown clock {cfg.clock!r}; expected realtime or lockstep")
-    profile = build_profile(cfg)  # refused here, before any process starts
-    try:
-        controls = build_controls(cfg.controller, cfg.plant, cfg.rate, cfg.damper)
-    except ValueError as exc:
-        raise RigError(str(exc)) from None
-    active = PLANT_CORNERS[cfg.plant]
-    controls = [c if corner in active else None for corner, c in zip(CORNERS, controls)]
-    periods = lambda seconds: max(1, int(round(seconds * cfg.rate)))  # noqa: E731
-    limits = SafetyLimits(sensor_timeout=cfg.sensor_timeout, status_timeout=periods(0.1),
-                          arm_periods=periods(0.05), ramp_periods=periods(0.5),
-                          post_disp_max=0.1)
-    core = LoopCore(profile.x, controls, CoreConfig(rate=cfg.rate, limits=limits), idle_current=0.0)
+    core, profile, controls = build_core(cfg)  # a bad profile is refused here, before any process starts
 
     plant = None
     bus = None
@@ -143,6 +159,8 @@ def execute(cfg: RunConfig, progress: Callable[[str], None] | None = None,
         if want_rt:
             rt.restore_scheduler()
         summary = summarise(cfg, result, profile, bus_spec, rt_info)
+        if history_out is not None:
+            history_out.update(result.history)
         if log is not None:
             log.close(summary=summary, t=loop.now())
             log = None
@@ -160,10 +178,10 @@ def summarise(cfg: RunConfig, result, profile, bus_spec: str, rt_info: dict) -> 
     """The `--json` object: config, exit reason, per-corner metrics, frame counts sent,
     received and dropped by reason, deadline misses, latency, wall time."""
     from rig.loop import latency_stats
-    from rig.metrics import active_corners, corner_metrics
+    from rig.metrics import corner_metrics
 
     history = result.history
-    corners = active_corners(history) or list(PLANT_CORNERS[cfg.plant])
+    corners = list(PLANT_CORNERS[cfg.plant])
     bump = "bump" in str(cfg.profile)
     stats = result.stats
     dropped = {k: v for k, v in result.drops.items()}

@@ -32,7 +32,7 @@ class PlantProcess:
                  extra_args: tuple[str, ...] = (), ready_timeout: float = 20.0):
         self.channel = channel or fresh_channel()
         self.bus_spec = f"rigvbus:{self.channel}"
-        self.args = [sys.executable, "-m", "rig.cli", "plant", "--model", model, "--clock", clock,
+        self.args = [sys.executable, "-m", "rig.virtual_rig", "plant", "--model", model, "--clock", clock,
                      "--bus", self.bus_spec]
         if rate is not None:
             self.args += ["--rate", f"{rate:g}"]
@@ -128,3 +128,27 @@ def remove_channel(channel: str) -> None:
     except Exception:
         return
     shutil.rmtree(path, ignore_errors=True)
+
+
+def _main(argv: list[str]) -> int:
+    """``python -m rig.virtual_rig plant ARGS``: `rig plant` without importing every other
+    subcommand of the CLI (the design studies take seconds to import)."""
+    import argparse
+
+    from rig.commands import plant as plant_cmd
+
+    parser = argparse.ArgumentParser(prog="rig")
+    sub = parser.add_subparsers(dest="command")
+    plant_cmd.register(sub)
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except RigError as exc:
+        print(f"rig plant: error: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(_main(sys.argv[1:]))

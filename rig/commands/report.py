@@ -1,0 +1,37 @@
+"""`rig report LOG.mcap`: per-corner metrics and PNG plots from a run log."""
+from __future__ import annotations
+
+import json
+import sys
+
+from rig.report import build_report
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("report", help="metrics and plots (time histories, PSD, response) of a run log",
+                              description="Per-corner RMS and peak of body acceleration, suspension "
+                                          "deflection and tyre dynamic load (plus settling time for a "
+                                          "bump) and PNG plots from an MCAP run log.")
+    p.add_argument("log", metavar="LOG.mcap", help="run log written by rig run")
+    p.add_argument("--out", default=None, metavar="DIR", help="directory for the PNGs (default: LOG without .mcap)")
+    p.add_argument("--no-plots", action="store_true", help="metrics only")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    if not args.json:
+        print(f"rig report: reading {args.log}", file=sys.stderr)
+    rep = build_report(args.log, args.out, plots=not args.no_plots)
+    if args.json:
+        print(json.dumps(rep))
+        return 0
+    print(f"{rep['controller']} on {rep['profile']} ({rep['plant']}), {rep['run_samples']} samples, "
+          f"exit {rep['exit_reason']}{'' if rep['complete_log'] else ', log cut short (no footer)'}")
+    keys = [k for k in next(iter(rep["metrics"].values())).keys()] if rep["metrics"] else []
+    print(f"{'corner':6} " + " ".join(f"{k:>20}" for k in keys))
+    for c, m in rep["metrics"].items():
+        print(f"{c:6} " + " ".join(f"{'-' if m[k] is None else format(m[k], '.5g'):>20}" for k in keys))
+    for p in rep["plots"]:
+        print(f"wrote {p}")
+    return 0

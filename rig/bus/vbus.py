@@ -13,8 +13,9 @@ How it works (hubless, shared-memory ring + doorbells):
 * Every member binds a Unix datagram socket ``m<id>-<pid>.sock`` as its doorbell. After
   writing, the sender sends a 1-byte datagram to every other member (non-blocking, on a
   socket connected to that member; a full queue means wake-ups are pending already). A
-  member reads frames from the ring at its own pace and waits for its doorbell with one
-  blocking ``recv`` bounded by ``SO_RCVTIMEO``; ``fileno()`` is that socket, so
+  member reads frames from the ring at its own pace and waits for its doorbell: with one
+  blocking ``recv`` bounded by ``SO_RCVTIMEO`` for long waits (one syscall), with
+  ``select`` (microsecond timer) for the last 0.1 s; ``fileno()`` is that socket, so
   ``select``/``Notifier`` work.
 * A member that falls more than a ring behind loses the oldest frames (counted in
   ``stats["overrun"]``); it never slows anyone down. A member that dies leaves a socket file
@@ -34,6 +35,7 @@ import fcntl
 import mmap
 import os
 import re
+import select
 import socket
 import stat
 import struct
@@ -67,6 +69,7 @@ FLAG_BITS = tuple(tuple(bool(f & (1 << k)) for k in range(6)) for f in range(256
 FD_LENGTHS = frozenset((0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64))
 CHANNEL_RE = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.-]{0,63}$")
 DEFAULT_LOCK_TIMEOUT_S = 1.0
+LONG_WAIT_S = 0.1  # recv waits at least this long block in one recv(); shorter ones select()
 
 # hot-path bindings (module globals are one dict lookup each)
 _flock = fcntl.flock
@@ -74,6 +77,8 @@ _LOCK_EX_NB = fcntl.LOCK_EX | fcntl.LOCK_NB
 _LOCK_UN = fcntl.LOCK_UN
 _now = time.time
 _getpid = os.getpid
+_monotonic = time.monotonic
+_select = select.select
 _u64_at = U64.unpack_from
 _head_ts_at = HEAD_TS.unpack_from
 _head_ts_into = HEAD_TS.pack_into
@@ -557,26 +562,36 @@ class VirtualRigBus(BusABC):
                 except BlockingIOError:
                     msg = self._read_ring()
                     return msg, msg is not None
-        deadline = None if timeout is None else time.monotonic() + timeout
+        deadline = None if timeout is None else _monotonic() + timeout
         while True:
-            if timeout != self._rcvtimeo:
-                self._set_rcvtimeo(timeout)
-            try:
-                rx.recv(16)  # one syscall: wait for a doorbell (SO_RCVTIMEO bounds it)
-            except BlockingIOError:
-                if deadline is None or time.monotonic() >= deadline:
+            remaining = None if deadline is None else deadline - _monotonic()
+            if remaining is None or remaining >= LONG_WAIT_S:
+                # Long or endless wait: one blocking recv. SO_RCVTIMEO runs on the kernel's
+                # timer wheel, late by up to 1/8 of the timeout plus a tick (measured here:
+                # 0.49 s -> 0.52 s), so it is set to 85 % less 10 ms, in steady 10 ms steps,
+                # and the rest of the wait is done with select() below.
+                bound = None if remaining is None else int(remaining * 85 - 1) / 100
+                if bound != self._rcvtimeo:
+                    self._set_rcvtimeo(bound)
+                try:
+                    rx.recv(16)
+                except BlockingIOError:
+                    continue
+            else:
+                # Short wait: select() has microsecond timers.
+                if remaining <= 0 or not _select((rx,), (), (), remaining)[0]:
                     return None, False
+                try:
+                    rx.recv(16, socket.MSG_DONTWAIT)
+                except BlockingIOError:
+                    pass
             msg = self._read_ring()
             if msg is not None:
                 return msg, True
-            if deadline is not None:
-                timeout = deadline - time.monotonic()
-                if timeout <= 0:
-                    return None, False
 
     def _set_rcvtimeo(self, timeout: float | None) -> None:
         """Bound the blocking doorbell recv to ``timeout`` s (None: no bound)."""
-        t = 0.0 if timeout is None else max(timeout, 1e-6)
+        t = 0.0 if timeout is None else max(timeout, 1e-3)
         sec = int(t)
         usec = int(round((t - sec) * 1e6))
         self._rx.setsockopt(socket.SOL_SOCKET, socket.SO_RCVTIMEO, struct.pack("@ll", sec, usec))

@@ -1,0 +1,130 @@
+"""`rig design h2hinf`: half-car active suspension, H-inf, H2 and the mixed H2/H-inf schemes I
+and II by LMI (seed 4.5); prints the table of norms next to the seed's and writes the
+amplitude-frequency plots (cf. Figures 4.31-4.34) as PNG."""
+from __future__ import annotations
+
+import json
+import time
+
+import numpy as np
+
+from controllers.design import h2hinf as hh
+from rig.commands.design._studies_common import dump_json, out_dir, pct, progress
+from rig.errors import ConfigError
+
+NAMES = {"hinf": "H-inf (ass1)", "h2": "H2 (ass2)", "scheme1": "mixed I (ass3)", "scheme2": "mixed II (ass4)"}
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "h2hinf", help="half-car mixed H2/H-inf active suspension by LMI (seed 4.5)",
+        description="12-state half car with servo valves (eq. 4.45-4.48), uncertainty weight Ws (4.49), "
+                    "W11, W12, Sz, Sw; H-inf alone, H2 alone and the mixed schemes I and II solved as LMIs "
+                    "(cvxpy + Clarabel), each checked by eigenvalues and by the closed-loop norms. "
+                    "Takes a few minutes (one SDP of ~1000 variables per scheme).")
+    p.add_argument("--seed", type=int, default=0,
+                   help="accepted for a uniform interface; the study is deterministic (default 0)")
+    p.add_argument("--schemes", default="hinf,h2,scheme1,scheme2",
+                   help="comma list of hinf, h2, scheme1, scheme2 (default all)")
+    p.add_argument("--gamma0", type=float, default=0.7, help="scheme I bound on ||Tqp||_inf (seed 0.7)")
+    p.add_argument("--servo-hz", type=float, default=15.0, help="servo-valve natural frequency [Hz] (our choice, 15)")
+    p.add_argument("--json", action="store_true", help="print the table as one JSON object")
+    p.add_argument("--out", metavar="DIR", default=None, help="write h2hinf_*.png and h2hinf.json into DIR")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    schemes = tuple(s.strip() for s in args.schemes.split(",") if s.strip())
+    bad = [s for s in schemes if s not in NAMES]
+    if bad or not schemes:
+        raise ConfigError(f"--schemes: unknown {', '.join(bad) or '(empty)'}; known: {', '.join(NAMES)}")
+    if not (0 < args.gamma0 < 100):
+        raise ConfigError("--gamma0 must be in (0, 100)")
+    if not (1.0 <= args.servo_hz <= 200.0):
+        raise ConfigError("--servo-hz must be in 1..200 Hz")
+    out = out_dir(args.out)
+    say = progress("h2hinf")
+    t0 = time.monotonic()
+    try:
+        result = hh.study(servo=hh.ServoValve(f_hz=args.servo_hz), schemes=schemes, progress=say,
+                          gamma0=args.gamma0)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
+    results = result.pop("_results")
+    plant = result.pop("_plant")
+    say(f"done in {time.monotonic() - t0:.0f} s")
+    result["seed"] = args.seed
+    if out:
+        result["plots"] = plots(plant, results, out)
+        (out / "h2hinf.json").write_text(json.dumps(json.loads(dump_json(result)), indent=2))
+        for p in result["plots"]:
+            say(f"wrote {p}")
+    if args.json:
+        print(dump_json(result))
+    else:
+        print(format_table(result))
+    return 0
+
+
+def format_table(r: dict) -> str:
+    lines = [f"Half car, mixed H2/H-inf by LMI: generalised plant order {r['plant_order']}, servo valve "
+             f"{r['servo']['f_hz']:g} Hz / zeta {r['servo']['zeta']:g} / {r['servo']['gain_n_per_a']:g} N/A",
+             f"passive car: ||T zbar wbar||_2 = {r['passive']['Tzw_2']:.4f}",
+             f"{'design':<16} {'||Tqp||_inf':>22} {'||Tzw||_2':>22} {'joint ||.||_inf':>16} "
+             f"{'LMI bounds inf/2':>18} {'LMI margin':>11} {'CL margin':>10}"]
+    for s, row in r["rows"].items():
+        seed = row.get("seed") or {}
+        sq, sz = seed.get("Tqp_inf"), seed.get("Tzw_2")
+        bh = "-" if row["bound_hinf"] is None else f"{row['bound_hinf']:.3f}"
+        b2 = "-" if row["bound_h2"] is None else f"{row['bound_h2']:.3f}"
+        lines.append(
+            f"{NAMES[s]:<16} {row['Tqp_inf']:>7.4f} | {('%.3f' % sq) if sq else '-':<5} {pct(row['Tqp_inf'], sq):>5} "
+            f"{row['Tzw_2']:>7.4f} | {('%.3f' % sz) if sz else '-':<5} {pct(row['Tzw_2'], sz):>5} "
+            f"{row['Tall_inf']:>16.4f} {bh + ' / ' + b2:>18} {row['lmi_margin_min']:>11.2e} "
+            f"{row['closed_loop_margin_min']:>10.2e}")
+    lines.append("(ours | seed, diff). LMI margin: min eigenvalue margin of the solved LMIs (> 0: satisfied);"
+                 " CL margin: the same inequalities rebuilt in closed-loop coordinates, relative.")
+    return "\n".join(lines)
+
+
+def plots(plant, results: dict, out) -> list[str]:
+    """Amplitude-frequency plots from the front road velocity (cf. Figures 4.31-4.34)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import control
+
+    m = plant.model
+    f = np.logspace(-1, 1.7, 300)
+    s = 2j * np.pi * f
+    # passive car: road velocity x0f' -> z (unweighted)
+    pas = control.ss(m["A0"], m["Bw0"][:, 0:1], m["Cz0"], m["Dzw0"][:, 0:1])
+    outputs = [(0, "body acceleration x2'' [m/s^2 per m/s]", "h2hinf_fig4_31_accel.png"),
+               (1, "pitch acceleration theta'' [rad/s^2 per m/s]", "h2hinf_fig4_32_pitch.png"),
+               (2, "front deflection [m per m/s]", "h2hinf_fig4_33_defl_front.png"),
+               (3, "rear deflection [m per m/s]", "h2hinf_fig4_34_defl_rear.png")]
+    # closed loop from the unweighted front road velocity to the unweighted z
+    car = control.ss(m["A"], np.hstack([m["Bu"], m["Bw"][:, 0:1]]), np.vstack([m["Cz"], m["Cy"]]),
+                     np.vstack([np.hstack([np.zeros((6, 2)), m["Dzw"][:, 0:1]]), np.zeros((4, 3))]))
+    loops = {}
+    for name, res in results.items():
+        Kp = plant.physical_controller(res.K)
+        loops[name] = car.lft(Kp, nu=2, ny=4)
+    paths = []
+    for idx, label, fname in outputs:
+        fig, ax = plt.subplots(figsize=(7, 4.2))
+        ax.loglog(f, np.abs(np.asarray(pas[idx, 0](s))).ravel(), "k:", label="passive")
+        for name, CL in loops.items():
+            ax.loglog(f, np.abs(np.asarray(CL[idx, 0](s))).ravel(), label=NAMES[name])
+        ax.set_xlabel("frequency [Hz]")
+        ax.set_ylabel(label)
+        ax.set_title("front road velocity input")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=8)
+        fig.tight_layout()
+        p = out / fname
+        fig.savefig(p, dpi=120)
+        plt.close(fig)
+        paths.append(str(p))
+    return paths

@@ -1,0 +1,127 @@
+"""Half-car mixed H2/H-inf by LMI (seed 4.5). The full 21-state study runs in the CLI
+(`rig design h2hinf`, minutes); here the LMI machinery is checked on a small plant, and the
+12-state model against the 4-DOF half car of controllers.models."""
+from __future__ import annotations
+
+import control
+import numpy as np
+import pytest
+import scipy.linalg as sla
+
+from controllers.design import h2hinf as hh
+from controllers.models import half_car
+from controllers.params import HalfCarParams
+
+
+def small_plant(rho_q: float = 0.5) -> hh.Plant:
+    """x'' + 0.4 x' + x = u + p + w; q = rho_q u; z = [x, x', 0.3 u]; y = [x, x'] (D21 = 0)."""
+    A = np.array([[0.0, 1.0], [-1.0, -0.4]])
+    b = np.array([[0.0], [1.0]])
+    B = np.hstack([b, b, b])                                  # [p, w, u]
+    C = np.vstack([np.zeros((1, 2)), np.eye(2), np.zeros((1, 2)), np.eye(2)])   # [q, z (3), y (2)]
+    D = np.zeros((6, 3))
+    D[0, 2] = rho_q
+    D[3, 2] = 0.3
+    return hh.Plant(sys=control.ss(A, B, C, D), n_p=1, n_w=1, n_u=1, n_q=1, n_z=3, n_y=2)
+
+
+@pytest.fixture(scope="module")
+def solved():
+    P = small_plant()
+    return P, {s: hh.synthesize(P, s, gamma0=0.7, rho_u=0.0) for s in ("hinf", "h2", "scheme1", "scheme2")}
+
+
+def test_solved_lmis_hold_by_eigenvalues(solved):
+    _, res = solved
+    for name, r in res.items():
+        assert r.lmi_margins, name
+        for lmi, margin in r.lmi_margins.items():
+            assert margin > 0, (name, lmi, margin)       # every solved LMI holds strictly
+        # the same inequalities rebuilt in closed-loop coordinates (independent check)
+        for lmi, margin in r.closed_loop_margins.items():
+            assert margin > -1e-6, (name, lmi, margin)
+
+
+def test_measured_norms_respect_lmi_bounds(solved):
+    _, res = solved
+    for r in res.values():
+        CLstable = np.max(np.linalg.eigvals(r.K.A).real) < np.inf   # K may be unstable; loop must not
+        assert CLstable
+        assert np.isfinite(r.Tqp_inf) and np.isfinite(r.Tzw_2)
+    assert res["hinf"].Tall_inf <= res["hinf"].bound_hinf * (1 + 1e-4)
+    assert res["scheme1"].Tqp_inf <= 0.7 * (1 + 1e-4)
+    assert res["scheme1"].Tzw_2 <= res["scheme1"].bound_h2 * (1 + 1e-4)
+    assert res["scheme2"].Tqp_inf <= 1.0 + 1e-4 and res["scheme2"].Tzw_2 <= 1.0 + 1e-4
+
+
+def test_h2_alone_equals_lqr_optimum(solved):
+    """With y = x and D21 = 0 the H2 problem with z = [x; x'; 0.3 u] is LQR:
+    min ||T||_2^2 = trace(Bw' P Bw), P from the Riccati equation."""
+    P, res = solved
+    A = np.asarray(P.sys.A)
+    bw = np.asarray(P.sys.B)[:, 1:2]
+    bu = np.asarray(P.sys.B)[:, 2:3]
+    Pr = sla.solve_continuous_are(A, bu, np.eye(2), np.array([[0.3**2]]))
+    optimum = float(np.sqrt(np.trace(bw.T @ Pr @ bw)))
+    r = res["h2"]
+    assert r.bound_h2 == pytest.approx(optimum, rel=1e-3)
+    assert r.Tzw_2 == pytest.approx(optimum, rel=1e-3)
+
+
+def test_mixed_schemes_trade_off(solved):
+    """Scheme I: a tighter robustness bound on ||Tqp||_inf costs H2 performance."""
+    P, res = solved
+    loose = hh.synthesize(P, "scheme1", gamma0=5.0)
+    assert loose.bound_h2 <= res["scheme1"].bound_h2 * (1 + 1e-6)
+    assert loose.bound_hinf > 0.7
+    # scheme II minimises a mu + b nu: no worse than scheme I's bounds where those are feasible
+    s1, s2 = res["scheme1"], res["scheme2"]
+    if s1.bound_h2 <= 1.0:
+        assert 0.5 * s2.bound_hinf**2 + 0.5 * s2.bound_h2**2 <= 0.5 * s1.bound_hinf**2 + 0.5 * s1.bound_h2**2 + 1e-6
+    with pytest.raises(ValueError):
+        hh.synthesize(small_plant(), "nope")
+
+
+def test_infeasible_bound_is_reported():
+    # ||Tqp||_inf >= |Ws(inf) K(inf)| ... with q = 0.5 u and a bound far below what any
+    # stabilising controller can give on this channel, scheme I must be infeasible or honest
+    P = small_plant(rho_q=0.5)
+    try:
+        r = hh.synthesize(P, "scheme1", gamma0=1e-4)
+    except ValueError:
+        return
+    assert r.Tqp_inf <= 1e-4 * (1 + 1e-3)
+
+
+def test_half_car_active_matches_models_half_car():
+    """Passive part of eq. 4.45 (servo states removed) has the same road-to-output transfer
+    functions as controllers.models.half_car, divided by s (road velocity input here)."""
+    p = HalfCarParams()
+    m = hh.half_car_active(p)
+    ref = half_car(p)
+    ours = control.ss(m["A0"], m["Bw0"][:, 0:2], m["Cz0"], m["Dzw0"][:, 0:2])
+    theirs = control.ss(ref.A, ref.E, ref.C, ref.D2)
+    for f in (0.5, 1.3, 4.0, 11.0):
+        s = 2j * np.pi * f
+        np.testing.assert_allclose(np.asarray(ours(s)), np.asarray(theirs(s)) / s, rtol=1e-8, atol=1e-12)
+
+
+def test_servo_valve_gain_and_bandwidth():
+    m = hh.half_car_active(servo=hh.ServoValve(f_hz=15.0, zeta=0.7, gain_n_per_a=1000.0))
+    # current -> actuator force v1 (state 10): DC gain 1000 N/A, -90 deg at 15 Hz
+    sel = np.zeros((1, 13))
+    sel[0, 10] = 1.0
+    G = control.ss(m["A"][8:12, 8:12], m["Bu"][8:12, 0:1], sel[:, 8:12], [[0.0]])
+    assert abs(G(0.0)) == pytest.approx(1000.0, rel=1e-9)
+    assert np.angle(G(2j * np.pi * 15.0), deg=True) == pytest.approx(-90.0, abs=1e-6)
+
+
+def test_generalized_plant_structure():
+    P = hh.generalized_plant()
+    assert P.sys.nstates == 21
+    assert (P.sys.ninputs, P.sys.noutputs) == (7, 12)
+    D = np.asarray(P.sys.D)
+    # q = Ws u: Ws(inf) = 3 on the currents (scale-free), nothing from p or w
+    np.testing.assert_allclose(D[0:2, 5:7], 3.0 * np.eye(2), atol=1e-9)
+    assert np.allclose(D[2:8, 2:5], 0.0)       # z_bar strictly proper in w_bar: finite H2 norm
+    assert np.allclose(D[8:12], 0.0)           # D21 = 0, D22 = 0

@@ -1,0 +1,54 @@
+"""`rig design ga-lqg | h2hinf | reduce`: JSON output and one-line user errors."""
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from rig.cli import main
+
+
+def run(argv, capsys):
+    rc = main(argv)
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+def test_ga_lqg_json_small(capsys, tmp_path):
+    rc, out, err = run(["design", "ga-lqg", "--population", "8", "--generations", "3", "--executor", "thread",
+                        "--seed", "4", "--json", "--out", str(tmp_path)], capsys)
+    assert rc == 0
+    data = json.loads(out)
+    t43 = data["table_4_3"]
+    assert set(t43) == {"20", "30"}
+    assert t43["20"]["seed_method1"]["tyre_load"] == pytest.approx(168.1779)
+    assert data["table_4_2"]["ours"]["before"]["kt"] == 120000.0
+    assert (tmp_path / "ga_lqg_convergence.png").stat().st_size > 1000
+    assert "ga-lqg:" in err                    # progress on stderr
+    rc2, out2, _ = run(["design", "ga-lqg", "--population", "8", "--generations", "3", "--executor", "serial",
+                        "--seed", "4", "--json"], capsys)
+    assert json.loads(out2)["table_4_2"]["ours"]["after"] == data["table_4_2"]["ours"]["after"]
+
+
+def test_reduce_json_order_8(capsys):
+    rc, out, _ = run(["design", "reduce", "--orders", "8", "--json"], capsys)
+    assert rc == 0
+    data = json.loads(out)
+    assert data["full_order"]["order"] == 20
+    assert set(data["table_4_11"]) == {"ohnr", "bt", "mt"}
+    assert data["ranking"]["8"]["by_hankel_error"][0] == "ohnr"
+
+
+@pytest.mark.parametrize("argv", [
+    ["design", "reduce", "--orders", "5-30"],
+    ["design", "reduce", "--orders", "x"],
+    ["design", "ga-lqg", "--population", "1"],
+    ["design", "ga-lqg", "--cs", "-3"],
+    ["design", "h2hinf", "--schemes", "foo"],
+    ["design", "h2hinf", "--gamma0", "0"],
+])
+def test_user_errors_are_one_line(argv, capsys):
+    rc, out, err = run(argv, capsys)
+    assert rc == 1
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "error:" in lines[0] and "Traceback" not in err

@@ -186,12 +186,15 @@ class RigLoop:
         wall_end = None if opts.max_duration is None else t_start + opts.max_duration
         next_tick = t_start  # first heartbeat at once (lockstep plants wait for one)
         first_sample = False
-        last_mode = core.safety.mode
         self._event(t_start, "start", clock=opts.clock, rate_hz=opts.rate)
         recv = bus.recv
         decode = codec.decode
         progress_every = max(1, int(opts.rate))
         n_profile = len(core.profile)
+        # longest wait for the rest of a sample once one of its frames came (frames of a
+        # sample are sent back to back; in lockstep a loaded machine may stall the plant)
+        partial_wait = 0.02 if lockstep else 0.5 * period
+        self._progress = (progress_every, n_profile)
         with rt.no_gc():
             while not core.finished:
                 if self._stop_signal is not None:
@@ -227,32 +230,18 @@ class RigLoop:
                     log.write("status", t, {"frame": frame.name, **frame.values})
                 sample = core.on_frame(frame, t)
                 if sample is None:
+                    if core.assembler.pending and next_tick > t + partial_wait:
+                        next_tick = t + partial_wait
                     continue
                 first_sample = True
-                cmd = core.on_sample(sample)
-                self._send_command(cmd, t)
-                latency = self.now() - t
-                stats.samples += 1
-                stats.latencies.append(latency)
-                if latency > period:
-                    stats.deadline_misses += 1
-                if log is not None:
-                    log.write("sample", t, {"sample": sample.index, "counter": sample.counter,
-                                            "missing": list(sample.missing), **sample.values})
-                    self._log_command(cmd, t, "sample", latency)
-                if cmd.mode == Mode.RUN:
-                    if opts.keep_history:
-                        self._record(sample, cmd)
-                    if opts.on_progress is not None and cmd.step % progress_every == 0:
-                        opts.on_progress(cmd.step, n_profile)
-                if cmd.mode != last_mode:
-                    self._mode_change(t, last_mode, cmd.mode)
-                    last_mode = cmd.mode
-                next_tick = t + (opts.lockstep_timeout if lockstep and not core.safety.tripped
-                                 else 1.5 * period)
+                self._handle_sample(sample, t, progress_every, n_profile)
+                if core.assembler.pending:
+                    next_tick = t + partial_wait  # rest of this sample: wait only so long
+                elif lockstep and not core.safety.tripped:
+                    next_tick = t + opts.lockstep_timeout
+                else:
+                    next_tick = t + 1.5 * period
         t_end = self.now()
-        if core.safety.mode != last_mode:
-            self._mode_change(t_end, last_mode, core.safety.mode)
         stats.wall_time = t_end - t_start
         trip = core.safety.trip
         if trip is None:
@@ -262,18 +251,61 @@ class RigLoop:
         return LoopResult(reason, message, core.safety.mode, stats, dict(codec.drops),
                           core.assembler.incomplete, core.assembler.skipped, self.history, {})
 
+    def _handle_sample(self, sample, t: float, progress_every: int, n_profile: int,
+                       flushed: bool = False) -> None:
+        """Compute and send the command answering ``sample``; stats, log, history."""
+        core, stats, log, opts = self.core, self.stats, self.log, self.options
+        before = core.safety.mode
+        cmd = core.on_sample(sample)
+        self._send_command(cmd, t)
+        latency = self.now() - t
+        stats.samples += 1
+        if not flushed:
+            stats.latencies.append(latency)
+            if latency > self.period:
+                stats.deadline_misses += 1
+        if log is not None:
+            log.write("sample", t, {"sample": sample.index, "counter": sample.counter,
+                                    "missing": list(sample.missing), **sample.values})
+            self._log_command(cmd, t, "sample", latency)
+        if cmd.mode == Mode.RUN:
+            if opts.keep_history:
+                self._record(sample, cmd)
+            if opts.on_progress is not None and cmd.step % progress_every == 0:
+                opts.on_progress(cmd.step, n_profile)
+        if cmd.mode != before:
+            self._mode_change(t, before, cmd.mode)
+
+    def drain(self, quiet: float = 0.05) -> int:
+        """After the run: log (raw, rx) every frame still arriving until ``quiet`` s pass
+        without one, so the log holds every frame the plant sent. The core sees none of
+        them (an event marks where draining starts; replay stops there)."""
+        t = self.now()
+        self._event(t, "drain")
+        n = 0
+        while True:
+            msg = self.bus.recv(quiet)
+            if msg is None:
+                return n
+            n += 1
+            self.stats.received_total += 1
+            name = self._names.get(msg.arbitration_id)
+            if name is not None:
+                self.stats.received[name] = self.stats.received.get(name, 0) + 1
+            if self.log is not None:
+                self.log.frame(self.now(), msg.arbitration_id, msg.data, "rx", timestamp=msg.timestamp,
+                               is_extended_id=msg.is_extended_id)
+
     def _on_tick(self, t: float, first_sample: bool, t_start: float, lockstep: bool) -> float:
         """No frame before the tick deadline: close a partial sample, or count a missed
         period and send heartbeat + held commands. Returns the next tick time."""
         core, period = self.core, self.period
         if core.assembler.pending:
             self._event(t, "flush")
-            sample = core.flush_sample(t)
-            cmd = core.on_sample(sample)
-            self._send_command(cmd, t)
-            if self.log is not None:
-                self._log_command(cmd, t, "sample", None)
-            return t + period
+            self._handle_sample(core.flush_sample(t), t, *self._progress, flushed=True)
+            if lockstep and not core.safety.tripped:
+                return t + self.options.lockstep_timeout
+            return t + 1.5 * period
         if self.plant_alive is not None and not core.safety.tripped:
             gone = self.plant_alive()
             if gone:

@@ -49,8 +49,9 @@ def onset_index(post: Sequence[float], threshold: float = 0.5e-3) -> int | None:
 
 def settling_time(x: Sequence[float], post: Sequence[float], rate: float,
                   fraction: float = SETTLE_FRACTION) -> float | None:
-    """Time [s] from the post's onset until |x| stays within ``fraction`` of its peak
-    (a bump's transient, Table 4.6). None when the post never moves."""
+    """Time [s] from the post's onset until |x| stays within a band: ``fraction`` of its peak,
+    or 1.5x the residual of the last 0.5 s if that is larger (a damper's Coulomb friction
+    leaves a small limit cycle that never decays). Table 4.6; None when the post never moves."""
     a = np.asarray(x, dtype=float)
     k0 = onset_index(post)
     if k0 is None or a.size == 0:
@@ -60,7 +61,9 @@ def settling_time(x: Sequence[float], post: Sequence[float], rate: float,
     pk = dev[k0:].max()
     if pk == 0.0:
         return 0.0
-    above = np.nonzero(dev[k0:] > fraction * pk)[0]
+    tail = dev[-max(1, int(0.5 * rate)):]
+    band = max(fraction * pk, 1.5 * float(tail.max()))
+    above = np.nonzero(dev[k0:] > band)[0]
     return float((above[-1] + 1) / rate) if above.size else 0.0
 
 

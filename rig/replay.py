@@ -91,6 +91,8 @@ def replay_log(data: LogData | str | Path) -> ReplayResult:
         elif kind == "event":
             t, rec = records["event"][index]
             what = rec.get("kind")
+            if what == "drain":
+                break  # frames logged after the run: the core never saw them
             if what == "flush":
                 emit(core.on_sample(core.flush_sample(t)))
             elif what == "idle_tick":

@@ -156,9 +156,15 @@ def execute(cfg: RunConfig, progress: Callable[[str], None] | None = None,
         say(f"running {cfg.controller} on {cfg.profile} for {profile.duration_s:.1f} s on {bus_spec}")
         with SignalStop(loop):
             result = loop.run()
-        if want_rt:
-            rt.restore_scheduler()
+            if want_rt:
+                rt.restore_scheduler()
+            if plant is not None:
+                plant_code = plant.stop(cleanup=False)
+            loop.drain(0.02 if plant is not None else 0.1)
         summary = summarise(cfg, result, profile, bus_spec, rt_info)
+        if plant is not None:
+            summary["plant_process"] = {"exit_code": plant_code, "frames_sent": plant.frames_sent(),
+                                        "report": plant.report_line()}
         if history_out is not None:
             history_out.update(result.history)
         if log is not None:
@@ -171,7 +177,7 @@ def execute(cfg: RunConfig, progress: Callable[[str], None] | None = None,
         if bus is not None:
             bus.shutdown()
         if plant is not None:
-            plant.stop()
+            plant.stop()  # idempotent; removes the channel now that we have left it
 
 
 def summarise(cfg: RunConfig, result, profile, bus_spec: str, rt_info: dict) -> dict:

@@ -57,11 +57,13 @@ class Sample:
 
 @dataclass
 class SampleAssembler:
-    """Collects DAQ frames into samples. Counts ``incomplete`` and ``skipped`` samples."""
+    """Collects DAQ frames into samples. Counts ``incomplete`` and ``skipped`` samples, and
+    ``late`` frames (of a sample already closed by :meth:`flush`; ignored)."""
 
     values: dict[str, float] = field(default_factory=dict)
     incomplete: int = 0
     skipped: int = 0
+    late: int = 0
     _counter: int | None = None
     _seen: set = field(default_factory=set)
     _last_counter: int | None = None
@@ -82,6 +84,9 @@ class SampleAssembler:
         the body frame closes the current sample; a DAQ frame of a new counter closes the
         previous (incomplete) one first and returns it."""
         if frame.name not in DAQ_FRAMES:
+            return None
+        if self._counter is None and frame.counter == self._last_counter:
+            self.late += 1  # a frame of the sample already closed incomplete: too late
             return None
         out = None
         if self._counter is not None and frame.counter != self._counter:

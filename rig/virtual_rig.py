@@ -43,6 +43,7 @@ class PlantProcess:
         self.args += list(extra_args)
         self.ready_timeout = ready_timeout
         self.proc: subprocess.Popen | None = None
+        self._stopped = False
         self._stderr_tail: list[str] = []
 
     def start(self) -> "PlantProcess":
@@ -51,8 +52,10 @@ class PlantProcess:
         self.proc = subprocess.Popen(self.args, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
                                      stderr=subprocess.PIPE, text=True, start_new_session=True)
         ready = threading.Event()
-        threading.Thread(target=self._read_stdout, args=(ready,), daemon=True).start()
-        threading.Thread(target=self._read_stderr, daemon=True).start()
+        self._threads = [threading.Thread(target=self._read_stdout, args=(ready,), daemon=True),
+                         threading.Thread(target=self._read_stderr, daemon=True)]
+        for th in self._threads:
+            th.start()
         if not ready.wait(self.ready_timeout) or self.proc.poll() is not None:
             code = self.proc.poll()
             self.stop()
@@ -83,12 +86,28 @@ class PlantProcess:
         how = f"killed by {signal.Signals(-code).name}" if code < 0 else f"exited with code {code}"
         return f"lost plant: the plant process {how}"
 
+    def report_line(self) -> str | None:
+        """The plant's last ``rig plant: ...`` stderr line (its frame counts), if any."""
+        for line in reversed(self._stderr_tail):
+            if line.startswith("rig plant:"):
+                return line
+        return None
+
+    def frames_sent(self) -> int | None:
+        """Frames the plant reports it sent (from its exit line), or None."""
+        import re
+
+        line = self.report_line()
+        m = re.search(r"frames sent (\d+)", line or "")
+        return int(m.group(1)) if m else None
+
     @property
     def pid(self) -> int | None:
         return self.proc.pid if self.proc else None
 
-    def stop(self, grace: float = 3.0) -> int | None:
-        """End the plant (SIGTERM, then SIGKILL) and remove its channel. Returns its exit code."""
+    def stop(self, grace: float = 3.0, cleanup: bool = True) -> int | None:
+        """End the plant (SIGTERM, then SIGKILL) and, with ``cleanup``, remove its channel
+        (do that after every member has left). Returns its exit code."""
         proc = self.proc
         code = None
         if proc is not None:
@@ -102,12 +121,15 @@ class PlantProcess:
                 except ProcessLookupError:
                     pass
             code = proc.returncode
+            for th in getattr(self, "_threads", ()):
+                th.join(1.0)
             for stream in (proc.stdout, proc.stderr):
                 try:
                     stream.close()
                 except Exception:
                     pass
-        remove_channel(self.channel)
+        if cleanup:
+            remove_channel(self.channel)
         return code
 
     def __enter__(self) -> "PlantProcess":

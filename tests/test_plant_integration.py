@@ -273,10 +273,11 @@ def run_fault(bus_spec, tmp_path, inject, n_ok=60, n_fault=60, extra_cfg=""):
 
 
 def test_watchdog_trips_when_commands_stop(bus_spec, tmp_path):
-    ok, bad, ctl, _ = run_fault(bus_spec, tmp_path, lambda c, n, k: c.answer(k, drive=(0.01, 0, 0, 0), damper=False))
+    ok, bad, ctl, _ = run_fault(bus_spec, tmp_path, lambda c, n, k: c.answer(k, drive=(0.01, 0, 0, 0), damper=False),
+                                n_fault=110)
     assert ok["DRV_STATUS"]["WATCHDOG"] == 0 and ok["DRV_STATUS"]["COIL_CURRENT_FL"] == pytest.approx(1.0, abs=0.01)
     assert bad["DRV_STATUS"]["WATCHDOG"] == 1 and bad["DRV_STATUS"]["FAILSAFE"] == 1
-    assert bad["DRV_STATUS"]["COIL_CURRENT_FL"] == pytest.approx(0.5, abs=0.01)  # fail-safe current
+    assert bad["DRV_STATUS"]["COIL_CURRENT_FL"] == pytest.approx(0.5, abs=0.01)  # fail-safe current, after the lag
     # it trips 50 ms (simulated) after the last command, at the next 10 ms status frame
     first = next(n for n, name, v in ctl.status_log if name == "DRV_STATUS" and v["WATCHDOG"] == 1)
     assert 60 + 25 <= first <= 60 + 25 + 6

@@ -25,7 +25,7 @@ from controllers.params import LagParams
 class CoilLag:
     """One coil channel. Times in s (the plant's simulated time), currents in A."""
 
-    __slots__ = ("td_r", "tau_r", "td_f", "tau_f", "i", "t", "_hist", "_pending", "_keep")
+    __slots__ = ("td_r", "tau_r", "td_f", "tau_f", "i", "t", "_hist", "_pending", "_last")
 
     def __init__(self, lag: LagParams, current: float = 0.0, t: float = 0.0):
         self.td_r = lag.dead_time_rise
@@ -34,28 +34,26 @@ class CoilLag:
         self.tau_f = lag.time_constant_fall
         self.i = float(current)
         self.t = float(t)
-        # command history: (time the change takes effect, value); first entry from -inf
+        # pending changes: (time the change takes effect = t_k + its dead time, value); the
+        # first entry is the target in force since before the last `advance` (from -inf)
         self._hist: deque[tuple[float, float]] = deque([(-math.inf, float(current))])
-        self._pending = False  # a change still inside its dead time window, or i not settled
-        self._keep = max(self.td_r, self.td_f)
+        self._last = float(current)  # last commanded value (direction of the next change)
+        self._pending = False  # a change not yet in effect, or i not settled
 
     def command(self, t: float, value: float) -> None:
         """The driver's current setpoint becomes `value` [A] from time `t` [s] on."""
-        if value != self._hist[-1][1]:
-            self._hist.append((t, value))
+        last = self._last
+        if value != last:
+            self._hist.append((t + (self.td_r if value > last else self.td_f), value))
+            self._last = value
             self._pending = True
 
     def _target_at(self, tau: float) -> float:
         """Value of the command change that took effect last at time tau (module docstring)."""
-        hist = self._hist
-        best_time, best = -math.inf, hist[0][1]
-        previous = hist[0][1]
-        for k in range(1, len(hist)):
-            tc, value = hist[k]
-            effect = tc + (self.td_r if value > previous else self.td_f)
+        best_time, best = -math.inf, self._hist[0][1]
+        for effect, value in self._hist:
             if best_time <= effect <= tau:
                 best_time, best = effect, value
-            previous = value
         return best
 
     def advance(self, t1: float) -> float:
@@ -67,31 +65,29 @@ class CoilLag:
         if not self._pending:
             return self.i
         hist = self._hist
-        # drop history no delayed target can reach any more (keep the one in force)
-        horizon = t0 - self._keep
-        while len(hist) > 1 and hist[1][0] <= horizon:
-            hist.popleft()
-        cuts = [t0]
-        for tc, _ in hist:
-            for tb in (tc + self.td_r, tc + self.td_f):
-                if t0 < tb < t1:
-                    cuts.append(tb)
-        cuts.sort()
+        # changes in effect by t0 can only lose to the one in force at t0: fold them into it
+        if len(hist) > 1 and hist[1][0] <= t0:
+            now = self._target_at(t0)
+            hist = self._hist = deque([(-math.inf, now)] + [h for h in hist if h[0] > t0])
+        cuts = sorted(e for e, _ in hist if t0 < e < t1)
+        cuts.insert(0, t0)
         cuts.append(t1)
         i = self.i
         for k in range(len(cuts) - 1):
             ta, tb = cuts[k], cuts[k + 1]
             if tb <= ta:
                 continue
-            e = self._target_at(0.5 * (ta + tb))
+            e = self._target_at(0.5 * (ta + tb)) if len(hist) > 1 else hist[0][1]
             if e > i:
                 i = e if self.tau_r <= 0.0 else e + (i - e) * math.exp(-(tb - ta) / self.tau_r)
             elif e < i:
                 i = e if self.tau_f <= 0.0 else e + (i - e) * math.exp(-(tb - ta) / self.tau_f)
         self.i = i
-        # settled: no change within its dead time window and i at the command
-        last_t, last_v = hist[-1]
-        if t1 - last_t > self._keep and abs(i - last_v) < 1e-9:
-            self.i = last_v
-            self._pending = False
+        # settled: every change in effect and i at the target
+        if all(e <= t1 for e, _ in hist):
+            target = self._target_at(t1)
+            if abs(i - target) < 1e-9:
+                self.i = target
+                self._hist = deque([(-math.inf, target)])
+                self._pending = False
         return self.i

@@ -160,6 +160,8 @@ class CornerCar:
         if min(np.diag(G)) <= 0:
             raise ValueError("damper force does not reduce its relative velocity (bad model)")
         self.sweeps = 1 if p == 1 else pgs_sweeps
+        self.GfT = np.vstack([Gf, mats.T @ Gf])  # one product updates the state and the tyre compression
+        self._pgs = self._make_pgs(G.tolist(), self.Ginv_diag, self.sweeps)
         self.z = np.zeros(n + 2 * p)
         self.x = self.z[:n]  # view: the state lives in z
         self.f = [0.0] * p  # Coulomb forces of the last substep [N]
@@ -175,6 +177,29 @@ class CornerCar:
         self._pp = mats.post_pos
         self._pv = mats.post_vel
 
+    @staticmethod
+    def _make_pgs(G, gid, sweeps):
+        """Projected Gauss-Seidel for f_i in F_i Sgn(v_free_i - sum_j G_ij f_j), generated as
+        plain float code with G baked in (warm start from the last substep's forces)."""
+        p = len(G)
+        L = ["def pgs(v, F, f):",
+             f"    {', '.join(f'v{i}' for i in range(p))}, = v",
+             f"    {', '.join(f'F{i}' for i in range(p))}, = F",
+             f"    {', '.join(f'f{i}' for i in range(p))}, = f",
+             f"    for _ in range({sweeps}):"]
+        for i in range(p):
+            terms = "".join(f" - {G[i][j]!r} * f{j}" for j in range(p) if j != i and G[i][j] != 0.0)
+            L.append(f"        x = (v{i}{terms}) * {gid[i]!r}")
+            L.append(f"        x = F{i} if x > F{i} else (-F{i} if x < -F{i} else x)")
+            L.append(f"        c{i} = x - f{i}")
+            L.append(f"        f{i} = x")
+        L.append("        if " + " + ".join(f"abs(c{i})" for i in range(p)) + " < 1e-6:")
+        L.append("            break")
+        L.append(f"    return [{', '.join(f'f{i}' for i in range(p))}]")
+        ns: dict = {}
+        exec("\n".join(L), ns)  # noqa: S102 - generated from our own matrices
+        return ns["pgs"]
+
     def reset(self) -> None:
         self.z[:] = 0.0
         self.f = [0.0] * self.p
@@ -185,7 +210,7 @@ class CornerCar:
         """Advance one sample. setpoints: post setpoints [m] (p); fmr_start/fmr_end: Coulomb
         force magnitudes F_MR [N] at the start and end of the sample (linear in between)."""
         p, n, N = self.p, self.n, self.substeps
-        z, M, Gf, G, gid = self.z, self.M, self.Gf, self.G, self.Ginv_diag
+        z, M, GfT, gid, pgs = self.z, self.M, self.GfT, self.Ginv_diag, self._pgs
         z[n:n + p] = setpoints
         f = self.f
         for k in range(N):
@@ -200,29 +225,10 @@ class CornerCar:
                 f = [F if fi > F else (-F if fi < -F else fi)]
             else:
                 F = [a + w * (b - a) for a, b in zip(fmr_start, fmr_end)]
-                for _ in range(self.sweeps):
-                    change = 0.0
-                    for i in range(p):
-                        Gi = G[i]
-                        r = v[i]
-                        for j in range(p):
-                            if j != i:
-                                r -= Gi[j] * f[j]
-                        fi = r * gid[i]
-                        Fi = F[i]
-                        fi = Fi if fi > Fi else (-Fi if fi < -Fi else fi)
-                        change += abs(fi - f[i])
-                        f[i] = fi
-                    if change < 1e-6:
-                        break
-            z[:n] = xe[:n] + Gf @ f
-            tc = xe[n + p:].tolist()
-            TGf = self.TGf
-            for i in range(p):
-                Ti = TGf[i]
-                for j in range(p):
-                    tc[i] += Ti[j] * f[j]
-            self.tc = tc
+                f = pgs(v, F, f)
+            g = GfT @ f
+            z[:n] = xe[:n] + g[:n]
+            self.tc = (xe[n + p:] + g[n:]).tolist()
         self.f = list(f)
         self._limit_posts()
 

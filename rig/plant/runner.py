@@ -189,14 +189,24 @@ class PlantRunner:
                 tick = time.monotonic()
 
     def run_lockstep(self) -> None:
-        plant, recv, mono = self.plant, self._recv, time.monotonic
+        # frames wake a blocking recv at once; only its timeout may round up to the kernel
+        # tick, which lockstep's timeouts (0.5 s) do not mind: use the plain recv here
+        plant, mono = self.plant, time.monotonic
+        bus_recv = self.bus.recv
+
+        def recv(timeout: float):
+            return bus_recv(timeout=timeout)
+
         while not self.stopping and not self.seen_heartbeat:
             msg = recv(POLL_S)
             if msg is not None:
                 self.handle(msg)
         handle = self.handle
         while not self._done():
-            self.encode_and_send_sample()
+            # encode all, then send back to back: one wake-up of the controller per sample
+            # (frame-by-frame sending measured slower on this loaded 2-core machine)
+            self.encode_sample()
+            self.send_sample()
             deadline = mono() + self.lockstep_timeout_s
             answered = False
             while not self.stopping:

@@ -413,3 +413,35 @@ def test_bus_inherited_through_fork_refuses_to_send(spec, buses):
         os._exit(code)
     _, status = os.waitpid(pid, 0)
     assert os.WEXITSTATUS(status) == 0
+
+
+def test_python_can_logger_records_a_running_rig(tmp_path):
+    """`python -m can.logger -i rigvbus -c CHANNEL` beside a real-time `rig plant`: every DAQ
+    frame it records decodes with a good CRC and consecutive counters."""
+    from rig.codec import Codec
+    from rig.virtual_rig import PlantProcess
+
+    log = tmp_path / "rig.log"
+    with PlantProcess(model="quarter", clock="realtime") as plant:
+        channel = parse_spec(plant.bus_spec)[1]
+        logger = subprocess.Popen(
+            [sys.executable, "-m", "can.logger", "-i", "rigvbus", "-c", channel, "-f", str(log)],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        )
+        try:
+            assert logger.stdout.readline().startswith("Connected to")
+            time.sleep(1.0)  # let it record about 500 samples
+            logger.send_signal(signal.SIGINT)
+            logger.communicate(timeout=10)
+        finally:
+            if logger.poll() is None:
+                logger.kill()
+                logger.communicate()
+    codec = Codec()
+    body = codec.frame_id("DAQ_ACCEL_BODY")
+    frames = [m for m in can.LogReader(str(log))]
+    decoded = [codec.decode(m) for m in frames if m.arbitration_id == body]
+    assert len(decoded) >= 20 and all(f is not None for f in decoded)
+    assert sum(codec.drops.values()) == 0, codec.drops
+    stamps = [m.timestamp for m in frames]
+    assert stamps == sorted(stamps)

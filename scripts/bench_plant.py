@@ -27,13 +27,19 @@ from rig.plant.settings import build_settings
 from rig.plant.sim import Plant
 
 
-def in_process(model: str, samples: int) -> float:
-    """Simulated seconds per wall second of the plant alone (step + sample + encode)."""
+def proc_cpu_s(pid: int) -> float:
+    """User + system CPU time of a process [s] from /proc (clock ticks)."""
+    fields = open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def in_process(model: str, samples: int) -> tuple[float, float]:
+    """(wall, CPU) simulated seconds per second of the plant alone (step + sample + encode)."""
     settings = build_settings(model=model)
     codec = Codec()
     plant = Plant(settings)
     sp = {f"POST_SETPOINT_{c}": 0.0 for c in ("FL", "FR", "RL", "RR")}
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for n in range(samples):
         v = 0.01 * math.sin(2 * math.pi * 1.5 * n * plant.dt)
         for k in sp:
@@ -42,12 +48,13 @@ def in_process(model: str, samples: int) -> float:
         plant.step()
         for name, values in plant.sample():
             codec.encode(name, values, plant.n % 16)
-    wall = time.perf_counter() - t0
-    return samples * plant.dt / wall
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    return samples * plant.dt / wall, samples * plant.dt / cpu
 
 
-def lockstep(model: str, seconds: float, interface: str) -> tuple[float, float]:
-    """(speed factor, wall s) of a lockstep run over the bus with a minimal controller."""
+def lockstep(model: str, seconds: float, interface: str) -> tuple[float, float, float, float]:
+    """(speed factor, wall s, plant CPU us/sample, controller CPU us/sample) of a lockstep run
+    over the bus with a minimal controller."""
     channel = f"benchplant-{os.getpid()}-{secrets.token_hex(3)}"
     spec = f"{interface}:{channel}"
     proc = subprocess.Popen([sys.executable, "-m", "rig.cli", "plant", "--model", model, "--clock", "lockstep",
@@ -68,7 +75,7 @@ def lockstep(model: str, seconds: float, interface: str) -> tuple[float, float]:
             damper = {f"COIL_CURRENT_{c}": 0.5 for c in ("FL", "FR", "RL", "RR")}
             bus.send(codec.encode("RIG_HEARTBEAT", hb))
             done = 0
-            t0 = None
+            t0 = c0 = p0 = None
             while done < samples:
                 msg = bus.recv(timeout=5.0)
                 if msg is None:
@@ -85,11 +92,13 @@ def lockstep(model: str, seconds: float, interface: str) -> tuple[float, float]:
                     bus.send(codec.encode("RIG_DRIVE_CMD", drive))
                 elif aid == last_id:  # sample complete: answer it
                     if t0 is None:
-                        t0 = time.perf_counter()
+                        t0, c0, p0 = time.perf_counter(), time.process_time(), proc_cpu_s(proc.pid)
                     damper["SAMPLE_ECHO"] = fr.counter
                     bus.send(codec.encode("RIG_DAMPER_CMD", damper))
                     done += 1
             wall = time.perf_counter() - t0
+            ctl_cpu = (time.process_time() - c0) / samples * 1e6
+            plant_cpu = (proc_cpu_s(proc.pid) - p0) / samples * 1e6
         finally:
             bus.shutdown()
     finally:
@@ -99,7 +108,7 @@ def lockstep(model: str, seconds: float, interface: str) -> tuple[float, float]:
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.wait()
-    return seconds / wall, wall
+    return seconds / wall, wall, plant_cpu, ctl_cpu
 
 
 def main() -> int:
@@ -109,13 +118,18 @@ def main() -> int:
     args = ap.parse_args()
     targets = {"quarter": 50.0, "full": 10.0}
     print(f"plant benchmark, default rate {build_settings().sample_rate_hz:g} Hz")
+    print(f"  machine load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs (figures fall with load)")
     for model, target in targets.items():
-        speed = in_process(model, 5000)
-        print(f"  {model:8s} in-process step+sample+encode: {speed:8.1f}x real time", flush=True)
-        factor, wall = lockstep(model, args.seconds, args.bus_interface)
+        speed, speed_cpu = in_process(model, 5000)
+        print(f"  {model:8s} in-process step+sample+encode: {speed:8.1f}x real time "
+              f"(CPU-time basis {speed_cpu:.1f}x)", flush=True)
+        factor, wall, plant_cpu, ctl_cpu = lockstep(model, args.seconds, args.bus_interface)
         ok = "meets" if factor >= target else "MISSES"
+        bound = 1e6 / build_settings(model=model).sample_rate_hz / (plant_cpu + ctl_cpu)
         print(f"  {model:8s} lockstep over {args.bus_interface}: {factor:8.1f}x real time "
-              f"({args.seconds:g} s simulated in {wall:.2f} s wall; target >= {target:g}x: {ok})", flush=True)
+              f"({args.seconds:g} s simulated in {wall:.2f} s wall; target >= {target:g}x: {ok}); CPU per sample: "
+              f"plant {plant_cpu:.0f} us, controller {ctl_cpu:.0f} us -> {bound:.1f}x if never descheduled",
+              flush=True)
     return 0
 
 

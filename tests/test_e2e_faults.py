@@ -1,0 +1,171 @@
+"""Fault injection through the real CLI: `rig run` as a process with its own virtual plant.
+
+Plant killed mid-run -> SAFE, one-line message, non-zero exit, readable log; kill -9 of the
+controller -> readable log; SIGTERM -> orderly ramp-down and a closed log; an over-limit
+profile is refused before anything starts.
+"""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from rig.mcaplog import read_log
+from rig.report import build_report
+from rig.virtual_rig import remove_channel
+
+RIG = [sys.executable, "-m", "rig.cli"]
+GUARD_S = 120.0  # only so a broken build fails instead of hanging; never asserted on
+
+
+def descendants(pid: int) -> dict[int, str]:
+    """Live descendants of pid -> their command line."""
+    parents, cmds = {}, {}
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            stat = (entry / "stat").read_text()
+            cmd = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode()
+        except OSError:
+            continue
+        fields = stat[stat.rfind(")") + 2:].split()
+        if fields[0] != "Z":
+            parents[int(entry.name)] = int(fields[1])
+            cmds[int(entry.name)] = cmd
+    found, frontier = set(), {pid}
+    while frontier:
+        frontier = {c for c, p in parents.items() if p in frontier} - found
+        found |= frontier
+    return {p: cmds[p] for p in found}
+
+
+def start_run(tmp_path, *extra):
+    log = tmp_path / "run.mcap"
+    proc = subprocess.Popen(RIG + ["run", "--controller", "I", "--profile", "random", "--duration", "20",
+                                   "--log", str(log), "--json", *extra],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return proc, log
+
+
+def wait_running(proc, log: Path, min_bytes: int = 300_000) -> int:
+    """Wait until the run is logging; return the plant's pid."""
+    end = time.monotonic() + GUARD_S
+    while time.monotonic() < end:
+        assert proc.poll() is None, proc.stderr.read()
+        if log.exists() and log.stat().st_size > min_bytes:
+            plants = [p for p, cmd in descendants(proc.pid).items() if "plant" in cmd]
+            assert len(plants) == 1
+            return plants[0]
+        time.sleep(0.05)
+    raise AssertionError("run did not start logging")
+
+
+def gone(pid: int) -> bool:
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return True
+    return stat[stat.rfind(")") + 2:].split()[0] == "Z"
+
+
+def test_plant_killed_mid_run_goes_safe_with_a_clear_message(tmp_path):
+    proc, log = start_run(tmp_path)
+    try:
+        plant = wait_running(proc, log)
+        os.kill(plant, signal.SIGKILL)
+        out, err = proc.communicate(timeout=GUARD_S)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 3
+    lines = [ln for ln in err.strip().splitlines() if "error" in ln]
+    assert lines == ["rig run: error: lost plant: the plant process killed by SIGKILL"]
+    assert "Traceback" not in err
+    summary = json.loads(out)
+    assert summary["exit_reason"] == "lost_plant" and summary["final_mode"] == "SAFE"
+    data = read_log(log)
+    assert data.complete and data.summary["exit_reason"] == "lost_plant"
+    cmds = [r for _, r in data.topic("command")]
+    assert cmds[-1]["mode"] == "SAFE" and cmds[-1]["drive_FL"] == 0.0 and cmds[-1]["current_FL"] == 0.5
+
+
+def test_kill_9_of_the_controller_leaves_a_readable_log(tmp_path):
+    proc, log = start_run(tmp_path)
+    plant = None
+    try:
+        plant = wait_running(proc, log, min_bytes=1_500_000)
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.communicate(timeout=GUARD_S)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+        if plant is not None:  # orphaned by the kill: end it ourselves
+            channel = descendants_cmd_channel(plant)
+            try:
+                os.kill(plant, signal.SIGTERM)
+            except ProcessLookupError:
+                pass
+            end = time.monotonic() + 10
+            while not gone(plant) and time.monotonic() < end:
+                time.sleep(0.05)
+            if not gone(plant):
+                os.kill(plant, signal.SIGKILL)
+            if channel:
+                remove_channel(channel)
+    data = read_log(log)
+    assert not data.complete and data.summary is None
+    assert data.config["controller"] == "I"
+    assert len(data.frames) > 3000  # ~1.5 MB of log
+    rep = build_report(log, plots=False)
+    assert rep["run_samples"] > 200 and rep["metrics"]["FL"]["body_accel_rms"] > 0.1
+    assert not rep["complete_log"]
+
+
+def descendants_cmd_channel(pid: int) -> str | None:
+    try:
+        args = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+    except OSError:
+        return None
+    for a in args:
+        if a.startswith(b"rigvbus:"):
+            return a.decode().split(":", 1)[1]
+    return None
+
+
+def test_sigterm_ramps_down_and_closes_the_log(tmp_path):
+    proc, log = start_run(tmp_path)
+    try:
+        wait_running(proc, log)
+        proc.send_signal(signal.SIGTERM)
+        out, err = proc.communicate(timeout=GUARD_S)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 130
+    summary = json.loads(out)
+    assert summary["exit_reason"] == "interrupted"
+    data = read_log(log)
+    assert data.complete and data.summary["exit_reason"] == "interrupted"
+    cmds = [r for _, r in data.topic("command") if r["mode"] == "SAFE"]
+    drives = [abs(r["drive_FL"]) for r in cmds]
+    assert len(cmds) >= 200 and drives[-1] == 0.0          # ramped to neutral over 0.5 s
+    assert max(drives[-50:]) <= max(drives[:50]) + 1e-12
+
+
+def test_over_limit_profile_refused_with_one_line(tmp_path):
+    proc = subprocess.run(RIG + ["run", "--profile", "seed-bump", "--log", str(tmp_path / "x.mcap")],
+                          capture_output=True, text=True, timeout=GUARD_S)
+    assert proc.returncode == 1
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("rig run: error:") and "velocity" in lines[0]
+    assert not (tmp_path / "x.mcap").exists()

@@ -8,13 +8,16 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from controllers.params import AUTOMOTIVE_DAMPER, QuarterCarParams
+from controllers.params import BinghamParams, QuarterCarParams
 from rig.plant.models import make_model
 from rig.plant.models.full import corner_geometry, static_tyre_loads
 from rig.plant.params import GRAVITY, FullCarParams
 from rig.plant.settings import build_settings
 
 DT = 0.002
+# a fixed damper (the first automotive preset), so these checks do not move with the presets
+DAMPER = BinghamParams(cs=400.0, a1=300.0, a2=840.0, a3=120.0)
+DAMPER_CFG = {"cs": DAMPER.cs, "a1": DAMPER.a1, "a2": DAMPER.a2, "a3": DAMPER.a3}
 
 
 def quarter_reference(sp, fmr, cs, band=1e-4, wn=2 * math.pi * 40, zeta=0.7, liftoff=True):
@@ -42,7 +45,7 @@ def quarter_reference(sp, fmr, cs, band=1e-4, wn=2 * math.pi * 40, zeta=0.7, lif
 
 
 def run_quarter(sp, fmr, substeps=4):
-    s = build_settings({"plant": {"substeps": substeps}})
+    s = build_settings({"plant": {"substeps": substeps}, "damper": DAMPER_CFG})
     m = make_model(s)
     xs = [m.body_state()]
     for v in sp:
@@ -53,12 +56,12 @@ def run_quarter(sp, fmr, substeps=4):
 
 @pytest.mark.parametrize("freq,amp", [(2.0, 0.02), (9.0, 0.02)])
 def test_quarter_matches_solve_ivp(freq, amp):
-    """Sine on the post, automotive damper at 1 A (F_MR 1260 N). 2 Hz: stick-slip around the
+    """Sine on the post, cs 400 N s/m and F_MR 1260 N (1 A). 2 Hz: stick-slip around the
     body mode; 9 Hz: near wheel hop, with tyre lift-off. Tolerance: 2 % of the peak for the
     default 4 substeps (measured 0.4 % and 1.2 %)."""
-    fmr = AUTOMOTIVE_DAMPER.coulomb_force(1.0)
+    fmr = DAMPER.coulomb_force(1.0)
     sp = [amp * math.sin(2 * math.pi * freq * n * DT) for n in range(int(2.0 / DT))]
-    ref = quarter_reference(sp, fmr, AUTOMOTIVE_DAMPER.cs)
+    ref = quarter_reference(sp, fmr, DAMPER.cs)
     got = run_quarter(sp, fmr)
     for idx, label in ((slice(None), "all"),):
         d_ref, d = ref[0] - ref[1], got[0] - got[1]

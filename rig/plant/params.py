@@ -40,8 +40,11 @@ def full_car_defaults() -> FullCarParams:
     except ImportError:
         return FullCarParams()
     shared = Shared()
-    fields = FullCarParams.__dataclass_fields__
-    try:
-        return FullCarParams(**{k: float(getattr(shared, k)) for k in fields})
-    except AttributeError:  # different field names: keep ours (same Table 4.12 values)
-        return FullCarParams()
+    alias = {"ip": "i_pitch", "ir": "i_roll"}  # controllers.params names
+    values = {}
+    for k in FullCarParams.__dataclass_fields__:
+        v = getattr(shared, k, getattr(shared, alias.get(k, k), None))
+        if v is None:  # unknown layout: keep ours (the same Table 4.12 values)
+            return FullCarParams()
+        values[k] = float(v)
+    return FullCarParams(**values)

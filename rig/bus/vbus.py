@@ -153,6 +153,8 @@ def sweep_dead_channels(base: Path, keep: str = "", min_age_s: float = 10.0) -> 
         try:
             if now - entry.stat(follow_symlinks=False).st_mtime < min_age_s:
                 continue
+            if any(_alive(path / n) for n in os.listdir(path) if n.endswith(".sock")):
+                continue  # decided without touching a live channel's lock
             fd = os.open(path / "ring", os.O_RDWR)
         except OSError:
             continue

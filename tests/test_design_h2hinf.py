@@ -125,3 +125,24 @@ def test_generalized_plant_structure():
     np.testing.assert_allclose(D[0:2, 5:7], 3.0 * np.eye(2), atol=1e-9)
     assert np.allclose(D[2:8, 2:5], 0.0)       # z_bar strictly proper in w_bar: finite H2 norm
     assert np.allclose(D[8:12], 0.0)           # D21 = 0, D22 = 0
+
+
+def test_hinf_lmi_matches_riccati_synthesis():
+    """Cross-check: on a regular plant (sensor noise in w, u penalised in z) the H-inf LMI
+    optimum equals the gamma of the Riccati-based synthesis (SLICOT SB10FD bisection)."""
+    from controllers.design.fullcar_hinf import hinf_synthesis
+
+    A = np.array([[0.0, 1.0], [-1.0, -0.4]])
+    b = np.array([[0.0], [1.0]])
+    # inputs [p, w_force, n1, n2, u]; outputs [q, x, x', 0.3 u, y1, y2]
+    B = np.hstack([b, b, np.zeros((2, 2)), b])
+    C = np.vstack([np.zeros((1, 2)), np.eye(2), np.zeros((1, 2)), np.eye(2)])
+    D = np.zeros((6, 5))
+    D[0, 4] = 0.5
+    D[3, 4] = 0.3
+    D[4, 2] = D[5, 3] = 0.1
+    P = hh.Plant(sys=control.ss(A, B, C, D), n_p=1, n_w=3, n_u=1, n_q=1, n_z=3, n_y=2)
+    lmi = hh.synthesize(P, "hinf")
+    _, g_ric, _ = hinf_synthesis(P.sys, 2, 1, rtol=1e-4)
+    assert lmi.bound_hinf == pytest.approx(g_ric, rel=2e-3)
+    assert lmi.Tall_inf <= lmi.bound_hinf * (1 + 1e-4)

@@ -445,3 +445,13 @@ def test_python_can_logger_records_a_running_rig(tmp_path):
     assert sum(codec.drops.values()) == 0, codec.drops
     stamps = [m.timestamp for m in frames]
     assert stamps == sorted(stamps)
+
+
+def test_ring_of_another_layout_is_replaced_when_nobody_uses_it(spec, buses):
+    channel = parse_spec(spec)[1]
+    directory = vbus.channel_dir(channel)
+    directory.mkdir(mode=0o700, parents=True)
+    (directory / "ring").write_bytes(b"\x01\x02\x03\x04" * 1024)  # garbage, no members
+    tx, rx = buses(spec), buses(spec)
+    tx.send(frame(0x9, b"\x09"))
+    assert [bytes(m.data) for m in drain(rx)] == [b"\x09"]

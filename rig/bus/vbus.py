@@ -49,7 +49,7 @@ from can import BusABC, CanProtocol, Message
 from can.exceptions import CanInitializationError, CanOperationError
 
 MAGIC = 0x52564231  # "RVB1"
-VERSION = 1
+VERSION = 2  # 1: an earlier header layout
 HEADER_SIZE = 4096
 SLOT_SIZE = 96
 DATA_OFFSET = 32
@@ -262,6 +262,11 @@ class VirtualRigBus(BusABC):
     def _join_locked(self, nslots: int) -> None:
         fd = self._fd
         size = os.fstat(fd).st_size
+        if size and os.pread(fd, 8, 0) != struct.pack("<II", MAGIC, VERSION) and not any(
+            _alive(self._dir / n) for n in os.listdir(self._dir) if n.endswith(".sock")
+        ):
+            size = 0  # a ring of another layout, left by dead members: start afresh
+            os.ftruncate(fd, 0)
         if size == 0:
             os.ftruncate(fd, HEADER_SIZE + nslots * SLOT_SIZE)
             os.pwrite(fd, HEADER.pack(MAGIC, VERSION, SLOT_SIZE, nslots, 0, 0.0, 0, 1), 0)

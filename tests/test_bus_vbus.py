@@ -455,3 +455,13 @@ def test_ring_of_another_layout_is_replaced_when_nobody_uses_it(spec, buses):
     tx, rx = buses(spec), buses(spec)
     tx.send(frame(0x9, b"\x09"))
     assert [bytes(m.data) for m in drain(rx)] == [b"\x09"]
+
+
+def test_send_many_puts_frames_back_to_back(spec, buses):
+    tx, rx = buses(spec), buses(spec)
+    tx.send_many([frame(0x10 + i, bytes([i])) for i in range(5)])
+    got = drain(rx)
+    assert [(m.arbitration_id, m.data[0]) for m in got] == [(0x10 + i, i) for i in range(5)]
+    with pytest.raises(ValueError):
+        tx.send_many([frame(0x1), frame(0x2, bytes(9))])  # checked before any is sent
+    assert drain(rx, 0.05) == []

@@ -428,6 +428,53 @@ class VirtualRigBus(BusABC):
                 _flock(fd, _LOCK_UN)
             self._ring_bells()
 
+    def send_many(self, msgs: list[Message], timeout: float | None = None) -> None:
+        """Put several frames on the bus back to back (rigvbus extension, not python-can API).
+
+        Same result as ``send`` for each in turn, but one lock and one doorbell per member
+        for all of them, no other member's frame in between, and one timestamp for all.
+        """
+        if self._closed or _getpid() != self._pid:
+            raise CanOperationError("rigvbus: bus is shut down or was opened before fork()")
+        fields = []
+        for msg in msgs:
+            data = msg.data
+            length = len(data)
+            flags = (
+                msg.is_extended_id
+                | msg.is_remote_frame << 1
+                | msg.is_error_frame << 2
+                | msg.is_fd << 3
+                | msg.bitrate_switch << 4
+                | msg.error_state_indicator << 5
+            )
+            if self._check(msg, flags, length):
+                length, data = 0, b""
+            dlc = msg.dlc if flags & FLAG_REMOTE else length
+            fields.append((msg.arbitration_id, flags, dlc, length, data))
+        if not fields:
+            return
+        mm = self._mm
+        fd = self._fd
+        with self._send_lock:
+            try:
+                _flock(fd, _LOCK_EX_NB)
+            except BlockingIOError:
+                self._lock_slow(self._lock_timeout if timeout is None else timeout)
+            try:
+                if _u64_at(mm, GEN_OFF)[0] != self._gen:
+                    self._rescan_locked()
+                seq, last = _head_ts_at(mm, HEAD_OFF)
+                ts = max(_now(), last)
+                for arb, flags, dlc, length, data in fields:
+                    _slot_into(mm, HEADER_SIZE + (seq % self._nslots) * SLOT_SIZE,
+                               seq, ts, self._id, arb, flags, dlc, length, data)
+                    seq += 1
+                _head_ts_into(mm, HEAD_OFF, seq, ts)
+            finally:
+                _flock(fd, _LOCK_UN)
+            self._ring_bells()
+
     @staticmethod
     def _check(msg: Message, flags: int, length: int) -> bool:
         """Validate an unusual frame (slow path); True if it is a remote frame."""

@@ -4,7 +4,7 @@ from __future__ import annotations
 import json
 import math
 import sys
-from concurrent.futures import Executor, ProcessPoolExecutor, ThreadPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -37,15 +37,44 @@ def positive_int(name: str, value: int, lo: int = 1) -> int:
     return value
 
 
-def make_executor(kind: str, workers: int) -> Executor | None:
-    """--executor process|thread|serial -> an Executor (None = serial in this process)."""
+class _DaskExecutor:
+    """A dask.distributed Client used as the GA's executor (it has submit -> future), with
+    the local cluster it may have started; shutdown() closes both."""
+
+    def __init__(self, scheduler: str | None, workers: int):
+        try:
+            from distributed import Client, LocalCluster
+        except ImportError:
+            raise ConfigError("--executor dask needs the optional 'distributed' package "
+                              "(pip install 'rig[dask]')") from None
+        self.cluster = None
+        if scheduler:
+            self.client = Client(scheduler)
+        else:
+            self.cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                        host="127.0.0.1", dashboard_address=None)
+            self.client = Client(self.cluster)
+
+    def submit(self, fn, *args, **kwargs):
+        return self.client.submit(fn, *args, **kwargs)
+
+    def shutdown(self, wait: bool = True) -> None:
+        self.client.close()
+        if self.cluster is not None:
+            self.cluster.close()
+
+
+def make_executor(kind: str, workers: int, scheduler: str | None = None):
+    """--executor process|thread|serial|dask -> an executor (None = serial in this process)."""
+    if kind == "dask":
+        return _DaskExecutor(scheduler, workers)
     if kind == "serial":
         return None
     if kind == "thread":
         return ThreadPoolExecutor(max_workers=workers)
     if kind == "process":
         return ProcessPoolExecutor(max_workers=workers)
-    raise ConfigError(f"--executor must be process, thread or serial, got {kind!r}")
+    raise ConfigError(f"--executor must be process, thread, serial or dask, got {kind!r}")
 
 
 def jsonable(obj: Any) -> Any:

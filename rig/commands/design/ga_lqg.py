@@ -4,7 +4,6 @@ algorithm; prints our Tables 4.2 and 4.3 next to the seed's and writes the conve
 from __future__ import annotations
 
 import json
-import sys
 import time
 
 from controllers.design import ga, ga_lqg
@@ -27,8 +26,11 @@ def register(subparsers) -> None:
     p.add_argument("--gq", type=float, default=256e-6, help="road Gq(n0) [m^3] (seed: 256e-6)")
     p.add_argument("--cs", type=float, default=1000.0, help="passive damping cs [N s/m] (not in the seed; default 1000)")
     p.add_argument("--rho", type=float, default=1e-7, help="LQG control weight [1/N^2] (default 1e-7)")
-    p.add_argument("--executor", choices=("process", "thread", "serial"), default="process",
-                   help="how individuals are evaluated (default: process pool)")
+    p.add_argument("--executor", choices=("process", "thread", "serial", "dask"), default="process",
+                   help="how individuals are evaluated (default: process pool; dask needs 'distributed')")
+    p.add_argument("--scheduler", default=None, metavar="ADDR",
+                   help="with --executor dask: a running scheduler (e.g. tcp://127.0.0.1:8786); "
+                        "default: a local cluster of --workers processes")
     p.add_argument("--workers", type=int, default=2, help="pool workers (default 2)")
     p.add_argument("--json", action="store_true", help="print the tables as one JSON object")
     p.add_argument("--out", metavar="DIR", default=None, help="write ga_lqg_convergence.png and ga_lqg.json into DIR")
@@ -55,7 +57,7 @@ def run(args) -> int:
             say(f"generation {g}: f_max {rec['f_max']:.4f} f_min {rec['f_min']:.4f} "
                 f"(delta f {rec['f_max'] - rec['f_min']:.3f}) Pm {rec['pm']:.3f}")
 
-    executor = make_executor(args.executor, args.workers)
+    executor = make_executor(args.executor, args.workers, args.scheduler)
     try:
         result, setup = ga_lqg.run_ga_lqg(setup, config, rng=args.seed, executor=executor, progress=on_gen)
     finally:

@@ -394,19 +394,20 @@ class VirtualRigBus(BusABC):
             )
         arb = msg.arbitration_id
         data = msg.data
-        length = len(data)
-        flags = (
-            msg.is_extended_id
-            | msg.is_remote_frame << 1
-            | msg.is_error_frame << 2
-            | msg.is_fd << 3
-            | msg.bitrate_switch << 4
-            | msg.error_state_indicator << 5
-        )
-        if (length > 8 or arb > 0x7FF or flags & FLAG_REMOTE) and self._check(msg, flags, length):
-            length = 0  # remote frame: dlc only
-            data = b""
-        dlc = msg.dlc if flags & FLAG_REMOTE else length
+        length = dlc = len(data)
+        if msg.is_fd or msg.is_remote_frame or msg.is_error_frame or length > 8 or arb > 0x7FF:
+            flags = (
+                msg.is_extended_id
+                | msg.is_remote_frame << 1
+                | msg.is_error_frame << 2
+                | msg.is_fd << 3
+                | msg.bitrate_switch << 4
+                | msg.error_state_indicator << 5
+            )
+            if self._check(msg, flags, length):  # remote frame: dlc only
+                length, data, dlc = 0, b"", msg.dlc
+        else:  # the rig's frames: classic, data, 11-bit
+            flags = FLAG_EXTENDED if msg.is_extended_id else 0
         mm = self._mm
         fd = self._fd
         with self._send_lock:

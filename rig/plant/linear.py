@@ -28,7 +28,8 @@ below its yield force does. Accuracy is first order in h at sign changes only; t
 part (the 1.2 Hz body and 11 Hz wheel-hop modes) is exact. While a damper sticks, the
 velocity constraint holds at substep ends only, so the spring preload it holds drifts by
 O(h^2) (energy +0.01 % in 4 s at the default 4 substeps). tests/test_plant_physics.py checks
-the stepper against solve_ivp (2 % of peak; measured 0.4-1.2 %).
+the stepper against solve_ivp: 0.15 % of peak with stick-slip at 2 Hz, 2.2 % near the wheel
+hop with tyre lift-off (first order at the contact and sign switches; < 1 % at 16 substeps).
 """
 from __future__ import annotations
 
@@ -133,7 +134,8 @@ class CornerCar:
 
     Tyre lift-off: the tyre cannot pull, so the total tyre force (static load + kt (x0 - x1))
     is clamped at 0. A lifted corner gets the correction l_i = -static_i - kt_i (x0_i - x1_i),
-    held over the substep (explicit; the wheel is in free flight then).
+    held over the substep, evaluated at the substep's midpoint (predictor from the start,
+    corrector from the predicted end; linear in l, so the correction is one extra product).
 
     Post limits: after each sample the post velocity is clipped to +-v_max and the position
     to the end stops +-end_stop (velocity zeroed there).
@@ -160,6 +162,7 @@ class CornerCar:
         if min(np.diag(G)) <= 0:
             raise ValueError("damper force does not reduce its relative velocity (bad model)")
         self.sweeps = 1 if p == 1 else pgs_sweeps
+        self.Ml = self.M[:, n + p:].copy()  # columns of the lift-off forces
         self.GfT = np.vstack([Gf, mats.T @ Gf])  # one product updates the state and the tyre compression
         self._pgs = self._make_pgs(G.tolist(), self.Ginv_diag, self.sweeps)
         self.z = np.zeros(n + 2 * p)
@@ -217,7 +220,10 @@ class CornerCar:
             w = (k + 0.5) / N
             if self.liftoff:
                 self._update_lift()
-            xe = M @ z
+                xe = M @ z
+                self._correct_lift(xe)
+            else:
+                xe = M @ z
             v = xe[n:n + p].tolist()
             if p == 1:
                 F = fmr_start[0] + w * (fmr_end[0] - fmr_start[0])
@@ -245,6 +251,22 @@ class CornerCar:
                 changed = True
         if changed:
             self.z[self.n + self.p:] = l
+
+    def _correct_lift(self, xe: np.ndarray) -> None:
+        """Corrector: lift-off forces from the tyre compression at mid-substep (start and the
+        predicted end), applied to the free response through its (linear) l columns."""
+        n, p = self.n, self.p
+        tce = xe[n + p:].tolist()
+        st, kt = self.m.static_load, self.m.kt
+        lnew = []
+        for i, gap in enumerate(self.lift_gap):
+            tm = 0.5 * (self.tc[i] + tce[i])
+            lnew.append((-st[i] - kt[i] * tm) if -tm > gap else 0.0)
+        if lnew != self.l:
+            d = np.array(lnew) - self.z[n + p:]
+            xe += self.Ml @ d
+            self.l = lnew
+            self.z[n + p:] = lnew
 
     def _limit_posts(self) -> None:
         x = self.x
@@ -320,6 +342,17 @@ class ScalarCornerCar(CornerCar):
         cols = xs + ["s", "l"]
         for i in range(n + 2):
             L.append(f"        y{i} = {_lin(M[i], cols)}")
+        if liftoff:  # corrector: lift-off force from the tyre compression at mid-substep
+            st, kt, gap = -mats.static_load[0], mats.kt[0], self.lift_gap[0]
+            L += [f"        tm = 0.5 * (tc + y{n + 1})",
+                  f"        ln = ({st!r} - {kt!r} * tm) if -tm > {gap!r} else 0.0",
+                  "        if ln != l:",
+                  "            d = ln - l",
+                  "            l = ln"]
+            for i in range(n + 2):
+                c = M[i][n + 1]
+                if c != 0.0:
+                    L.append(f"            y{i} += {c!r} * d")
         L += [f"        fi = y{n} * {self.Ginv_diag[0]!r}",
               "        f = F if fi > F else (-F if fi < -F else fi)"]
         for i in range(n):

@@ -305,7 +305,7 @@ def lmi_design(A, B, h: float, eps_grid=(0.001, 0.003, 0.01, 0.03, 0.1, 0.3, 1.0
 # The SMC loops, linearised in the boundary layer
 # ---------------------------------------------------------------------------------------
 
-def smc_loop(gains, params=None, cs: float = 400.0, controller: str = "I"):
+def smc_loop(gains, params=None, cs: float = 400.0, controller: str = "I", predictor: str = "exact"):
     """(A0, b, k) of the linearised closed loop that the SMC law of eq. 4.35-4.38 makes with
     the plant x' = A x + B u(t - tau), as a function of the plant lag tau.
 
@@ -316,6 +316,12 @@ def smc_loop(gains, params=None, cs: float = 400.0, controller: str = "I"):
       factors as (lambda + beta_eff)/lambda * (1 - K (lambda I - A)^-1 B e^{-lambda tau})
       (controllers.smc_design docstring), so the reaching mode -beta_eff is decoupled and the
       loop is x' = A x + B K x(t - tau): returns (A, B, K).
+      That is the ``predictor='integral'`` law (eq. 4.35 as printed).
+    - controller 'I' with ``predictor='exact'`` (the default law, controllers.laws.smc): the
+      law acts on z = x^(t + tau), predicted over the ring buffer, and with the window at
+      the plant lag z(t) = x(t + tau) on the linear model, so u(t - tau) = K x(t) - ... and
+      the loop is delay-free, x' = (A + B K) x, with the reaching mode decoupled: returns
+      (A + B K, B, 0), whose exact margin is infinite when A + B K is Hurwitz.
     - controller 'II' (no ring buffer): state [x, s], s' = GB u(t - tau) - GB K x,
       u = K x - beta_eff/GB s: returns A0 = [[A, 0], [-GB K, 0]], b = [B; GB],
       k = [K, -beta_eff/GB].
@@ -328,6 +334,10 @@ def smc_loop(gains, params=None, cs: float = 400.0, controller: str = "I"):
     K = np.asarray(gains.K, float)
     gb = float(G @ B)
     beta_eff = gains.beta + gains.alpha / gains.phi
+    if predictor not in ("exact", "integral"):
+        raise ValueError(f"predictor must be 'exact' or 'integral', got {predictor!r}")
+    if controller == "I" and predictor == "exact":
+        return A + np.outer(B, K), B.copy(), np.zeros_like(K)
     if controller == "I":
         return A.copy(), B.copy(), K.copy()
     if controller == "II":

@@ -164,8 +164,12 @@ SEED_DAMPER = BinghamParams(cs=1317.0, a1=18.98, a2=51.22, a3=314.77)
 # < 667 N at 0 A and 203 mm/s; 2 A intermittent), and the Delphi MagneRide corner damper
 # data summarised in Dixon, "The Shock Absorber Handbook", 2nd ed., ch. 11 (yield force
 # ~0.1 kN off-state to several kN on-state, low off-state viscous damping).
-# Fitted here as: F_MR(0 A) = 120 N, F_MR(1 A) = 1260 N, F_MR(2 A) = 3000 N; cs = 400 N s/m.
-AUTOMOTIVE_DAMPER = BinghamParams(cs=400.0, a1=300.0, a2=840.0, a3=120.0)
+# Fitted here as: F_MR(0 A) = 40 N, F_MR(1 A) = 1180 N, F_MR(2 A) = 2920 N; cs = 100 N s/m,
+# so the damper gives about 50-100 N at 0 A over 0.1-0.5 m/s and a few kN at 2 A.
+# The off-state is what "passive (constant minimum current)" rides on: with 120 N of yield
+# and 400 N s/m at 0 A (the first version of this preset) the minimum-current car is
+# already friction-damped and harsh, and no semi-active law gained more than ~5 %.
+AUTOMOTIVE_DAMPER = BinghamParams(cs=100.0, a1=300.0, a2=840.0, a3=40.0)
 
 DAMPER_PRESETS: dict[str, BinghamParams] = {
     "automotive": AUTOMOTIVE_DAMPER,

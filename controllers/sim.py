@@ -256,8 +256,7 @@ def simulate(
                 za, zd, zt = accel, s1, tyre_load
             meas = Measurement(za, zd, w, zt)
             est = estimator.step(za, zd, zt, w, u)
-        u_c = law.update(meas, est)
-        i_c = law.current(u_c, est[3])
+        u_c, i_c = law.step(meas, est)
         ucmd[k] = u_c
         cur[k] = i_c
         level = (a1c * i_c + a2c) * i_c + a3c if mr else u_c

@@ -36,8 +36,9 @@ it cancels most of the suspension spring, which a semi-active damper cannot do, 
 much worse through an MR damper) and controllers.delay.lmi_design (the seed's feasp step:
 some K certified for tau, with no regard to ride comfort).
 
-Reaching law: the seed's beta = 34 /s, alpha = 0.15 N, with phi = 1 N s (inside the
-boundary layer the linear rate is beta + alpha/phi). beta does not affect controller I's
+Reaching law: the seed's alpha = 0.15 N and phi = 1 N s (inside the boundary layer the
+linear rate is beta + alpha/phi); the designed beta is 1 /s (DESIGN_BETA), the seed's 34 /s
+is kept in the seed preset. beta does not affect controller I's
 loop (its reaching mode is decoupled) but sets controller II's: for the designed K its exact
 margin is 33 ms at beta = 34 /s (46 ms at 20 /s), against 130 ms for controller I.
 """
@@ -113,6 +114,44 @@ def surface_terms(gains: SMCGains, params: QuarterCarParams | None, cs: float) -
     return {"GB": gb, "GE": float(G @ m.E[:, 0]), "h": G @ (m.A + m.B @ K[None, :])}
 
 
+def predictor_terms(params: QuarterCarParams | None, cs: float, dt: float, n: int,
+                    rows: list[tuple[float, float, float, float]]) -> list[dict]:
+    """Weights of the discrete state predictor over n samples of dt [s], per output row c.
+
+    With the plant x' = A x + B u(t - tau) + E w and tau = n dt, the forces u_{k-n} ..
+    u_{k-1} are already in flight at sample k, and (ZOH, w held at w_k)
+
+        x(t_k + tau) = Phi^n x_k + sum_{j=0}^{n-1} Phi^{n-1-j} Gu u_{k-n+j} + sum_{j<n} Phi^j Gw w_k
+
+    with Phi = e^{A dt}, Gu, Gw the ZOH input matrices. For each row c this returns
+    {"x": c Phi^n (4 floats), "u": [c Phi^{n-1-j} Gu for j = 0..n-1] (oldest first),
+    "w": c sum Phi^j Gw}. This is the exact form of eq. 4.35's integral term: to first order
+    in tau (e^{A xi} ~ I) c = G gives G x + GB sum u_j dt, the seed's s.
+    """
+    import scipy.linalg
+
+    m = quarter_car(params, cs=cs)
+    size = m.A.shape[0]
+    big = np.zeros((size + 2, size + 2))
+    big[:size, :size] = m.A
+    big[:size, size] = m.B[:, 0]
+    big[:size, size + 1] = m.E[:, 0]
+    disc = scipy.linalg.expm(big * dt)
+    phi, gu, gw = disc[:size, :size], disc[:size, size], disc[:size, size + 1]
+    powers = [np.eye(size)]
+    for _ in range(n):
+        powers.append(phi @ powers[-1])
+    out = []
+    for row in rows:
+        c = np.asarray(row, float)
+        out.append({
+            "x": tuple(float(v) for v in c @ powers[n]),
+            "u": tuple(float(c @ powers[n - 1 - j] @ gu) for j in range(n)),
+            "w": float(sum(c @ powers[j] @ gw for j in range(n))) if n else 0.0,
+        })
+    return out
+
+
 def seed_gains(tau: float = DEFAULT_TAU) -> SMCGains:
     """The seed's printed gains (4.4.3): G, K, alpha 0.15, beta 34; phi = 1."""
     return SMCGains(G=SEED_G, K=SEED_K, alpha=SEED_ALPHA, beta=SEED_BETA, phi=1.0, tau=tau, source="seed")
@@ -149,8 +188,11 @@ def lqr_reference(
     return -np.asarray(Kc, dtype=float)[0]
 
 
-DESIGN_BETA = SEED_BETA
-"""Designed reaching rate beta [1/s] (module docstring)."""
+DESIGN_BETA = 1.0
+"""Designed reaching rate beta [1/s]. Through the MR damper the clip keeps s off zero most of
+the time; a fast reaching law (the seed's 34 /s) then acts on a lagged s and makes
+controller II ride worse than passive (measured: -6 to -12 % RMS body acceleration on the
+4.4.3.2 road at 28 ms). 1 /s holds s near zero without fighting the lag."""
 
 
 @functools.lru_cache(maxsize=64)

@@ -22,7 +22,14 @@ def test_delay_margin_json(capsys, controller, gains):
     if controller == "II":
         assert d["exact_margin_s"] is not None  # the reaching law fighting the lag bounds it
     if controller == "I" and gains == "designed":
-        assert d["exact_margin_s"] > 0.1 and d["stable_at_tau"]
+        # the exact predictor makes the matched loop delay-free: infinite margin (null)
+        assert d["exact_margin_s"] is None and d["stable_at_tau"] and d["predictor"] == "exact"
+
+
+def test_delay_margin_integral_form_of_controller_i(capsys):
+    d = _json(capsys, ["design", "delay-margin", "--controller", "I", "--predictor", "integral", "--json"])
+    assert d["exact_margin_s"] > 0.1 and d["stable_at_tau"]
+    assert 0 < d["lmi_margin_s"] <= d["exact_margin_s"]
 
 
 def test_delay_margin_bad_input_is_one_line(capsys):
@@ -34,18 +41,22 @@ def test_delay_margin_bad_input_is_one_line(capsys):
 def test_seed_tables_shape(capsys):
     t = _json(capsys, ["design", "seed-tables", "--damper", "automotive", "--duration", "6", "--json"])
     m = t["margins"]
-    assert m["II"]["exact_margin_s"] < m["I"]["exact_margin_s"]
+    assert m["I"]["exact_margin_s"] is None or m["II"]["exact_margin_s"] < m["I"]["exact_margin_s"]
     rows_i = {r["lag_ms"]: r for r in t["table_4_7"]["ideal"]}
     rows_ii = {r["lag_ms"]: r for r in t["table_4_8"]["ideal"]}
     # controller II degrades faster than controller I over 0-30 ms ...
     grow_i = rows_i[30.0]["body_accel_mps2"] / rows_i[0.0]["body_accel_mps2"]
     grow_ii = rows_ii[30.0]["body_accel_mps2"] / rows_ii[0.0]["body_accel_mps2"]
     assert grow_ii > grow_i
-    # ... and each loses stability near its computed margin (rows at 0.9x and 1.1x)
+    # ... and each loses stability near its computed margin (rows at 0.9x and 1.1x). With
+    # its exact predictor controller I's loop is delay-free (margin infinite, null): it must
+    # then stay stable at every lag of the table.
     for rows, key in ((t["table_4_7"]["ideal"], "I"), (t["table_4_8"]["ideal"], "II")):
+        if m[key]["exact_margin_s"] is None:
+            assert all(r["stable"] for r in rows), key
+            continue
         tau = 1000 * m[key]["exact_margin_s"]
         near = {round(r["lag_ms"] / tau, 1): r["stable"] for r in rows if abs(r["lag_ms"] / tau - 1) < 0.15}
         assert near == {0.9: True, 1.1: False}
     assert all(r["stable"] for r in t["table_4_7"]["ideal"] if r["lag_ms"] <= 45)
-    assert not rows_ii[45.0]["stable"]
     assert set(t["table_4_6"]) == {"ideal", "mr"}

@@ -52,7 +52,7 @@ def test_lmi_rejects_beyond_exact_margin():
 
 def test_exact_margin_verified_by_simulation():
     """The smallest-margin loop here: controller II of the designed SMC (state [x, s])."""
-    g = design_smc(tau=0.0)
+    g = design_smc(tau=0.0, beta=34.0)  # the seed's fast reaching rate: a margin of ~33 ms
     A0, b, k = delay.smc_loop(g, cs=400.0, controller="II")
     m = delay.exact_margin(A0, b, k)
     assert 0.02 < m.tau < 0.05

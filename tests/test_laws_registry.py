@@ -7,7 +7,7 @@ import pytest
 
 from controllers.laws import LAWS, Measurement, make_law
 from controllers.models import quarter_car
-from controllers.params import damper_preset
+from controllers.params import AUTOMOTIVE_DAMPER, damper_preset
 from controllers.smc_design import SEED_G, design_smc, seed_gains, surface_terms
 
 X = (0.001, 0.01, 0.05, 0.2)
@@ -94,7 +94,7 @@ def test_semi_active_clip_never_pushes_against_motion():
         if x2d * v < 0 and abs(v) > 1e-3:
             assert law.current(u, v) == d.i_min
     ideal = make_law("skyhook", c_sky=5000.0, actuator="ideal")
-    assert ideal.update(M, (0.0, 0.0, 1.0, -1.0)) == pytest.approx(5000.0 + 400.0)
+    assert ideal.update(M, (0.0, 0.0, 1.0, -1.0)) == pytest.approx(5000.0 + AUTOMOTIVE_DAMPER.cs)
 
 
 def test_passive_constant_current():
@@ -146,7 +146,7 @@ def test_smc_ideal_actuator_keeps_s_at_zero_on_the_lagged_plant():
     """With the ring buffer and an ideal actuator, s' = -beta s whatever the lag (eq. 4.35-4.37):
     starting from s = 0, s stays at the discretisation level while x moves."""
     dt, tau = 0.002, 0.028
-    m = quarter_car(cs=400.0)
+    m = quarter_car(cs=AUTOMOTIVE_DAMPER.cs)
     import scipy.linalg
 
     n = 4
@@ -154,7 +154,7 @@ def test_smc_ideal_actuator_keeps_s_at_zero_on_the_lagged_plant():
     Mx[:4, :4], Mx[:4, 4], Mx[:4, 5] = m.A, m.B[:, 0], m.E[:, 0]
     Md = scipy.linalg.expm(Mx * dt)
     F, Gu, Gw = Md[:n, :n], Md[:n, 4], Md[:n, 5]
-    law = make_law("controller_i", actuator="ideal", tau=tau, dt=dt)
+    law = make_law("controller_i", actuator="ideal", tau=tau, dt=dt, predictor="integral")
     law.reset()
     x = np.zeros(4)
     pending = [0.0] * 14
@@ -179,3 +179,31 @@ def test_zeta_sets_the_skyhook_reference_gain():
     assert k[2] == pytest.approx(2 * 0.8 * math.sqrt(20_000.0 * 320.0))
     with pytest.raises(ValueError):
         make_law("controller_ii", zeta=0.0)
+
+
+def test_exact_predictor_sees_tau_ahead_on_the_nominal_model():
+    """Ideal actuator, pure dead time of n samples = the law's tau, road held: the predicted
+    relative velocity the law clips with equals the true one n samples later."""
+    import scipy.linalg
+
+    dt, n = 0.002, 14
+    m = quarter_car(cs=AUTOMOTIVE_DAMPER.cs)
+    Mx = np.zeros((6, 6))
+    Mx[:4, :4], Mx[:4, 4], Mx[:4, 5] = m.A, m.B[:, 0], m.E[:, 0]
+    Md = scipy.linalg.expm(Mx * dt)
+    F, Gu, Gw = Md[:4, :4], Md[:4, 4], Md[:4, 5]
+    law = make_law("controller_i", actuator="ideal", tau=n * dt, dt=dt)
+    law.reset()
+    x = np.array([0.01, 0.005, 0.1, -0.2])
+    pending = [0.0] * n
+    predicted, actual = [], []
+    w = 0.004
+    for k in range(300):
+        law.update(Measurement(0.0, x[1], w, 0.0), tuple(x))
+        predicted.append(law._clip_velocity(tuple(x)))
+        actual.append(x[3])
+        pending.append(law.last_u)
+        x = F @ x + Gu * pending.pop(0) + Gw * w
+    err = np.abs(np.array(predicted[:-n]) - np.array(actual[n:]))
+    assert np.max(np.abs(actual)) > 0.05
+    assert err.max() < 1e-9

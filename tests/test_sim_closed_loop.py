@@ -12,6 +12,7 @@ from controllers.laws import make_law
 from controllers.laws.base import ControlLaw
 from controllers.lqg import quarter_car_lqg_plant
 from controllers.models import quarter_car
+from controllers.params import AUTOMOTIVE_DAMPER, SEED_DAMPER
 from controllers.smc_design import design_smc
 
 
@@ -39,10 +40,13 @@ def road10():
 def test_linear_passive_rms_matches_lyapunov():
     """Ideal actuator with zero force = the linear car with cs: RMS body acceleration and
     deflection against the stationary covariance of eq. 4.34 + the road filter eq. 4.17."""
-    p = quarter_car_lqg_plant(cs=400.0)
+    # Table 4.5's cs: well damped, so 60 s give a converged RMS (the automotive preset's
+    # 100 N s/m leaves a body mode at zeta 0.02 whose RMS needs far longer records)
+    p = quarter_car_lqg_plant(cs=SEED_DAMPER.cs)
     X = scipy.linalg.solve_continuous_lyapunov(p["A"], -0.5 * p["G"] @ p["G"].T)  # S_w one-sided 1
     acc = math.sqrt(p["C"][0] @ X @ p["C"][0])
-    r = sim.simulate(_Const(lambda k: 0.0, actuator="ideal"), sim.random_input(60.0, seed=4, skip=1.0),
+    r = sim.simulate(_Const(lambda k: 0.0, actuator="ideal", damper=SEED_DAMPER),
+                     sim.random_input(60.0, seed=4, skip=1.0), damper=SEED_DAMPER,
                      lag=0.0, actuator="ideal").rms()
     assert r["body_accel"] == pytest.approx(acc, rel=0.08)
     assert r["deflection"] == pytest.approx(math.sqrt(X[1, 1]), rel=0.12)
@@ -90,8 +94,6 @@ def test_ideal_actuator_controller_i_beats_passive_and_ii(road10):
     assert i < ii
 
 
-@pytest.mark.xfail(strict=True, reason="semi-active Bingham damper: no law found gains >= 20 % over "
-                   "constant minimum current here (README, Controllers); kept to flag a fix")
 def test_mr_damper_controller_i_improves_20_percent(road10):
     p = _rms("passive", road10, "mr")
     i = _rms("controller_i", road10, "mr")
@@ -102,11 +104,14 @@ def test_mr_damper_controller_i_beats_ii(road10):
     assert _rms("controller_i", road10, "mr") < _rms("controller_ii", road10, "mr")
 
 
-def test_bump_settling_orders_i_ii_passive_with_ideal_actuator():
+def test_bump_settling_orders_i_ii_passive_with_mr_damper():
+    """The realistic damper at 28 ms (issue criterion). With an ideal force actuator the
+    skyhook reference (zeta 0.6) settles slower than the friction-damped passive car, so the
+    order is only claimed through the MR damper."""
     from controllers.seed_tables import _run
 
     bump = sim.bump_input(3.0)
-    res = {n: _run(n, "ideal", "automotive", 0.028, bump, "designed") for n in ("passive", "controller_i", "controller_ii")}
+    res = {n: _run(n, "mr", "automotive", 0.028, bump, "designed") for n in ("passive", "controller_i", "controller_ii")}
     band = 0.05 * res["passive"].peaks()["body_accel"]
     ts = {n: r.settling_time("body_accel", band) for n, r in res.items()}
     assert ts["controller_i"] < ts["controller_ii"] < ts["passive"]

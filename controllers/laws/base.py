@@ -113,7 +113,7 @@ class ControlLaw:
         wanted = self._wanted(measurement, estimate)
         if wanted != wanted:
             raise ValueError(f"{self.name}: wanted force is NaN (bad measurement or estimate)")
-        u = self.semi_active(wanted, estimate[3]) if self._clip else wanted
+        u = self.semi_active(wanted, self._clip_velocity(estimate)) if self._clip else wanted
         self.last_wanted = wanted
         self.last_u = u
         self._record(u, estimate)
@@ -127,7 +127,7 @@ class ControlLaw:
     def step(self, measurement: Measurement, estimate: Sequence[float]) -> tuple[float, float]:
         """update + current at the estimated v = x^[3]: returns (u [N], current [A])."""
         u = self.update(measurement, estimate)
-        return u, self.current(u, estimate[3])
+        return u, self.current(u, self._clip_velocity(estimate))
 
     def semi_active(self, u: float, v: float) -> float:
         """The force the MR damper delivers [N] for a wanted u at relative velocity v."""
@@ -151,6 +151,11 @@ class ControlLaw:
 
     def _reset(self) -> None:
         pass
+
+    def _clip_velocity(self, estimate: Sequence[float]) -> float:
+        """The relative velocity v [m/s] at which the commanded force will act: the
+        estimate's x^[3] here; a law that predicts over the lag returns its prediction."""
+        return estimate[3]
 
     def _record(self, u: float, estimate: Sequence[float]) -> None:
         pass

@@ -27,6 +27,22 @@ compensator, Gamma' = -G (A + B K) x - GB (u_cmd - u_wanted), so the clip does n
 s still absorbs everything else (the real lag and force differing from the model).
 With the ideal actuator the clip error is zero and the law is exactly eq. 4.35-4.38.
 
+Predictor (``predictor='exact'``, the default). The integral of eq. 4.35 is the first-order
+(e^{A xi} ~ I) form of the state predictor x(t + tau) = e^{A tau} x + int_0^tau e^{A xi} B
+u(t - xi) dxi. With a semi-active damper the first-order form is not enough: 28 ms is about
+100 degrees of phase at wheel hop, so the law decides on the sign of a v that has turned by
+the time the force arrives. The exact predictor (controllers.smc_design.predictor_terms,
+ZOH over the ring buffer of the law's own past outputs, post displacement held) replaces x
+by z = x^(t + tau) in the surface, the gain and the compensator, and the semi-active clip
+and the Bingham inverse use the predicted v:
+
+    s_k = G z_k + Gamma_k,  u_k = K z_k - (GB)^-1 (GE w_k + alpha sat(s_k/phi) + beta s_k),
+    Gamma_{k+1} = Gamma_k - dt G (A + B K) z_k
+
+so that on the nominal model the sliding motion is the delay-free x' = (A + B K) x.
+``predictor='integral'`` keeps the seed's literal eq. 4.35 (above); with tau = 0 both are
+the same law (controller II).
+
 Gains come from controllers.smc_design (``gains='designed'``, the default: designed from the
 model for the given tau) or the seed's printed preset (``gains='seed'``).
 """
@@ -60,6 +76,7 @@ class SMCLaw(ControlLaw):
         phi: float | None = None,
         anti_windup: bool = True,
         zeta: float | None = None,
+        predictor: str = "exact",
         **common,
     ) -> None:
         super().__init__(**common)
@@ -79,6 +96,20 @@ class SMCLaw(ControlLaw):
         self._n = int(round(self.tau / self.dt))
         self._gb_dt = self._gb * self.dt
         self.anti_windup = bool(anti_windup)
+        if predictor not in ("exact", "integral"):
+            raise ValueError(f"smc predictor must be 'exact' or 'integral', got {predictor!r}")
+        self.predictor = predictor
+        self._pred = None
+        if predictor == "exact" and self._n:
+            rows = [self._G, self._K, (0.0, 0.0, 0.0, 1.0), self._h]
+            terms = smc_design.predictor_terms(self.params, self.damper.cs, self.dt, self._n, rows)
+            # per ring slot j (oldest first): the 4 row weights; and x and w weights per row
+            self._pred = (
+                tuple(t["x"] for t in terms),
+                tuple(zip(*(t["u"] for t in terms))),
+                tuple(t["w"] for t in terms),
+            )
+        self._z = (0.0, 0.0, 0.0, 0.0)  # row projections of the prediction: G z, K z, v(t+tau), h z
         self._reset()
 
     def _reset(self) -> None:
@@ -88,7 +119,34 @@ class SMCLaw(ControlLaw):
         self._gamma = 0.0
         self.last_s = 0.0
 
+    def _predict(self, measurement: Measurement, estimate: Sequence[float]) -> tuple[float, float, float, float]:
+        """(G z, K z, v(t + tau), h z) of the predicted state z (exact predictor)."""
+        x0, x1, x2, x3 = estimate
+        wx, wu, ww = self._pred
+        w = measurement.post_disp
+        acc = [r[0] * x0 + r[1] * x1 + r[2] * x2 + r[3] * x3 + ww[i] * w for i, r in enumerate(wx)]
+        ring, pos, n = self._ring, self._pos, self._n
+        a0, a1, a2, a3 = acc
+        for j in range(n):
+            u = ring[(pos + j) % n]
+            c0, c1, c2, c3 = wu[j]
+            a0 += c0 * u
+            a1 += c1 * u
+            a2 += c2 * u
+            a3 += c3 * u
+        return a0, a1, a2, a3
+
+    def _clip_velocity(self, estimate: Sequence[float]) -> float:
+        return self._z[2] if self._pred is not None else estimate[3]
+
     def _wanted(self, measurement: Measurement, estimate: Sequence[float]) -> float:
+        if self._pred is not None:
+            gz, kz, vz, hz = self._z = self._predict(measurement, estimate)
+            s = gz + self._gamma
+            self.last_s = s
+            z = s / self._phi
+            sat = 1.0 if z > 1.0 else (-1.0 if z < -1.0 else z)
+            return kz - (self._ge * measurement.post_disp + self._alpha * sat + self._beta * s) / self._gb
         x0, x1, x2, x3 = estimate
         g0, g1, g2, g3 = self._G
         s = g0 * x0 + g1 * x1 + g2 * x2 + g3 * x3 + self._gb_dt * self._sum + self._gamma
@@ -101,8 +159,11 @@ class SMCLaw(ControlLaw):
         ) / self._gb
 
     def _record(self, u: float, estimate: Sequence[float]) -> None:
-        h0, h1, h2, h3 = self._h
-        dg = h0 * estimate[0] + h1 * estimate[1] + h2 * estimate[2] + h3 * estimate[3]
+        if self._pred is not None:
+            dg = self._z[3]
+        else:
+            h0, h1, h2, h3 = self._h
+            dg = h0 * estimate[0] + h1 * estimate[1] + h2 * estimate[2] + h3 * estimate[3]
         if self.anti_windup:
             dg += self._gb * (u - self.last_wanted)
         self._gamma -= self.dt * dg
@@ -121,6 +182,7 @@ class SMCLaw(ControlLaw):
             **super().describe(),
             "tau_s": self.tau,
             "ring_samples": self._n,
+            "predictor": self.predictor,
             "GB": self._gb,
             "GE": self._ge,
             **self.gains.as_dict(),

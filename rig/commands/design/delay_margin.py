@@ -19,8 +19,12 @@ of eq. 4.34 (Table 4.5; --damper picks the viscous cs in A), for the gains in us
 Linearisation: inside the boundary layer sat(s/phi) = s/phi, so the reaching law is
 s' = -beta_eff s with beta_eff = beta + alpha/phi; ideal force actuator (no semi-active clip,
 no current limits); road input w = 0 (it does not change stability).
-  controller I  (ring buffer over the last tau s, equal to the plant lag): the loop's
-    characteristic function factors into (lambda + beta_eff)/lambda * (1 - K (lambda I - A)^-1 B
+  controller I, --predictor exact (the law's default): the law acts on the state predicted
+    tau ahead over its ring buffer (controllers.laws.smc); with the window equal to the plant
+    lag the loop is delay-free, x' = (A + B K) x, reaching mode decoupled: the exact margin
+    is infinite (null) when A + B K is Hurwitz, and the LMI certifies every lag (null).
+  controller I, --predictor integral (eq. 4.35 as printed, ring buffer over the last tau s,
+    equal to the plant lag): the loop's characteristic function factors into (lambda + beta_eff)/lambda * (1 - K (lambda I - A)^-1 B
     e^{-lambda tau}); the reaching mode is decoupled and the analysed loop is
     x' = A x + B K x(t - tau). The margin assumes the window follows the plant lag (the law
     is given the identified lag); a window fixed at --tau with a different plant lag is a
@@ -42,6 +46,9 @@ def register(subparsers) -> None:
                    help="lag [s] controller I is designed for (ring-buffer window, LMI certification); "
                         "for II only the lag at which stability is reported (II is designed with tau = 0). Default 0.028")
     p.add_argument("--gains", choices=("designed", "seed"), default="designed", help="designed gains or the seed's printed ones; default designed")
+    p.add_argument("--predictor", choices=("exact", "integral"), default="exact",
+                   help="controller I's lag compensation: exact state predictor (the law's default) or "
+                        "eq. 4.35's first-order integral; default exact")
     p.add_argument("--damper", default="seed", help="damper preset for cs in A: seed (Table 4.5, default) or automotive")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=run)
@@ -51,7 +58,7 @@ def _num(x):
     return None if x is None or not math.isfinite(x) else float(x)
 
 
-def compute(controller: str, tau: float, gains: str, damper: str) -> dict:
+def compute(controller: str, tau: float, gains: str, damper: str, predictor: str = "exact") -> dict:
     """The JSON-able result of the command."""
     import numpy as np
 
@@ -70,7 +77,7 @@ def compute(controller: str, tau: float, gains: str, damper: str) -> dict:
         g = design_smc(damper=d, tau=design_tau) if gains == "designed" else seed_gains(design_tau)
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
-    A0, b, k = delay.smc_loop(g, cs=d.cs, controller=controller)
+    A0, b, k = delay.smc_loop(g, cs=d.cs, controller=controller, predictor=predictor)
     ex = delay.exact_margin(A0, b, k)
     lmi = delay.lmi_margin(A0, np.asarray(b).reshape(-1, 1), k, h_max=LMI_CAP_S)
     lmi_capped = lmi is not None and lmi >= LMI_CAP_S
@@ -91,7 +98,10 @@ def compute(controller: str, tau: float, gains: str, damper: str) -> dict:
         "stable_at_tau": bool(ex.stable_at_zero and tau < ex.tau),
         "tau_s": tau,
         "G": list(g.G), "K": list(g.K), "alpha": g.alpha, "beta": g.beta, "phi": g.phi, "beta_eff": beta_eff,
-        "loop": "x' = A x + B K x(t - tau)" if controller == "I" else "[x, s]' = A0 [x, s] + b k [x, s](t - tau)",
+        "predictor": predictor if controller == "I" else None,
+        "loop": ("[x, s]' = A0 [x, s] + b k [x, s](t - tau)" if controller == "II"
+                 else ("x' = (A + B K) x (delay-free with the predictor)" if predictor == "exact"
+                       else "x' = A x + B K x(t - tau)")),
     }
     return out
 
@@ -103,7 +113,7 @@ def _fmt(x) -> str:
 def run(args) -> int:
     print(f"delay-margin: controller {args.controller}, {args.gains} gains, damper {args.damper} ...",
           file=sys.stderr, flush=True)
-    out = compute(args.controller, args.tau, args.gains, args.damper)
+    out = compute(args.controller, args.tau, args.gains, args.damper, args.predictor)
     if args.json:
         print(json.dumps(out))
         return 0

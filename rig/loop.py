@@ -53,7 +53,9 @@ class LoopOptions:
 
 @dataclass
 class LoopStats:
-    """Counters and the latency record of one run."""
+    """Counters and the latency record of one run: ``latencies`` from the sample's last
+    frame read by the loop to RIG_DAMPER_CMD sent [s]; ``bus_latencies`` from the bus time
+    stamp of that frame (set by the sender's bus) to RIG_DAMPER_CMD sent [s]."""
 
     sent: dict[str, int] = field(default_factory=dict)
     received: dict[str, int] = field(default_factory=dict)
@@ -63,6 +65,7 @@ class LoopStats:
     missed_periods: int = 0
     deadline_misses: int = 0
     latencies: list[float] = field(default_factory=list)
+    bus_latencies: list[float] = field(default_factory=list)
     wall_time: float = 0.0
 
 
@@ -235,6 +238,7 @@ class RigLoop:
                     continue
                 first_sample = True
                 self._handle_sample(sample, t, progress_every, n_profile)
+                stats.bus_latencies.append(self.now() - msg.timestamp)
                 if core.assembler.pending:
                     next_tick = t + partial_wait  # rest of this sample: wait only so long
                 elif lockstep and not core.safety.tripped:

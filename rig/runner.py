@@ -209,6 +209,7 @@ def summarise(cfg: RunConfig, result, profile, bus_spec: str, rt_info: dict) -> 
         "samples": stats.samples, "run_samples": len(history.get("t", [])),
         "missed_periods": stats.missed_periods, "deadline_misses": stats.deadline_misses,
         "latency": latency_stats(stats.latencies),
+        "bus_latency": latency_stats(stats.bus_latencies),
         "wall_time_s": round(stats.wall_time, 3),
         "realtime": rt_info,
     }

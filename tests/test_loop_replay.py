@@ -1,0 +1,45 @@
+"""Replay of the golden run log (tests/golden/replay_I_random.mcap, scripts/make_golden_log.py):
+the received frames, fed back through a fresh controller built from the logged config,
+reproduce the logged commands byte for byte."""
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+
+from rig.mcaplog import read_log
+from rig.replay import replay_log
+from rig.runner import RunConfig, build_core
+
+GOLDEN = Path(__file__).parent / "golden" / "replay_I_random.mcap"
+
+
+@pytest.fixture(scope="module")
+def golden():
+    data = read_log(GOLDEN)
+    cfg = dict(data.config["config"])
+    cfg["inject"] = tuple(cfg.get("inject", ()))
+    _core, _profile, controls = build_core(RunConfig(**cfg))
+    now = [c.law.describe() if c is not None else None for c in controls]
+    if now != data.config["laws"]:
+        pytest.skip("a control law changed since the golden log was recorded: "
+                    "re-record it with scripts/make_golden_log.py")
+    return data
+
+
+def test_golden_log_replays_to_the_logged_commands(golden):
+    assert golden.complete and golden.summary["exit_reason"] == "completed"
+    result = replay_log(golden)
+    assert len(result.logged) == golden.summary["frames"]["sent"]["total"]
+    assert result.identical, result.mismatches[:5]
+    # the run went through every mode and played the whole profile
+    modes = [r["to"] for _, r in golden.topic("event") if r["kind"] == "mode"]
+    assert modes == ["ARMED", "RUN", "IDLE"]
+
+
+def test_replay_detects_a_dropped_input_frame(golden):
+    k = next(i for i, (kind, idx) in enumerate(golden.order)
+             if kind == "frame" and golden.frames[idx].arbitration_id == 514 and i > len(golden.order) // 2)
+    broken = replace(golden, order=golden.order[:k] + golden.order[k + 1:])
+    assert replay_log(broken).mismatches

@@ -115,6 +115,7 @@ class FullCarHinf:
     P: control.StateSpace            # generalised plant
     G0: control.StateSpace           # unweighted plant
     rcond: Any = None
+    hinfsyn_check: dict[str, Any] | None = None
 
 
 def _try_gamma(P: control.StateSpace, gamma: float, nmeas: int, ncon: int):
@@ -140,9 +141,10 @@ def hinf_synthesis(P: control.StateSpace, nmeas: int, ncon: int, rtol: float = 2
                    gamma_max: float = 1e4) -> tuple[control.StateSpace, float, Any]:
     """Gamma bisection over SB10FD with every candidate checked by its closed-loop norm.
 
-    python-control's ``hinfsyn`` (SB10AD) returns gamma = 0.175 on this plant with an
-    X-Riccati rcond of 1e-17 and a controller whose closed loop has norm 1.8: its gamma
-    iteration accepts numerically failed Riccati solutions. So each gamma here counts as
+    python-control's ``hinfsyn`` (SB10AD) returns gamma = 0.375 on the full-car plant with an
+    X-Riccati rcond of 4e-16 and a controller whose closed loop has norm 2.8 (see
+    ``FullCarHinf.hinfsyn_check``): its gamma iteration accepts numerically failed Riccati
+    solutions. So each gamma here counts as
     achieved only if the loop is stable and ||F_l(P, K)||_inf <= gamma. Returns
     (K, achieved closed-loop norm, SB10FD rcond) at the smallest verified gamma."""
     hi = 1.0
@@ -169,7 +171,17 @@ def design_fullcar_hinf(params: FullCarParams | None = None,
     """H-inf output feedback of 4.6.2 (gamma bisection, see `hinf_synthesis`)."""
     P = generalized_plant(params, noise)
     K, gam, rcond = hinf_synthesis(P, 3, 4)
-    return FullCarHinf(K=K, gamma=float(gam), P=P, G0=open_loop_plant(params), rcond=rcond)
+    design = FullCarHinf(K=K, gamma=float(gam), P=P, G0=open_loop_plant(params), rcond=rcond)
+    # what python-control's hinfsyn reports on the same plant, and what its controller achieves
+    try:
+        K2, _, g2, rc2 = control.hinfsyn(P, 3, 4)
+        CL2 = closed_loop(P, K2)
+        design.hinfsyn_check = {"gamma_reported": float(g2),
+                                "closed_loop_norm": red.hinf_norm(CL2) if _stable(CL2) else float("inf"),
+                                "x_riccati_rcond": float(rc2[2])}
+    except Exception as exc:  # report, never fail the study on the cross-check
+        design.hinfsyn_check = {"error": str(exc).splitlines()[0] if str(exc) else type(exc).__name__}
+    return design
 
 
 def closed_loop(P: control.StateSpace, K: control.StateSpace, nmeas: int = 3, ncon: int = 4) -> control.StateSpace:
@@ -215,7 +227,7 @@ def reduction_tables(design: FullCarHinf, orders=range(10, 4, -1),
                 progress(f"{m} order {k}: ||E||_H {lam:.4g} ||E||_inf {beta:.4g} gamma {g:.4g}")
     hsv = red.hankel_singular_values(red.stable_antistable(K)[0])
     return {"K_order": K.nstates, "K_hankel": kh, "K_hinf": kinf, "gamma_20": g20, "eta_20": e20,
-            "gamma_hinfsyn": design.gamma, "hsv": hsv, "rows": rows, "reduced": reduced,
+            "gamma_synthesis": design.gamma, "hinfsyn_check": design.hinfsyn_check, "hsv": hsv, "rows": rows, "reduced": reduced,
             "K_stable": _stable(K)}
 
 

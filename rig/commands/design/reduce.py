@@ -87,6 +87,7 @@ def summarize(t: dict, orders: list[int]) -> dict:
     return {
         "full_order": {"order": t["K_order"], "K_hankel": t["K_hankel"], "K_hinf": t["K_hinf"],
                        "gamma_20": t["gamma_20"], "eta_20": t["eta_20"], "K_stable": t["K_stable"],
+                       "hinfsyn_check": t["hinfsyn_check"],
                        "seed": {"K_hankel": 360.4 / 0.048, "K_hinf": 438.1 / 0.031,
                                 "gamma_20": 0.8503 / 1.031, "eta_20": 83796 / 1.346}},
         "hankel_singular_values": t["hsv"],
@@ -107,6 +108,7 @@ def format_tables(r: dict) -> str:
              f"  ||K||_H {f['K_hankel']:.1f} (seed ~{s['K_hankel']:.0f})  ||K||_inf {f['K_hinf']:.1f} "
              f"(seed ~{s['K_hinf']:.0f})  gamma_20 = ||T zbar wbar||_inf {f['gamma_20']:.4f} (seed ~{s['gamma_20']:.4f})"
              f"  eta_20 = ||T zw||_inf {f['eta_20']:.0f} (seed ~{s['eta_20']:.0f})",
+             f"  python-control hinfsyn on the same plant: {_hinfsyn_line(f['hinfsyn_check'])}",
              "  Hankel singular values: " + " ".join(f"{v:.4g}" for v in r["hankel_singular_values"]),
              "",
              "Table 4.10  reduced controllers (ours | seed OHNR). lambda = ||E_i||_H, beta = ||E_i||_inf, "
@@ -141,6 +143,15 @@ def format_tables(r: dict) -> str:
                      f"by ||E8||_inf: {' < '.join(METHOD_NAMES[m] for m in rk['by_hinf_error'])} "
                      f"(seed: OHNR < BT < MT on both)")
     return "\n".join(lines)
+
+
+def _hinfsyn_line(c: dict | None) -> str:
+    if not c:
+        return "-"
+    if "error" in c:
+        return f"failed ({c['error']})"
+    return (f"reports gamma {c['gamma_reported']:.4g} (X-Riccati rcond {c['x_riccati_rcond']:.1e}), its loop "
+            f"has norm {c['closed_loop_norm']:.4g}; ours: gamma bisection over SB10FD, each gamma verified")
 
 
 def plots(design, reduced: dict, orders: list[int], out) -> list[str]:

@@ -125,12 +125,13 @@ def counts(stderr: str) -> str:
     return stderr.strip().splitlines()[-1]
 
 
-def test_realtime_sensor_frames_rate_counters_coherent(bus_spec):
+@pytest.mark.parametrize("rate", [500, 250])
+def test_realtime_sensor_frames_rate_counters_coherent(bus_spec, rate):
     """Real-time clock: one DAQ sample per period in the contract's order, one COUNTER per
-    sample, consecutive; status frames every 5 / 10 samples (10 / 20 ms)."""
+    sample, consecutive; status frames every 10 / 20 ms (5 / 10 samples at 500 Hz)."""
     ctl = Controller(bus_spec)
     try:
-        with PlantProc(bus_spec, "--model", "quarter", "--clock", "realtime") as plant:
+        with PlantProc(bus_spec, "--model", "quarter", "--clock", "realtime", "--rate", str(rate)) as plant:
             seq, stamps = [], []
             order: list[str] = []
             while len(stamps) < 400:
@@ -158,13 +159,14 @@ def test_realtime_sensor_frames_rate_counters_coherent(bus_spec):
             assert smp[0][1] == (samples[k - 1][0][1] + 1) % 16  # consecutive
     # rate: the median period of the sample-complete frames (robust to a loaded machine)
     period = float(np.median(np.diff(stamps)))
-    assert period == pytest.approx(DT, rel=0.25)
+    assert period == pytest.approx(1.0 / rate, rel=0.25)
+    per_drv, per_shk = round(0.010 * rate), round(0.020 * rate)
     body = [i for i, n in enumerate(order) if n == "DAQ_ACCEL_BODY" and i > first]
     between = [order[a + 1:b] for a, b in zip(body, body[1:])]
     drv = sum("DRV_STATUS" in g for g in between)
     shk = sum("SHAKER_STATUS" in g for g in between)
-    assert drv == pytest.approx(len(between) / 5, abs=2)
-    assert shk == pytest.approx(len(between) / 10, abs=2)
+    assert drv == pytest.approx(len(between) / per_drv, abs=2)
+    assert shk == pytest.approx(len(between) / per_shk, abs=2)
 
 
 def test_lockstep_sweep_shows_body_mode_and_wheel_hop(bus_spec, tmp_path):

@@ -7,7 +7,8 @@ How it works (hubless, shared-memory ring + doorbells):
 * The directory holds ``ring``: a memory-mapped file with a header and ``nslots`` fixed
   96-byte frame slots (default 16384, a few seconds of traffic at the rig's load). Sending
   a frame takes the channel lock (``flock`` on the ring, released by the kernel if the holder
-  dies), stamps it (``time.time()``, never earlier than the previous frame), writes it into
+  dies), stamps it (``time.time()``, never earlier than the previous frame unless the
+  wall clock was stepped back by more than ``CLOCK_STEP_S``), writes it into
   the next slot and advances the head. The ring order *is* the bus order: every member sees
   the same frames in the same order with the same timestamp, as on a wire.
 * Every member binds a Unix datagram socket ``m<id>-<pid>.sock`` as its doorbell. After
@@ -69,6 +70,7 @@ FLAG_BITS = tuple(tuple(bool(f & (1 << k)) for k in range(6)) for f in range(256
 FD_LENGTHS = frozenset((0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64))
 CHANNEL_RE = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.-]{0,63}$")
 DEFAULT_LOCK_TIMEOUT_S = 1.0
+CLOCK_STEP_S = 1.0  # a wall clock stepped back further than this is followed, not held
 LONG_WAIT_S = 0.1  # recv waits at least this long block in one recv(); shorter ones select()
 
 # hot-path bindings (module globals are one dict lookup each)
@@ -420,7 +422,7 @@ class VirtualRigBus(BusABC):
                     self._rescan_locked()
                 seq, last = _head_ts_at(mm, HEAD_OFF)
                 ts = _now()
-                if ts < last:
+                if last - CLOCK_STEP_S < ts < last:  # wall clock stepped back a little: hold
                     ts = last
                 _slot_into(mm, HEADER_SIZE + (seq % self._nslots) * SLOT_SIZE,
                            seq, ts, self._id, arb, flags, dlc, length, data)
@@ -466,7 +468,9 @@ class VirtualRigBus(BusABC):
                 if _u64_at(mm, GEN_OFF)[0] != self._gen:
                     self._rescan_locked()
                 seq, last = _head_ts_at(mm, HEAD_OFF)
-                ts = max(_now(), last)
+                ts = _now()
+                if last - CLOCK_STEP_S < ts < last:
+                    ts = last
                 for arb, flags, dlc, length, data in fields:
                     _slot_into(mm, HEADER_SIZE + (seq % self._nslots) * SLOT_SIZE,
                                seq, ts, self._id, arb, flags, dlc, length, data)

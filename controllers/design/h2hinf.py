@@ -267,9 +267,12 @@ def h2_norm(sys: control.StateSpace) -> float:
 
 
 def hinf_norm(sys: control.StateSpace) -> float:
+    """H-inf norm of a stable system (inf when unstable)."""
+    from controllers.design.reduction import hinf_norm as _linf
+
     if sys.nstates and np.max(np.linalg.eigvals(sys.A).real) >= 0:
         return float("inf")
-    return float(control.linfnorm(sys)[0])
+    return _linf(sys)
 
 
 def synthesize(plant: Plant, scheme: str, *, gamma0: float = 0.7, m1: float = 1.0, n1: float | None = 1.0,

@@ -428,7 +428,7 @@ def synthesize(plant: Plant, scheme: str, *, gamma0: float = 0.7, m1: float = 1.
     Tzw = CL[plant.n_q:, npq:npq + npw]
     res = SynthesisResult(
         scheme=scheme, K=K,
-        bound_hinf=float(np.sqrt(mu.value)) if mu.value is not None and "hinf_all" in lmis or "hinf_qp" in lmis else None,
+        bound_hinf=float(np.sqrt(mu.value)) if mu.value is not None and ("hinf_all" in lmis or "hinf_qp" in lmis) else None,
         bound_h2=float(np.sqrt(nu2.value)) if nu2.value is not None and "h2_a" in lmis else None,
         Tqp_inf=hinf_norm(Tqp), Tzw_2=h2_norm(Tzw), Tall_inf=hinf_norm(_physical_joint(plant, CL)),
         lmi_margins=margins, closed_loop_margins={}, status=str(status),

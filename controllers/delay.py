@@ -349,3 +349,93 @@ def smc_loop(gains, params=None, cs: float = 400.0, controller: str = "I", predi
         k = np.concatenate([K, [-beta_eff / gb]])
         return A0, b, k
     raise ValueError(f"controller must be 'I' or 'II', got {controller!r}")
+
+
+# ---------------------------------------------------------------------------------------
+# (d) controller I with the exact predictor, window fixed, plant lag different
+# ---------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class MismatchMargin:
+    """Plant lags [s] between which the predictor SMC, window fixed at tau_design, is stable
+    (lower may be 0); the crossing frequencies [rad/s] that bound them."""
+
+    tau_design: float
+    lower: float
+    upper: float
+    omega_lower: float
+    omega_upper: float
+
+
+def predictor_loop_terms(gains, tau_design: float, w: np.ndarray, params=None, cs: float = 400.0):
+    """a(jw), b(jw) of the characteristic function a(l) - b(l) e^{-l tau_p} of the
+    predictor SMC (controllers.laws.smc, predictor 'exact') with window tau_design on the
+    plant x' = A x + B u(t - tau_p), linearised as in smc_loop (boundary layer, ideal
+    actuator, w = 0):
+
+        z = e^{A tau_d} x + P(l) u,  P(l) = (l I - A)^-1 (I - e^{-(l I - A) tau_d}) B,
+        u = H(l) z,  H(l) = K - beta_eff/GB (G - G (A + B K) / l),
+        a = 1 - H P,  b = H e^{A tau_d} (l I - A)^-1 B.
+
+    At tau_p = tau_d, a - b e^{-l tau_d} = 1 - H (l I - A)^-1 B: the delay-free loop.
+    """
+    from controllers.models import quarter_car
+
+    m = quarter_car(params, cs=cs)
+    A, B = m.A, m.B[:, 0]
+    G = np.asarray(gains.G, float)
+    K = np.asarray(gains.K, float)
+    gb = float(G @ B)
+    beta_eff = gains.beta + gains.alpha / gains.phi
+    phi = scipy.linalg.expm(A * tau_design)
+    h_const = K - beta_eff / gb * G
+    h_int = beta_eff / gb * (G @ (A + np.outer(B, K)))
+    eye = np.eye(A.shape[0])
+    a = np.empty(w.size, complex)
+    b = np.empty(w.size, complex)
+    for i, ww in enumerate(w):
+        lam = 1j * ww
+        H = h_const + h_int / lam
+        res = np.linalg.solve(lam * eye - A, eye)
+        P = res @ (eye - np.exp(-lam * tau_design) * phi) @ B
+        a[i] = 1.0 - H @ P
+        b[i] = H @ phi @ res @ B
+    return a, b
+
+
+def predictor_mismatch_margin(gains, tau_design: float, params=None, cs: float = 400.0,
+                              tau_max: float = 1.0, w_min: float = 0.05, w_max: float = 3000.0,
+                              n_grid: int = 6000) -> MismatchMargin:
+    """Stable interval of plant lags around tau_design for the predictor SMC (window fixed).
+
+    A root of a - b e^{-l tau_p} crosses the imaginary axis at j w exactly when
+    |a(jw)| = |b(jw)| and tau_p = (arg(b/a) + 2 pi m) / w. The loop is stable at
+    tau_p = tau_design when A + B K is Hurwitz (delay-free there); the nearest crossing lags
+    below and above bound the interval. upper = inf when none up to tau_max [s].
+    """
+    w = np.geomspace(w_min, w_max, n_grid)
+    a, b = predictor_loop_terms(gains, tau_design, w, params, cs)
+    f = np.abs(a) - np.abs(b)
+
+    def diff(ww: float) -> float:
+        aa, bb = predictor_loop_terms(gains, tau_design, np.array([ww]), params, cs)
+        return float(abs(aa[0]) - abs(bb[0]))
+
+    lower, upper = 0.0, math.inf
+    w_lo = w_up = math.nan
+    for i in np.nonzero(np.sign(f[:-1]) * np.sign(f[1:]) <= 0)[0]:
+        try:
+            wc = brentq(diff, w[i], w[i + 1], xtol=1e-10) if f[i] != f[i + 1] else w[i]
+        except ValueError:
+            wc = w[i]
+        aa, bb = predictor_loop_terms(gains, tau_design, np.array([wc]), params, cs)
+        base = (np.angle(bb[0] / aa[0]) % (2 * np.pi)) / wc
+        step = 2 * np.pi / wc
+        m = 0
+        while base + m * step <= tau_max:
+            tau_p = base + m * step
+            if tau_p > tau_design + 1e-9 and tau_p < upper:
+                upper, w_up = tau_p, wc
+            elif tau_p < tau_design - 1e-9 and tau_p > lower:
+                lower, w_lo = tau_p, wc
+            m += 1
+    return MismatchMargin(tau_design, float(lower), float(upper), float(w_lo), float(w_up))

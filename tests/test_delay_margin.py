@@ -103,3 +103,22 @@ def test_seed_gains_margins_vs_seed_32ms():
     assert math.isinf(delay.exact_margin(A0, b, k).tau)
     A0, b, k = delay.smc_loop(g, cs=1317.0, controller="II")
     assert delay.exact_margin(A0, b, k).tau == pytest.approx(0.0458, abs=0.001)
+
+
+def test_predictor_mismatch_margin_verified_by_simulation():
+    """Controller I (exact predictor) with its window fixed at 28 ms: stable at 0.9x the
+    computed largest plant lag, unstable at 1.1x (ideal actuator, random road)."""
+    from controllers import sim
+    from controllers.laws import make_law
+    from controllers.params import AUTOMOTIVE_DAMPER
+    from controllers.seed_tables import _stable
+
+    g = design_smc(damper=AUTOMOTIVE_DAMPER, tau=0.028)
+    mm = delay.predictor_mismatch_margin(g, 0.028, cs=AUTOMOTIVE_DAMPER.cs)
+    assert 0.05 < mm.upper < 1.0 and mm.lower == 0.0
+    road = sim.random_input(8.0, seed=0)
+    stable = {}
+    for factor in (0.9, 1.1):
+        law = make_law("smc", damper=AUTOMOTIVE_DAMPER, actuator="ideal", tau=0.028, gains=g)
+        stable[factor] = _stable(sim.simulate(law, road, lag=factor * mm.upper, actuator="ideal"))
+    assert stable == {0.9: True, 1.1: False}

@@ -23,6 +23,9 @@ no current limits); road input w = 0 (it does not change stability).
     tau ahead over its ring buffer (controllers.laws.smc); with the window equal to the plant
     lag the loop is delay-free, x' = (A + B K) x, reaching mode decoupled: the exact margin
     is infinite (null) when A + B K is Hurwitz, and the LMI certifies every lag (null).
+    mismatch_margin_s: the largest plant lag the law takes with its window fixed at --tau
+    (the lag identified on the bench), from a(jw) - b(jw) e^{-jw tau_p} = 0
+    (controllers.delay.predictor_mismatch_margin); mismatch_lower_s the smallest.
   controller I, --predictor integral (eq. 4.35 as printed, ring buffer over the last tau s,
     equal to the plant lag): the loop's characteristic function factors into (lambda + beta_eff)/lambda * (1 - K (lambda I - A)^-1 B
     e^{-lambda tau}); the reaching mode is decoupled and the analysed loop is
@@ -82,6 +85,9 @@ def compute(controller: str, tau: float, gains: str, damper: str, predictor: str
     lmi = delay.lmi_margin(A0, np.asarray(b).reshape(-1, 1), k, h_max=LMI_CAP_S)
     lmi_capped = lmi is not None and lmi >= LMI_CAP_S
     beta_eff = g.beta + g.alpha / g.phi
+    mismatch = None
+    if controller == "I" and predictor == "exact" and design_tau > 0:
+        mismatch = delay.predictor_mismatch_margin(g, design_tau, cs=d.cs)
     out = {
         "controller": controller,
         "gains": gains,
@@ -99,6 +105,8 @@ def compute(controller: str, tau: float, gains: str, damper: str, predictor: str
         "tau_s": tau,
         "G": list(g.G), "K": list(g.K), "alpha": g.alpha, "beta": g.beta, "phi": g.phi, "beta_eff": beta_eff,
         "predictor": predictor if controller == "I" else None,
+        "mismatch_margin_s": _num(mismatch.upper) if mismatch else None,
+        "mismatch_lower_s": mismatch.lower if mismatch else None,
         "loop": ("[x, s]' = A0 [x, s] + b k [x, s](t - tau)" if controller == "II"
                  else ("x' = (A + B K) x (delay-free with the predictor)" if predictor == "exact"
                        else "x' = A x + B K x(t - tau)")),
@@ -123,6 +131,9 @@ def run(args) -> int:
     print(f"  exact delay margin : {_fmt(out['exact_margin_s'])}"
           + (f" (crossing at {out['exact_crossing_rad_s']:.1f} rad/s)" if out["exact_crossing_rad_s"] else ""))
     print(f"  LMI critical lag   : {_fmt(out['lmi_margin_s']) if out['lmi_margin_s'] is not None else 'null'} ({out['lmi_note']})")
+    if out["mismatch_margin_s"] is not None:
+        print(f"  window fixed at {1000 * out['tau_s']:.1f} ms: stable for plant lags "
+              f"{1000 * out['mismatch_lower_s']:.1f} to {_fmt(out['mismatch_margin_s'])}")
     print(f"  seed critical lag  : {1000 * SEED_CRITICAL_LAG_S:.0f} ms")
     print(f"  stable at {1000 * out['tau_s']:.1f} ms: {'yes' if out['stable_at_tau'] else 'no'}")
     return 0

@@ -6,7 +6,8 @@ For each model (quarter, full) at the default sample rate:
   - lockstep over the bus: a `rig plant --clock lockstep` subprocess answered by a minimal
     controller in this process (decodes every frame, sends heartbeat, drive and damper
     command for each sample), for --seconds of simulated time.
-Prints the figures (targets: >= 50x quarter, >= 10x full). No assertions.
+Also measures the bus floor: a lockstep-shaped round trip (5 frames out, 3 back) with no
+codec and no physics. Prints the figures (targets: >= 50x quarter, >= 10x full). No assertions.
 
     .venv/bin/python scripts/bench_plant.py [--seconds 10] [--bus-interface rigvbus]
 """
@@ -111,7 +112,59 @@ def lockstep(model: str, seconds: float, interface: str) -> tuple[float, float, 
     return seconds / wall, wall, plant_cpu, ctl_cpu
 
 
+def _echo(spec: str) -> None:
+    """Child of `bus_floor`: answer each 5-frame burst with 3 frames (no codec, no work)."""
+    import can
+
+    bus = open_bus(spec)
+    print("ready", flush=True)
+    back = [can.Message(arbitration_id=0x100 + i, data=bytes(8), is_extended_id=False) for i in range(3)]
+    try:
+        while True:
+            msg = bus.recv(2.0)
+            if msg is None:
+                return
+            if msg.arbitration_id == 0x204:
+                for m in back:
+                    bus.send(m)
+    finally:
+        bus.shutdown()
+
+
+def bus_floor(interface: str, rounds: int = 3000) -> float:
+    """Wall us per lockstep-shaped round trip with no work: 5 frames out, 3 back (the floor
+    any plant + controller pair on this bus pays per sample)."""
+    import can
+
+    spec = f"{interface}:benchfloor-{os.getpid()}-{secrets.token_hex(3)}"
+    child = subprocess.Popen([sys.executable, __file__, "--echo", spec], stdout=subprocess.PIPE, text=True)
+    try:
+        child.stdout.readline()
+        bus = open_bus(spec)
+        try:
+            out = [can.Message(arbitration_id=0x200 + i, data=bytes(8), is_extended_id=False) for i in range(5)]
+            t0 = time.perf_counter()
+            for _ in range(rounds):
+                for m in out:
+                    bus.send(m)
+                got = 0
+                while got < 3:
+                    msg = bus.recv(2.0)
+                    if msg is None:
+                        raise SystemExit("echo child went quiet")
+                    if 0x100 <= msg.arbitration_id < 0x103:
+                        got += 1
+            return (time.perf_counter() - t0) / rounds * 1e6
+        finally:
+            bus.shutdown()
+    finally:
+        child.wait(10)
+
+
 def main() -> int:
+    if len(sys.argv) == 3 and sys.argv[1] == "--echo":
+        _echo(sys.argv[2])
+        return 0
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[1])
     ap.add_argument("--seconds", type=float, default=10.0, help="simulated seconds per lockstep run (default 10)")
     ap.add_argument("--bus-interface", default="rigvbus", help="python-can interface for the lockstep run")
@@ -119,6 +172,10 @@ def main() -> int:
     targets = {"quarter": 50.0, "full": 10.0}
     print(f"plant benchmark, default rate {build_settings().sample_rate_hz:g} Hz")
     print(f"  machine load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs (figures fall with load)")
+    floor = bus_floor(args.bus_interface)
+    dt_us = 1e6 / build_settings().sample_rate_hz
+    print(f"  bus floor ({args.bus_interface}, 5 frames out + 3 back, no work): {floor:.0f} us per round "
+          f"-> at most {dt_us / floor:.0f}x real time for any lockstep pair", flush=True)
     for model, target in targets.items():
         speed, speed_cpu = in_process(model, 5000)
         print(f"  {model:8s} in-process step+sample+encode: {speed:8.1f}x real time "

@@ -68,8 +68,21 @@ def test_shaker_runs_then_holds_on_drive_timeout_then_ramps_to_neutral():
     assert out == [0.0] * 4 and s.state == HOLD
     s.on_heartbeat(t, RUN)
     assert s.state == HOLD
-    s.on_heartbeat(t, IDLE)  # re-arm
+    s.on_heartbeat(t, IDLE)  # any IDLE/ARMED heartbeat ends a hold (also the normal end of a run)
     assert s.state == READY
+
+
+def test_shaker_interlock_needs_a_mode_change_into_idle_or_armed():
+    s = shaker()
+    s.on_heartbeat(0.0, IDLE)
+    s.on_drive(0.0, [0.2, 0.0, 0.0, 0.0])
+    assert s.state == INTERLOCK
+    s.on_heartbeat(0.002, IDLE)  # same mode as at the trip: stays latched
+    assert s.state == INTERLOCK
+    s.on_heartbeat(0.004, ARMED)  # the controller re-arms
+    assert s.state == READY
+    s.on_drive(0.006, [0.01] * 4)
+    assert s.state == RUNNING
 
 
 @pytest.mark.parametrize("sp,ok", [(0.1, True), (0.1001, False), (-0.1001, False), (-0.0999, True)])

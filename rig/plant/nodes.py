@@ -4,9 +4,11 @@ Pure state machines on the plant's simulated time t [s] (no clock reads, no bus)
 same inputs give the same behaviour in real time and in lockstep.
 
 Heartbeat MODE (RIG_HEARTBEAT): 0 IDLE, 1 ARMED, 2 RUN, 3 SAFE, 4 ESTOP.
-Re-arm rule (both nodes): a latched fault (e-stop, interlock, drive-timeout hold) clears
-when a heartbeat *enters* IDLE or ARMED after the fault, i.e. the controller re-arms. An
-ESTOP heartbeat trips at once; a controller that keeps sending RUN or SAFE keeps the latch.
+Re-arm rules: an e-stop (both nodes) or a shaker INTERLOCK clears when the heartbeat mode
+*changes to* IDLE or ARMED (ESTOP -> IDLE, RUN -> IDLE, IDLE -> ARMED, ...): the controller
+re-arms. A controller that keeps sending RUN, SAFE or ESTOP keeps the latch, and so does one
+that stays in the same IDLE/ARMED mode it had when the fault came. A shaker HOLD (drive
+timeout: the normal end of a run too) clears on any IDLE or ARMED heartbeat.
 """
 from __future__ import annotations
 
@@ -54,7 +56,7 @@ class Driver:
     def on_heartbeat(self, t: float, mode: int) -> None:
         if mode == ESTOP:
             self.estop = True
-        elif mode in REARM_MODES and self.mode not in REARM_MODES:
+        elif mode in REARM_MODES and mode != self.mode:
             self.estop = False
         self.mode = mode
 
@@ -110,7 +112,7 @@ class Shaker:
     def on_heartbeat(self, t: float, mode: int) -> None:
         if mode == ESTOP:
             self._latch(t, INTERLOCK, CAUSE_ESTOP)
-        elif mode in REARM_MODES and self.mode not in REARM_MODES and self.state in (INTERLOCK, HOLD):
+        elif mode in REARM_MODES and ((self.state == INTERLOCK and mode != self.mode) or self.state == HOLD):
             self.state, self.cause = READY, NONE
             self.target = [0.0] * self.n
         elif self.state == OFF:

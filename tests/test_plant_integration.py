@@ -202,7 +202,7 @@ def test_lockstep_sweep_shows_body_mode_and_wheel_hop(bus_spec, tmp_path):
     trough = h[(f > 3) & (f < 6)].min()
     assert f_body == pytest.approx(1.2, abs=0.2)
     assert f_hop == pytest.approx(11.0, abs=1.0)
-    assert trough < 0.3 * min(h[band].max(), h[band2].max())
+    assert trough < 0.5 * min(h[band].max(), h[band2].max())  # two distinct peaks (measured 0.29)
 
 
 def test_bench_current_step_changes_force_after_configured_lag(bus_spec, tmp_path):

@@ -56,8 +56,27 @@ def raw_topic(bus_spec: str) -> str:
     return f"/can/{interface or 'bus'}/{channel}"
 
 
-def _schema_for(topic: str) -> dict:
-    return {"title": f"rig.{topic}", "type": "object", "additionalProperties": True}
+def _json_type(value: Any) -> dict:
+    if isinstance(value, bool):
+        return {"type": "boolean"}
+    if isinstance(value, int):
+        return {"type": "integer"}
+    if isinstance(value, float):
+        return {"type": "number"}
+    if isinstance(value, str):
+        return {"type": "string"}
+    if isinstance(value, (list, tuple)):
+        return {"type": "array"}
+    if isinstance(value, dict):
+        return {"type": "object"}
+    return {}
+
+
+def _schema_for(topic: str, record: dict) -> dict:
+    """JSON schema of a channel from its first record (every key a property; Foxglove plots
+    the numeric ones). Later records may add keys (additionalProperties)."""
+    return {"title": f"rig.{topic}", "type": "object",
+            "properties": {k: _json_type(v) for k, v in record.items()}, "additionalProperties": True}
 
 
 class McapLog:
@@ -86,11 +105,7 @@ class McapLog:
                                                   json.dumps(RAW_SCHEMA).encode())
         self._raw_channel = self._writer.register_channel(self.raw_topic, "json", raw_schema,
                                                           metadata={"bus": bus_spec})
-        self._channels: dict[str, int] = {}
-        for topic in TOPICS:
-            schema = self._writer.register_schema(f"rig.{topic}", "jsonschema",
-                                                  json.dumps(_schema_for(topic)).encode())
-            self._channels[topic] = self._writer.register_channel(f"/rig/{topic}", "json", schema)
+        self._channels: dict[str, int] = {}  # registered at each topic's first record
         self._seq = 0
         self.frames_logged = 0
         self.closed = False
@@ -113,7 +128,14 @@ class McapLog:
 
     def write(self, topic: str, t: float, record: dict[str, Any]) -> None:
         """Log one JSON record on ``/rig/<topic>`` at loop time ``t`` [s]."""
-        self._add(self._channels[topic], t, json.dumps(record, separators=(",", ":")).encode())
+        channel = self._channels.get(topic)
+        if channel is None:
+            if topic not in TOPICS:
+                raise ValueError(f"unknown log topic {topic!r}")
+            schema = self._writer.register_schema(f"rig.{topic}", "jsonschema",
+                                                  json.dumps(_schema_for(topic, record)).encode())
+            channel = self._channels[topic] = self._writer.register_channel(f"/rig/{topic}", "json", schema)
+        self._add(channel, t, json.dumps(record, separators=(",", ":")).encode())
 
     def _add(self, channel: int, t: float, data: bytes) -> None:
         ns = max(int(t * 1e9), 0)

@@ -24,6 +24,7 @@ class RtReport:
     cpu: int | None = None
     fifo: int | None = None
     notices: list[str] = field(default_factory=list)
+    previous_cpus: set[int] | None = None
 
     def as_dict(self) -> dict:
         return {"cpu": self.cpu, "sched_fifo_priority": self.fifo, "notices": list(self.notices)}
@@ -35,6 +36,7 @@ def setup_realtime(cpu: int | None = None, fifo_priority: int | None = 50) -> Rt
     report = RtReport()
     if cpu is not None:
         try:
+            report.previous_cpus = set(os.sched_getaffinity(0))
             os.sched_setaffinity(0, {cpu})
             report.cpu = cpu
         except (OSError, ValueError, AttributeError) as exc:
@@ -50,8 +52,14 @@ def setup_realtime(cpu: int | None = None, fifo_priority: int | None = 50) -> Rt
     return report
 
 
-def restore_scheduler() -> None:
-    """Back to SCHED_OTHER (best effort; used after the loop so cleanup can't starve others)."""
+def restore_scheduler(report: RtReport | None = None) -> None:
+    """Back to SCHED_OTHER and the affinity before :func:`setup_realtime` (best effort; used
+    after the loop so cleanup can't starve others)."""
+    if report is not None and report.previous_cpus:
+        try:
+            os.sched_setaffinity(0, report.previous_cpus)
+        except OSError:
+            pass
     try:
         if os.sched_getscheduler(0) == os.SCHED_FIFO:
             os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
@@ -83,3 +91,22 @@ def default_cpu() -> int | None:
     except (AttributeError, OSError):
         return None
     return cpus[-1] if len(cpus) > 1 else None
+
+
+def setup_process(pid: int, cpu: int | None, fifo_priority: int | None) -> RtReport:
+    """Same as :func:`setup_realtime` for another process we started (e.g. the virtual plant
+    in a real-time benchmark, so that it does not hold the bus lock while preempted)."""
+    report = RtReport()
+    if cpu is not None:
+        try:
+            os.sched_setaffinity(pid, {cpu})
+            report.cpu = cpu
+        except (OSError, ValueError) as exc:
+            report.notices.append(f"plant CPU affinity not set ({exc})")
+    if fifo_priority is not None:
+        try:
+            os.sched_setscheduler(pid, os.SCHED_FIFO, os.sched_param(fifo_priority))
+            report.fifo = fifo_priority
+        except (PermissionError, OSError) as exc:
+            report.notices.append(f"plant SCHED_FIFO not set ({exc}); plant runs under the normal scheduler")
+    return report

@@ -5,6 +5,7 @@ Used by `rig run`, `rig experiment` and scripts/bench_loop.py.
 """
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 from dataclasses import asdict, dataclass, field
@@ -39,6 +40,7 @@ class RunConfig:
     inject: tuple[str, ...] = ()
     profile_options: dict = field(default_factory=dict)
     law_options: dict = field(default_factory=dict)
+    plant_rt: bool = False
     sensor_timeout: int = 10
     start_timeout: float = 10.0
     max_duration: float | None = None
@@ -125,12 +127,19 @@ def execute(cfg: RunConfig, progress: Callable[[str], None] | None = None,
     log = None
     result = None
     rt_info: dict = {}
+    report = None
     try:
         if cfg.bus is None:
             say(f"starting virtual plant ({cfg.plant}, {cfg.clock})")
             plant = PlantProcess(cfg.plant, cfg.clock, rate=cfg.rate, config=cfg.plant_config,
                                  seed=cfg.plant_seed).start()
             bus_spec = plant.bus_spec
+            if cfg.plant_rt:  # benchmark: plant on its own CPU at a FIFO priority below the loop's
+                cpus = sorted(os.sched_getaffinity(0))
+                prep = rt.setup_process(plant.pid, cpus[0] if len(cpus) > 1 else None, 40)
+                rt_info["plant"] = prep.as_dict()
+                for notice in prep.notices:
+                    print(f"rig run: notice: {notice}", file=sys.stderr)
         else:
             bus_spec = cfg.bus
         bus = open_bus(bus_spec)
@@ -150,14 +159,14 @@ def execute(cfg: RunConfig, progress: Callable[[str], None] | None = None,
         want_rt = cfg.realtime_setup if cfg.realtime_setup is not None else cfg.clock == "realtime"
         if want_rt:
             report = rt.setup_realtime(cfg.cpu if cfg.cpu is not None else rt.default_cpu())
-            rt_info = report.as_dict()
+            rt_info.update(report.as_dict())
             for notice in report.notices:
                 print(f"rig run: notice: {notice}", file=sys.stderr)
         say(f"running {cfg.controller} on {cfg.profile} for {profile.duration_s:.1f} s on {bus_spec}")
         with SignalStop(loop):
             result = loop.run()
             if want_rt:
-                rt.restore_scheduler()
+                rt.restore_scheduler(report)
             if plant is not None:
                 plant_code = plant.stop(cleanup=False)
             loop.drain(0.02 if plant is not None else 0.1)

@@ -20,9 +20,9 @@ import sys
 from rig.runner import RunConfig, execute
 
 
-def bench(rate: float, duration: float, controller: str) -> dict:
+def bench(rate: float, duration: float, controller: str, plant_rt: bool, timeout: int) -> dict:
     s = execute(RunConfig(controller=controller, profile="random", duration=duration, clock="realtime",
-                          rate=rate, log=None, start_timeout=20.0))
+                          rate=rate, log=None, start_timeout=20.0, plant_rt=plant_rt, sensor_timeout=timeout))
     periods = s["samples"] + s["missed_periods"]
     return {
         "rate_hz": rate, "duration_s": duration, "exit_reason": s["exit_reason"],
@@ -40,12 +40,16 @@ def main() -> int:
     ap.add_argument("--duration", type=float, default=60.0, help="seconds per rate (default 60)")
     ap.add_argument("--rates", default="500,1000", help="comma-separated loop rates [Hz] (default 500,1000)")
     ap.add_argument("--controller", default="I", help="control law (default I)")
+    ap.add_argument("--no-plant-rt", action="store_true",
+                    help="leave the plant under the normal scheduler (default: its own CPU, SCHED_FIFO 40)")
+    ap.add_argument("--sensor-timeout", type=int, default=100, metavar="N",
+                    help="missed samples before SAFE (default 100: count plant hiccups, don't stop on them)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     results = []
     for rate in (float(r) for r in args.rates.split(",")):
         print(f"bench_loop: {args.duration:g} s real time at {rate:g} Hz ...", file=sys.stderr, flush=True)
-        r = bench(rate, args.duration, args.controller)
+        r = bench(rate, args.duration, args.controller, not args.no_plant_rt, args.sensor_timeout)
         results.append(r)
         if not args.json:
             lo, lb = r["latency_loop_us"], r["latency_bus_us"]
@@ -54,7 +58,10 @@ def main() -> int:
                   f"deadline misses {r['deadline_misses']} of {r['samples']} ({r['misses_per_1e4']} per 1e4), "
                   f"missed periods {r['missed_periods']}, skipped samples {r['skipped_samples']}, "
                   f"exit {r['exit_reason']}  [{r['bus']}]", flush=True)
-            for notice in r["realtime"].get("notices", []):
+            rtd = r["realtime"]
+            print(f"        loop: CPU {rtd.get('cpu')}, SCHED_FIFO {rtd.get('sched_fifo_priority')}; "
+                  f"plant: {rtd.get('plant', 'normal scheduler')}")
+            for notice in rtd.get("notices", []):
                 print(f"        notice: {notice}")
     if args.json:
         print(json.dumps(results))

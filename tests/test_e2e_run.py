@@ -100,3 +100,16 @@ def test_sensor_dropout_longer_than_the_timeout_goes_safe(tmp_path):
 def test_over_limit_profile_is_refused_before_the_run_starts():
     with pytest.raises(ProfileError, match="velocity"):
         execute(RunConfig(controller="I", profile="seed-bump", log=None))
+
+
+def test_joins_an_existing_bus_and_plant_with_bus_option():
+    from rig.virtual_rig import PlantProcess
+
+    with PlantProcess("full", "lockstep") as plant:
+        s = execute(RunConfig(controller="skyhook", profile="random", duration=2.0, plant="full",
+                              bus=plant.bus_spec, log=None))
+        assert plant.alive() is None  # a joined plant is left running
+    assert s["exit_reason"] == "completed" and s["bus"] == plant.bus_spec
+    assert "plant_process" not in s
+    assert sorted(s["metrics"]) == ["FL", "FR", "RL", "RR"]
+    assert all(m["body_accel_rms"] > 0.05 for m in s["metrics"].values())

@@ -92,8 +92,8 @@ def run_experiment(plant: str = "quarter", duration: float = 20.0, clock: str = 
 
 
 def make_table(results, controllers=CONTROLLERS, drives=DRIVES) -> list[dict]:
-    """One row per controller (first active corner): random-drive RMS values, bump peaks and
-    settling time, and the change against passive in %."""
+    """One row per controller (mean over the driven corners): random-drive RMS values, bump
+    peaks and settling time, and the change against passive in %."""
     rows = []
     base = {}
     for c in controllers:
@@ -101,7 +101,7 @@ def make_table(results, controllers=CONTROLLERS, drives=DRIVES) -> list[dict]:
         for d in drives:
             if (c, d) not in results:
                 continue
-            m = next(iter(results[(c, d)][0]["metrics"].values()), {})
+            m = _mean_over_corners(results[(c, d)][0]["metrics"])
             if d == "random":
                 row["random_body_accel_rms"] = m.get("body_accel_rms")
                 row["random_deflection_rms_mm"] = _scale(m.get("deflection_rms"), 1e3)
@@ -121,6 +121,16 @@ def make_table(results, controllers=CONTROLLERS, drives=DRIVES) -> list[dict]:
             if row.get(key) is not None and base.get(key):
                 row[f"{key}_vs_passive_pct"] = round(100.0 * (row[key] / base[key] - 1.0), 1)
     return rows
+
+
+def _mean_over_corners(metrics: dict) -> dict:
+    """Mean of each metric over the corners the plant drives (quarter: FL only)."""
+    out: dict = {}
+    keys = {k for m in metrics.values() for k in m}
+    for k in keys:
+        vals = [m[k] for m in metrics.values() if m.get(k) is not None]
+        out[k] = sum(vals) / len(vals) if vals else None
+    return out
 
 
 def _scale(v, k):

@@ -162,11 +162,19 @@ class CornerCar:
         if min(np.diag(G)) <= 0:
             raise ValueError("damper force does not reduce its relative velocity (bad model)")
         self.sweeps = 1 if p == 1 else pgs_sweeps
-        self.Ml = self.M[:, n + p:].copy()  # columns of the lift-off forces
-        self.GfT = np.vstack([Gf, mats.T @ Gf])  # one product updates the state and the tyre compression
+        # numpy path: za = [X_free, s, l, f] with the true state X = X_free + Gf f, so one
+        # product M2 za gives the next free response (and its v, tyre compression) directly
+        self.M2 = np.hstack([self.M, self.M[:, :n] @ Gf])
+        self.Ml = self.M2[:, n + p:n + 2 * p].copy()  # columns of the lift-off forces
         self._pgs = self._make_pgs(G.tolist(), self.Ginv_diag, self.sweeps)
-        self.z = np.zeros(n + 2 * p)
-        self.x = self.z[:n]  # view: the state lives in z
+        terms = [" + ".join([f"tc[{i}]"] + [f"{c!r} * f[{j}]" for j, c in enumerate(row) if c != 0.0])
+                 for i, row in enumerate(self.TGf)]
+        ns: dict = {}
+        exec(f"def tgf(tc, f):\n    return [{', '.join(terms)}]", ns)  # noqa: S102 - our own matrices
+        self._tgf = ns["tgf"]
+        self.za = np.zeros(n + 3 * p)
+        self.x = np.zeros(n)
+        self.s = [0.0] * p
         self.f = [0.0] * p  # Coulomb forces of the last substep [N]
         self.l = [0.0] * p
         self.tc = [0.0] * p
@@ -174,6 +182,7 @@ class CornerCar:
         self.end_stop = end_stop
         self.liftoff = liftoff
         self.lift_gap = [float(s / k) for s, k in zip(mats.static_load, mats.kt)]  # x1 - x0 at lift [m]
+        self._gmin = 0.5 * min(self.lift_gap)  # closer than this to lifting: run the lift-off logic
         self.Cy = mats.Cy
         self.Dy = mats.Dy
         self._in = np.zeros(3 * p)
@@ -204,7 +213,8 @@ class CornerCar:
         return ns["pgs"]
 
     def reset(self) -> None:
-        self.z[:] = 0.0
+        self.za[:] = 0.0
+        self.x[:] = 0.0
         self.f = [0.0] * self.p
         self.l = [0.0] * self.p
         self.tc = [0.0] * self.p
@@ -213,18 +223,28 @@ class CornerCar:
         """Advance one sample. setpoints: post setpoints [m] (p); fmr_start/fmr_end: Coulomb
         force magnitudes F_MR [N] at the start and end of the sample (linear in between)."""
         p, n, N = self.p, self.n, self.substeps
-        z, M, GfT, gid, pgs = self.z, self.M, self.GfT, self.Ginv_diag, self._pgs
-        z[n:n + p] = setpoints
+        za, M2, gid, pgs = self.za, self.M2, self.Ginv_diag, self._pgs
+        self.s = list(setpoints)
+        za[:n] = self.x
+        za[n:n + p] = setpoints
+        za[n + 2 * p:] = 0.0
         f = self.f
+        tgf = self._tgf
+        liftoff = self.liftoff
+        gmin = self._gmin
+        lifted = any(self.l)
         for k in range(N):
             w = (k + 0.5) / N
-            if self.liftoff:
-                self._update_lift()
-                xe = M @ z
-                self._correct_lift(xe)
-            else:
-                xe = M @ z
-            v = xe[n:n + p].tolist()
+            if liftoff and (lifted or min(self.tc) < -gmin):
+                self._predict_lift()
+            xe = M2 @ za
+            vals = xe[n:].tolist()
+            v, tc = vals[:p], vals[p:]
+            if liftoff and (lifted or min(self.tc) < -gmin or min(tc) < -gmin):
+                if self._correct_lift(xe, tc):
+                    vals = xe[n:].tolist()
+                    v, tc = vals[:p], vals[p:]
+                lifted = any(self.l)
             if p == 1:
                 F = fmr_start[0] + w * (fmr_end[0] - fmr_start[0])
                 fi = v[0] * gid[0]
@@ -232,41 +252,43 @@ class CornerCar:
             else:
                 F = [a + w * (b - a) for a, b in zip(fmr_start, fmr_end)]
                 f = pgs(v, F, f)
-            g = GfT @ f
-            z[:n] = xe[:n] + g[:n]
-            self.tc = (xe[n + p:] + g[n:]).tolist()
+            za[:n] = xe[:n]
+            za[n + 2 * p:] = f
+            self.tc = tgf(tc, f)  # tyre compression at the end of the substep
         self.f = list(f)
+        self.x[:] = xe[:n] + self.Gf @ f
         self._limit_posts()
 
-    def _update_lift(self) -> None:
-        tc = self.tc  # tyre compression x0 - x1 at the start of the substep [m]
-        l = self.l
+    def _predict_lift(self) -> None:
+        """Predictor: lift-off forces from the tyre compression at the start of the substep."""
+        l, tc = self.l, self.tc
+        st, kt = self.m.static_load, self.m.kt
         changed = False
         for i, gap in enumerate(self.lift_gap):
-            if -tc[i] > gap:
-                l[i] = -self.m.static_load[i] - self.m.kt[i] * tc[i]
-                changed = True
-            elif l[i] != 0.0:
-                l[i] = 0.0
+            li = (-st[i] - kt[i] * tc[i]) if -tc[i] > gap else 0.0
+            if li != l[i]:
+                l[i] = li
                 changed = True
         if changed:
-            self.z[self.n + self.p:] = l
+            self.za[self.n + self.p:self.n + 2 * self.p] = l
 
-    def _correct_lift(self, xe: np.ndarray) -> None:
+    def _correct_lift(self, xe: np.ndarray, tce: list[float]) -> bool:
         """Corrector: lift-off forces from the tyre compression at mid-substep (start and the
-        predicted end), applied to the free response through its (linear) l columns."""
-        n, p = self.n, self.p
-        tce = xe[n + p:].tolist()
+        predicted end), applied to the free response through its (linear) l columns. Returns
+        whether it changed anything."""
+        l, tc = self.l, self.tc
         st, kt = self.m.static_load, self.m.kt
         lnew = []
         for i, gap in enumerate(self.lift_gap):
-            tm = 0.5 * (self.tc[i] + tce[i])
+            tm = 0.5 * (tc[i] + tce[i])
             lnew.append((-st[i] - kt[i] * tm) if -tm > gap else 0.0)
-        if lnew != self.l:
-            d = np.array(lnew) - self.z[n + p:]
-            xe += self.Ml @ d
-            self.l = lnew
-            self.z[n + p:] = lnew
+        if lnew == l:
+            return False
+        n, p = self.n, self.p
+        xe += self.Ml @ (np.array(lnew) - np.array(l))
+        self.l = lnew
+        self.za[n + p:n + 2 * p] = lnew
+        return True
 
     def _limit_posts(self) -> None:
         x = self.x
@@ -289,7 +311,7 @@ class CornerCar:
         current time, with the last substep's Coulomb and lift-off forces (SI)."""
         p = self.p
         u = self._in
-        u[:p] = self.z[self.n:self.n + p]
+        u[:p] = self.s
         u[p:2 * p] = self.f
         u[2 * p:] = self._lift_now() if self.liftoff else 0.0
         return (self.Cy @ self.x + self.Dy @ u).tolist()

@@ -7,7 +7,8 @@ For each model (quarter, full) at the default sample rate:
     controller in this process (decodes every frame, sends heartbeat, drive and damper
     command for each sample), for --seconds of simulated time.
 Also measures the bus floor: a lockstep-shaped round trip (5 frames out, 3 back) with no
-codec and no physics. Prints the figures (targets: >= 50x quarter, >= 10x full). No assertions.
+codec and no physics. Bursts go out with rigvbus's `send_many` where the bus has it (the
+plant does the same). Prints the figures (targets: >= 50x quarter, >= 10x full). No assertions.
 
     .venv/bin/python scripts/bench_plant.py [--seconds 10] [--bus-interface rigvbus]
 """
@@ -75,6 +76,14 @@ def lockstep(model: str, seconds: float, interface: str) -> tuple[float, float, 
             drive = {f"POST_SETPOINT_{c}": 0.0 for c in ("FL", "FR", "RL", "RR")}
             damper = {f"COIL_CURRENT_{c}": 0.5 for c in ("FL", "FR", "RL", "RR")}
             bus.send(codec.encode("RIG_HEARTBEAT", hb))
+
+            def send_many(msgs):  # one burst where the bus offers it (rigvbus extension)
+                if hasattr(bus, "send_many"):
+                    bus.send_many(msgs)
+                else:
+                    for m in msgs:
+                        bus.send(m)
+
             done = 0
             t0 = c0 = p0 = None
             while done < samples:
@@ -89,8 +98,7 @@ def lockstep(model: str, seconds: float, interface: str) -> tuple[float, float, 
                     v = 0.01 * math.sin(2 * math.pi * 1.5 * done / rate)
                     for k in drive:
                         drive[k] = v
-                    bus.send(codec.encode("RIG_HEARTBEAT", hb))
-                    bus.send(codec.encode("RIG_DRIVE_CMD", drive))
+                    send_many([codec.encode("RIG_HEARTBEAT", hb), codec.encode("RIG_DRIVE_CMD", drive)])
                 elif aid == last_id:  # sample complete: answer it
                     if t0 is None:
                         t0, c0, p0 = time.perf_counter(), time.process_time(), proc_cpu_s(proc.pid)
@@ -125,8 +133,11 @@ def _echo(spec: str) -> None:
             if msg is None:
                 return
             if msg.arbitration_id == 0x204:
-                for m in back:
-                    bus.send(m)
+                if hasattr(bus, "send_many"):
+                    bus.send_many(back)
+                else:
+                    for m in back:
+                        bus.send(m)
     finally:
         bus.shutdown()
 
@@ -145,8 +156,11 @@ def bus_floor(interface: str, rounds: int = 3000) -> float:
             out = [can.Message(arbitration_id=0x200 + i, data=bytes(8), is_extended_id=False) for i in range(5)]
             t0 = time.perf_counter()
             for _ in range(rounds):
-                for m in out:
-                    bus.send(m)
+                if hasattr(bus, "send_many"):
+                    bus.send_many(out)
+                else:
+                    for m in out:
+                        bus.send(m)
                 got = 0
                 while got < 3:
                     msg = bus.recv(2.0)

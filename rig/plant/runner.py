@@ -75,6 +75,7 @@ class PlantRunner:
         except (NotImplementedError, AttributeError, OSError):
             fd = -1
         self._fd = fd if isinstance(fd, int) and fd >= 0 else None
+        self._send_many = getattr(bus, "send_many", None)  # rigvbus extension (docs/contract.md)
 
     # ------------------------------------------------------------------ frames
     def stop(self, *_args) -> None:
@@ -131,6 +132,15 @@ class PlantRunner:
                 self.tx_errors += 1
 
     def send_sample(self) -> None:
+        """Send the encoded sample: one burst (one lock, one wake-up of each reader) where the
+        bus offers `send_many` (rigvbus), else frame by frame."""
+        if self._send_many is not None:
+            try:
+                self._send_many(self._frames)
+                self.sent += len(self._frames)
+            except can.CanError:
+                self.tx_errors += len(self._frames)
+            return
         send = self.bus.send
         for msg in self._frames:
             try:

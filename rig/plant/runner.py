@@ -59,6 +59,7 @@ class PlantRunner:
         self.lockstep_timeouts = 0
         self.overruns = 0
         self.tx_errors = 0
+        self.decode_errors = 0
         self.sent = 0
         self.received = 0
         self._hb_id = codec.frame_id("RIG_HEARTBEAT")
@@ -90,8 +91,8 @@ class PlantRunner:
             return False
         try:
             fr = self.codec.decode(msg, now=time.time() if self.check_age else None)
-        except Exception:  # never let a frame end the plant
-            self.codec.drops["wrong_length"] = self.codec.drops.get("wrong_length", 0) + 1
+        except Exception:  # never let a frame end the plant (the codec should not raise)
+            self.decode_errors += 1
             return False
         if fr is None:
             return False
@@ -117,19 +118,6 @@ class PlantRunner:
             else:
                 frames.append(enc(name, values))
         self._frames = frames
-
-    def encode_and_send_sample(self) -> None:
-        """Encode and send frame by frame (lockstep: the controller starts on the first frame
-        while the plant encodes the next)."""
-        counter = self.plant.n % 16
-        enc, send = self.codec.encode, self.bus.send
-        for name, values in self.plant.sample():
-            msg = enc(name, values, counter) if (name.startswith("DAQ_") or name == "BENCH_FORCE") else enc(name, values)
-            try:
-                send(msg)
-                self.sent += 1
-            except can.CanError:
-                self.tx_errors += 1
 
     def send_sample(self) -> None:
         """Send the encoded sample: one burst (one lock, one wake-up of each reader) where the
@@ -239,7 +227,7 @@ class PlantRunner:
         p = self.plant
         return (f"samples {p.n} ({p.n * p.dt:.3f} s simulated), frames sent {self.sent}, received {self.received}, "
                 f"dropped: {drops}; lockstep timeouts {self.lockstep_timeouts}, overruns {self.overruns}, "
-                f"tx errors {self.tx_errors}, driver watchdog trips {p.driver.trips}, shaker trips {p.shaker.trips or 0}")
+                f"tx errors {self.tx_errors}, decode errors {self.decode_errors}, driver watchdog trips {p.driver.trips}, shaker trips {p.shaker.trips or 0}")
 
 
 def serve(plant: Plant, bus_spec: str | None, clock: str, *, lockstep_timeout_s: float, spin_s: float,

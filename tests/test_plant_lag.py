@@ -4,6 +4,8 @@ from __future__ import annotations
 import math
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from controllers.params import LagParams
 from rig.plant.lag import CoilLag
@@ -92,3 +94,47 @@ def test_zero_time_constant_is_a_pure_delay_and_settles():
     assert coil.advance(0.0161) == 0.3
     coil.advance(1.0)
     assert coil._pending is False and coil.i == 0.3
+
+
+def _reference(lag: LagParams, i0: float, changes, t_end: float) -> float:
+    """Straightforward reading of the model: effect times t_k + Td(direction); the target at t
+    is the change with the largest effect time <= t (later command on ties); exact first order
+    between consecutive effect times."""
+    effects, last = [], i0
+    for k, (t, v) in enumerate(changes):
+        if v != last:
+            effects.append((t + (lag.dead_time_rise if v > last else lag.dead_time_fall), k, v))
+            last = v
+    cuts = sorted({0.0, t_end, *(e for e, _, _ in effects if 0.0 < e < t_end)})
+    i = i0
+
+    def target(tau):
+        best = (-math.inf, -1, i0)
+        for item in effects:
+            if item[0] <= tau and item[:2] >= best[:2]:
+                best = item
+        return best[2]
+
+    for ta, tb in zip(cuts, cuts[1:]):
+        e = target(0.5 * (ta + tb))
+        tau = lag.time_constant_rise if e > i else lag.time_constant_fall
+        i = e if tau <= 0 or e == i else e + (i - e) * math.exp(-(tb - ta) / tau)
+    return i
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    td=st.tuples(*(st.floats(0.0, 0.03) for _ in range(4))),
+    steps=st.lists(st.tuples(st.integers(1, 6), st.sampled_from([0.0, 0.5, 1.0, 1.5, 2.0])), min_size=1, max_size=25),
+)
+def test_matches_reference_for_random_command_sequences(td, steps):
+    lag = LagParams(td[0], td[1], td[2], td[3])
+    coil = CoilLag(lag)
+    changes, t = [], 0.0
+    for gap, value in steps:
+        coil.command(t, value)
+        changes.append((t, value))
+        for _ in range(gap):
+            t += 0.002
+            coil.advance(t)
+    assert coil.i == pytest.approx(_reference(lag, 0.0, changes, t), abs=1e-9)

@@ -10,14 +10,16 @@ of the change that took effect last (largest t_k + Td_k <= t). The coil current 
     di/dt = (e - i) / T_fall   while e < i          (falling)
 
 so a step 0 -> I reaches 63 % of I after Td_rise + T_rise, a step I -> 0 after
-Td_fall + T_fall, whichever dead time is the longer. Between breakpoints (change times + dead times) the targets are constant
-and i moves monotonically toward its target, so `advance` integrates each piece exactly.
-A time constant of 0 means an instantaneous response after the dead time.
+Td_fall + T_fall, whichever dead time is the longer. Between breakpoints (the changes'
+effect times) the target is constant and i moves monotonically toward it, so `advance`
+integrates each piece exactly. A time constant of 0 means an instantaneous response after
+the dead time. Pending changes are kept sorted by effect time (ties: the later command
+wins), so advancing pops them in order: O(1) per change in the usual case.
 """
 from __future__ import annotations
 
 import math
-from collections import deque
+from bisect import bisect_right
 
 from controllers.params import LagParams
 
@@ -25,7 +27,7 @@ from controllers.params import LagParams
 class CoilLag:
     """One coil channel. Times in s (the plant's simulated time), currents in A."""
 
-    __slots__ = ("td_r", "tau_r", "td_f", "tau_f", "i", "t", "_hist", "_pending", "_last")
+    __slots__ = ("td_r", "tau_r", "td_f", "tau_f", "i", "t", "target", "_pend", "_eff", "_pending", "_last")
 
     def __init__(self, lag: LagParams, current: float = 0.0, t: float = 0.0):
         self.td_r = lag.dead_time_rise
@@ -34,9 +36,9 @@ class CoilLag:
         self.tau_f = lag.time_constant_fall
         self.i = float(current)
         self.t = float(t)
-        # pending changes: (time the change takes effect = t_k + its dead time, value); the
-        # first entry is the target in force since before the last `advance` (from -inf)
-        self._hist: deque[tuple[float, float]] = deque([(-math.inf, float(current))])
+        self.target = float(current)  # the change in effect now
+        self._pend: list[tuple[float, float]] = []  # (effect time, value), sorted by effect time
+        self._eff: list[float] = []  # the effect times alone (for bisect)
         self._last = float(current)  # last commanded value (direction of the next change)
         self._pending = False  # a change not yet in effect, or i not settled
 
@@ -44,50 +46,50 @@ class CoilLag:
         """The driver's current setpoint becomes `value` [A] from time `t` [s] on."""
         last = self._last
         if value != last:
-            self._hist.append((t + (self.td_r if value > last else self.td_f), value))
+            eff = t + (self.td_r if value > last else self.td_f)
+            effs = self._eff
+            if not effs or eff >= effs[-1]:
+                effs.append(eff)
+                self._pend.append((eff, value))
+            else:  # a change with the shorter dead time overtakes pending ones
+                k = bisect_right(effs, eff)
+                effs.insert(k, eff)
+                self._pend.insert(k, (eff, value))
             self._last = value
             self._pending = True
 
-    def _target_at(self, tau: float) -> float:
-        """Value of the command change that took effect last at time tau (module docstring)."""
-        best_time, best = -math.inf, self._hist[0][1]
-        for effect, value in self._hist:
-            if best_time <= effect <= tau:
-                best_time, best = effect, value
-        return best
+    def _segment(self, i: float, e: float, dt: float) -> float:
+        if e > i:
+            return e if self.tau_r <= 0.0 else e + (i - e) * math.exp(-dt / self.tau_r)
+        if e < i:
+            return e if self.tau_f <= 0.0 else e + (i - e) * math.exp(-dt / self.tau_f)
+        return i
 
     def advance(self, t1: float) -> float:
         """Integrate exactly from the last time to `t1`; return the current i(t1) [A]."""
-        t0 = self.t
-        if t1 <= t0:
+        ta = self.t
+        if t1 <= ta:
             return self.i
         self.t = t1
         if not self._pending:
             return self.i
-        hist = self._hist
-        # changes in effect by t0 can only lose to the one in force at t0: fold them into it
-        if len(hist) > 1 and hist[1][0] <= t0:
-            now = self._target_at(t0)
-            hist = self._hist = deque([(-math.inf, now)] + [h for h in hist if h[0] > t0])
-        cuts = sorted(e for e, _ in hist if t0 < e < t1)
-        cuts.insert(0, t0)
-        cuts.append(t1)
-        i = self.i
-        for k in range(len(cuts) - 1):
-            ta, tb = cuts[k], cuts[k + 1]
-            if tb <= ta:
-                continue
-            e = self._target_at(0.5 * (ta + tb)) if len(hist) > 1 else hist[0][1]
-            if e > i:
-                i = e if self.tau_r <= 0.0 else e + (i - e) * math.exp(-(tb - ta) / self.tau_r)
-            elif e < i:
-                i = e if self.tau_f <= 0.0 else e + (i - e) * math.exp(-(tb - ta) / self.tau_f)
+        i, e = self.i, self.target
+        pend, effs = self._pend, self._eff
+        n = 0
+        while n < len(pend) and pend[n][0] <= t1:
+            tb, value = pend[n]
+            if tb > ta:
+                i = self._segment(i, e, tb - ta)
+                ta = tb
+            e = value
+            n += 1
+        if n:
+            del pend[:n]
+            del effs[:n]
+        i = self._segment(i, e, t1 - ta)
+        self.target = e
+        if not pend and abs(i - e) < 1e-9:  # settled
+            i = e
+            self._pending = False
         self.i = i
-        # settled: every change in effect and i at the target
-        if all(e <= t1 for e, _ in hist):
-            target = self._target_at(t1)
-            if abs(i - target) < 1e-9:
-                self.i = target
-                self._hist = deque([(-math.inf, target)])
-                self._pending = False
-        return self.i
+        return i

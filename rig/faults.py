@@ -66,8 +66,7 @@ class FaultyBus:
             out = self._apply(msg)
             if out is not None:
                 return out
-            if deadline is not None and time.monotonic() >= deadline:
-                return None
+            # swallowed: read on (non-blocking once the deadline has passed)
 
     def _apply(self, msg: can.Message) -> can.Message | None:
         self.frames += 1

@@ -208,3 +208,51 @@ def test_stop_ramps_down_then_finishes():
     assert all(c.mode == Mode.SAFE for c in cmds)
     assert cmds[-1].drive == (0.0,) * 4 and core.finished
     assert core.safety.trip.reason == "interrupted"
+
+
+def test_late_frames_of_a_flushed_sample_are_ignored():
+    asm = SampleAssembler()
+    frames = daq_frames(4, body=1.0)
+    for f in frames[:3]:
+        asm.add(f, 0.0)
+    s = asm.flush(0.0)
+    assert s.missing == ("DAQ_TYRE_LOAD", "DAQ_ACCEL_BODY")
+    # the rest of sample 4 arrives after the flush: ignored, not a new sample of 16 skipped
+    assert asm.add(frames[3], 0.0) is None and asm.add(frames[4], 0.0) is None
+    assert asm.late == 2 and not asm.pending
+    out = [asm.add(f, 0.0) for f in daq_frames(5)]
+    assert out[-1].index == 1 and out[-1].skipped == 0
+
+
+def test_fault_injection_specs():
+    import can
+
+    from rig.errors import RigError
+    from rig.faults import FaultyBus, parse_inject
+
+    assert parse_inject("corrupt:10") == ("corrupt", (10.0,))
+    assert parse_inject("dropout:5:3") == ("dropout", (5.0, 3.0))
+    for bad in ("corrupt", "corrupt:0", "dropout:1", "melt:1", "corrupt:x"):
+        with pytest.raises(RigError):
+            parse_inject(bad)
+
+    class Feed:
+        def __init__(self, msgs):
+            self.msgs = list(msgs)
+
+        def recv(self, timeout=None):
+            return self.msgs.pop(0) if self.msgs else None
+
+    def sample_frames(n):
+        return [can.Message(arbitration_id=fid, data=bytes(8), is_extended_id=False)
+                for _ in range(n) for fid in (515, 514, 513, 516, 512)]
+
+    bus = FaultyBus(Feed(sample_frames(10)), ["dropout:3:2"])
+    got = []
+    while (m := bus.recv(0.0)) is not None:
+        got.append(m)
+    assert len(got) == 40 and bus.injected["swallowed"] == 10
+    bus = FaultyBus(Feed(sample_frames(4)), ["corrupt:7"])
+    got = [bus.recv(0.0) for _ in range(20)]
+    flipped = [i for i, m in enumerate(got) if m.data[0] == 1]
+    assert flipped == [6, 13] and bus.injected["corrupted"] == 2

@@ -69,6 +69,10 @@ def _run(name, actuator, damper, lag, road_input, gains):
     return sim.simulate(law, road_input, lag=lag, actuator="mr" if name == "passive" else actuator)
 
 
+LMI_CAP_S = 0.5
+"""Largest lag the tables' LMI bisection tries [s]; a bound at the cap means 'every lag'."""
+
+
 def margins(damper: str = "seed", gains: str = "designed") -> dict[str, dict]:
     """Exact and LMI delay margins [s] of controllers I and II as the tables use them."""
     out = {}
@@ -77,8 +81,13 @@ def margins(damper: str = "seed", gains: str = "designed") -> dict[str, dict]:
         g = design_smc(damper=cs, tau=tau) if gains == "designed" else seed_gains(tau)
         A0, b, k = delay.smc_loop(g, cs=cs, controller=ctl)
         ex = delay.exact_margin(A0, b, k)
-        lm = delay.lmi_margin(A0, np.asarray(b).reshape(-1, 1), k, h_max=0.5)
-        out[ctl] = {"exact_margin_s": _num(ex.tau), "lmi_margin_s": _num(lm) if lm is not None else None}
+        lm = delay.lmi_margin(A0, np.asarray(b).reshape(-1, 1), k, h_max=LMI_CAP_S)
+        out[ctl] = {"exact_margin_s": _num(ex.tau),
+                    # certified up to the cap: treated as infinite (null), as `rig design delay-margin` does
+                    "lmi_margin_s": _num(lm) if lm is not None and lm < LMI_CAP_S else None}
+        if ctl == "I" and tau > 0:
+            mm = delay.predictor_mismatch_margin(g, tau, cs=cs)
+            out[ctl]["mismatch_margin_s"] = _num(mm.upper)
     return out
 
 

@@ -188,6 +188,8 @@ class CornerCar:
         self._in = np.zeros(3 * p)
         self._pp = mats.post_pos
         self._pv = mats.post_vel
+        assert list(self._pp) + list(self._pv) == list(range(self._pp[0], n)), "posts are the last states"
+        self._post = [0.0] * (2 * p)
 
     @staticmethod
     def _make_pgs(G, gid, sweeps):
@@ -215,6 +217,7 @@ class CornerCar:
     def reset(self) -> None:
         self.za[:] = 0.0
         self.x[:] = 0.0
+        self._post = [0.0] * (2 * self.p)
         self.f = [0.0] * self.p
         self.l = [0.0] * self.p
         self.tc = [0.0] * self.p
@@ -291,20 +294,23 @@ class CornerCar:
         return True
 
     def _limit_posts(self) -> None:
-        x = self.x
-        for ip, iv in zip(self._pp, self._pv):
-            vel = x[iv]
-            if vel > self.v_max:
-                x[iv] = self.v_max
-            elif vel < -self.v_max:
-                x[iv] = -self.v_max
-            pos = x[ip]
-            if pos > self.end_stop:
-                x[ip] = self.end_stop
-                x[iv] = min(x[iv], 0.0)
-            elif pos < -self.end_stop:
-                x[ip] = -self.end_stop
-                x[iv] = max(x[iv], 0.0)
+        x, p, i0 = self.x, self.p, self._pp[0]  # posts: x[i0:i0+p] positions, then velocities
+        post = x[i0:].tolist()
+        self._post = post
+        vm, es = self.v_max, self.end_stop
+        changed = False
+        for k in range(p):
+            pos, vel = post[k], post[p + k]
+            if vel > vm or vel < -vm:
+                vel = vm if vel > 0 else -vm
+                changed = True
+            if pos > es or pos < -es:
+                pos = es if pos > 0 else -es
+                vel = min(vel, 0.0) if pos > 0 else max(vel, 0.0)
+                changed = True
+            post[k], post[p + k] = pos, vel
+        if changed:
+            x[i0:] = post
 
     def outputs(self) -> list[float]:
         """[x0 (p), d (p), wheel accel (p), dynamic tyre load (p), body accel (p)] at the
@@ -326,8 +332,8 @@ class CornerCar:
         return (self.m.J @ self.x).tolist()
 
     def post_state(self) -> tuple[list[float], list[float]]:
-        x = self.x
-        return [float(x[i]) for i in self._pp], [float(x[i]) for i in self._pv]
+        post, p = self._post, self.p
+        return post[:p], post[p:]
 
     @property
     def state(self) -> np.ndarray:

@@ -40,6 +40,7 @@ class RunConfig:
     inject: tuple[str, ...] = ()
     profile_options: dict = field(default_factory=dict)
     law_options: dict = field(default_factory=dict)
+    lag_file: str | None = None
     plant_rt: bool = False
     sensor_timeout: int = 10
     start_timeout: float = 10.0
@@ -74,6 +75,27 @@ def build_profile(cfg: RunConfig):
     return make_profile(cfg.profile, duration=cfg.duration, rate=cfg.rate, seed=cfg.seed, **options)
 
 
+def lag_settings(cfg: RunConfig):
+    """(law options, coil-lag model) for a run: from the `rig identify-lag` result file when
+    one is given (controller I's tau = its tau_s; the loop's current belief = its lag model),
+    else the defaults. RigError (one line) for a file that is not such a result."""
+    from controllers.params import LagParams
+
+    if cfg.lag_file is None:
+        return dict(cfg.law_options), None
+    from rig.identify import load_lag_result
+
+    data = load_lag_result(cfg.lag_file)
+    try:
+        lag = LagParams(**{k: float(v) for k, v in data["lag_model"].items()})
+    except (TypeError, ValueError) as exc:
+        raise RigError(f"lag file {cfg.lag_file}: bad lag_model: {exc}") from None
+    options = dict(cfg.law_options)
+    if cfg.controller == "I":
+        options.setdefault("tau", float(data["tau_s"]))
+    return options, lag
+
+
 def build_core(cfg: RunConfig):
     """(LoopCore, DriveProfile, controls) for a run config. Deterministic: the same config
     gives the same core (rig.replay relies on it). ProfileError / RigError when refused."""
@@ -84,9 +106,10 @@ def build_core(cfg: RunConfig):
     if cfg.plant not in PLANT_CORNERS:
         raise RigError(f"unknown plant {cfg.plant!r}; expected quarter or full")
     profile = build_profile(cfg)
+    law_options, lag = lag_settings(cfg)
     try:
-        controls = build_controls(cfg.controller, cfg.plant, cfg.rate, cfg.damper,
-                                  law_options=cfg.law_options)
+        controls = build_controls(cfg.controller, cfg.plant, cfg.rate, cfg.damper, lag=lag,
+                                  law_options=law_options)
     except ValueError as exc:
         raise RigError(str(exc)) from None
     active = PLANT_CORNERS[cfg.plant]

@@ -104,3 +104,33 @@ def test_bad_arguments_one_line_error(tmp_path):
     assert "Traceback" not in proc.stderr
     proc = rig("identify-damper", "--currents", "0,x", "--out", str(tmp_path))
     assert proc.returncode != 0 and "--currents" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_identification_output_configures_controller_i(tmp_path):
+    """`rig identify-lag` writes lag.json; `rig run --lag-file` takes controller I's tau and
+    the loop's coil-lag model from it, and the run goes through."""
+    from controllers.params import LagParams
+    from rig.runner import RunConfig, build_core
+
+    config = write_config(tmp_path / "bench.toml", LagParams(0.012, 0.010, 0.015, 0.020), AUTOMOTIVE_DAMPER)
+    out = tmp_path / "ident"
+    proc = rig("identify-lag", "--config", str(config), "--repeats", "1", "--json", "--out", str(out))
+    assert proc.returncode == 0, proc.stderr
+    result = json.loads((out / "lag.json").read_text())
+    _, _, controls = build_core(RunConfig(controller="I", profile="random", duration=2.0, lag_file=str(out / "lag.json")))
+    law = controls[0].law
+    assert law.tau == pytest.approx(result["tau_s"])
+    assert result["tau_s"] == pytest.approx(0.5 * (result["rise_t63_s"] + result["fall_t63_s"]), rel=0.05)
+    belief = controls[0].belief
+    dt = 1 / 500
+    assert belief.n_rise == round(result["lag_model"]["dead_time_rise"] / dt)
+    assert belief.n_fall == round(result["lag_model"]["dead_time_fall"] / dt)
+    assert belief.n_fall > belief.n_rise  # 15 ms falling against 12 ms rising, as configured
+    run = rig("run", "--controller", "I", "--duration", "3", "--no-log", "--json",
+              "--lag-file", str(out / "lag.json"))
+    assert run.returncode == 0, run.stderr
+    assert json.loads(run.stdout)["exit_reason"] == "completed"
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"kind": "something else"}')
+    run = rig("run", "--duration", "3", "--no-log", "--lag-file", str(bad))
+    assert run.returncode != 0 and "not a `rig identify-lag` result" in run.stderr and "Traceback" not in run.stderr

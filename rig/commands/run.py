@@ -34,6 +34,9 @@ def register(subparsers) -> None:
     p.add_argument("--amplitude", type=float, default=None, metavar="M",
                    help="random/sweep drive amplitude [m] (profile default: 10 mm)")
     p.add_argument("--damper", default="automotive", help="damper preset the controller assumes (default automotive)")
+    p.add_argument("--lag-file", default=None, metavar="FILE",
+                   help="result of `rig identify-lag` (lag.json): controller I's tau and the loop's coil-lag "
+                        "model come from it (default: tau 28 ms, lag 8+13 ms rising, 10+16 ms falling)")
     p.add_argument("--plant-config", default=None, metavar="FILE", help="TOML config for the virtual plant")
     p.add_argument("--sensor-timeout", type=int, default=10, metavar="N",
                    help="missed DAQ samples in a row before SAFE (default 10)")
@@ -49,7 +52,7 @@ def run(args) -> int:
                     log=None if args.no_log else args.log, rate=args.rate, seed=args.seed,
                     damper=args.damper, plant_config=args.plant_config,
                     amplitude_m=args.amplitude, inject=tuple(args.inject),
-                    sensor_timeout=args.sensor_timeout)
+                    sensor_timeout=args.sensor_timeout, lag_file=args.lag_file)
 
     def progress(message: str) -> None:
         if not args.json:

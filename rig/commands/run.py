@@ -4,6 +4,7 @@ from __future__ import annotations
 import json
 import sys
 
+from rig.errors import RigError
 from rig.runner import RunConfig, execute
 
 CONTROLLERS = ("passive", "skyhook", "II", "I", "lqg")
@@ -36,7 +37,7 @@ def register(subparsers) -> None:
     p.add_argument("--damper", default="automotive", help="damper preset the controller assumes (default automotive)")
     p.add_argument("--lag-file", default=None, metavar="FILE",
                    help="result of `rig identify-lag` (lag.json): controller I's tau and the loop's coil-lag "
-                        "model come from it (default: tau 28 ms, lag 8+13 ms rising, 10+16 ms falling)")
+                        "model come from it (default: tau 28 ms and controllers.params.LagParams: 7+12 ms rising, 12+18 ms falling)")
     p.add_argument("--plant-config", default=None, metavar="FILE", help="TOML config for the virtual plant")
     p.add_argument("--sensor-timeout", type=int, default=10, metavar="N",
                    help="missed DAQ samples in a row before SAFE (default 10)")
@@ -62,7 +63,12 @@ def run(args) -> int:
         if not args.json and step:
             print(f"rig run: {step / args.rate:5.1f} / {(n - 1) / args.rate:.1f} s", file=sys.stderr, flush=True)
 
-    summary = execute(cfg, progress, on_step)
+    try:
+        summary = execute(cfg, progress, on_step)
+    except RigError as exc:
+        if args.json:  # still one JSON object, then the one-line error from the CLI
+            print(json.dumps({"exit_reason": "refused", "message": str(exc), "ok": False}))
+        raise
     if args.json:
         print(json.dumps(summary))
     else:

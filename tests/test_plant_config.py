@@ -6,7 +6,7 @@ import sys
 
 import pytest
 
-from controllers.params import DAMPER_PRESETS
+from controllers.params import DAMPER_PRESETS, LagParams
 from rig.config import Field, load_toml, number, validate
 from rig.errors import ConfigError
 from rig.plant.settings import build_settings, keys_doc, load_settings
@@ -15,7 +15,7 @@ from rig.plant.settings import build_settings, keys_doc, load_settings
 def test_defaults():
     s = build_settings()
     assert s.model == "quarter" and s.sample_rate_hz == 500 and s.damper == DAMPER_PRESETS["automotive"]
-    assert s.lag.dead_time_rise == 0.008 and s.lag.total_fall == pytest.approx(0.026)
+    assert s.lag == LagParams()  # the defaults are controllers.params data
 
 
 def test_bench_file_sets_lag_and_bingham(tmp_path):

@@ -183,13 +183,17 @@ class LagParams:
     """Driver + coil chain: pure delay then first-order lag, separate for rising and falling
     current (Table 4.4: rising faster than falling). All in seconds.
 
-    Default: 63 % of a current step reached after 8+13 = 21 ms rising, 10+16 = 26 ms falling.
+    Default: the coil current reaches 63 % of a step after 7+12 = 19 ms rising and
+    12+18 = 30 ms falling. Through the automotive damper's quadratic F_MR(I) the force
+    (what the bench measures, Table 4.4's figure) then reaches 63 % after 21.2 ms rising
+    and 26.7 ms falling on average over the 0.5-2 A steps, against the seed's 21.25 and
+    26.5 ms (controllers.identification.expected_step_times).
     """
 
-    dead_time_rise: float = 0.008
-    time_constant_rise: float = 0.013
-    dead_time_fall: float = 0.010
-    time_constant_fall: float = 0.016
+    dead_time_rise: float = 0.007
+    time_constant_rise: float = 0.012
+    dead_time_fall: float = 0.012
+    time_constant_fall: float = 0.018
 
     @property
     def total_rise(self) -> float:

@@ -47,6 +47,7 @@ class CurrentBelief:
     """Dead time + first-order lag of the coil current, rise/fall values (Table 4.4)."""
 
     def __init__(self, lag: LagParams, dt: float, i0: float = 0.0):
+        self.lag = lag
         self.n_rise = max(int(round(lag.dead_time_rise / dt)), 0)
         self.n_fall = max(int(round(lag.dead_time_fall / dt)), 0)
         n = max(self.n_rise, self.n_fall) + 1
@@ -139,3 +140,18 @@ def build_controls(controller: str, plant: str = "quarter", rate: float = 500.0,
         est = SteadyStateEstimator(quarter_car(params, cs=bingham.cs), dt=dt)
         controls.append(CornerController(law, est, bingham, CurrentBelief(lag, dt, failsafe_current)))
     return controls
+
+
+def fingerprint(controls) -> dict:
+    """Everything the commands of a run depend on besides the frames: law parameters, damper,
+    lag belief and estimator gain per corner (logged; the golden replay test compares it)."""
+    from dataclasses import asdict
+
+    out = []
+    for c in controls:
+        if c is None:
+            out.append(None)
+            continue
+        out.append({"law": c.law.describe(), "damper": asdict(c.damper), "lag": asdict(c.belief.lag),
+                    "estimator_gain": [[float(f"{v:.12g}") for v in row] for row in c.estimator.K]})
+    return out

@@ -136,6 +136,7 @@ def execute(cfg: RunConfig, progress: Callable[[str], None] | None = None,
     """
     from rig.bus import open_bus
     from rig.codec import Codec
+    from rig.control import fingerprint
     from rig.loop import LoopOptions, RigLoop, SignalStop
     from rig.mcaplog import McapLog
     from rig.virtual_rig import PlantProcess
@@ -172,7 +173,8 @@ def execute(cfg: RunConfig, progress: Callable[[str], None] | None = None,
         meta = {"config": cfg.as_dict(), "bus": bus_spec, "controller": cfg.controller,
                 "profile": profile.metadata, "plant": cfg.plant, "clock": cfg.clock,
                 "rate_hz": cfg.rate, "git_revision": git_revision(),
-                "laws": [c.law.describe() if c is not None else None for c in controls]}
+                "laws": [c.law.describe() if c is not None else None for c in controls],
+                "fingerprint": fingerprint(controls)}
         options = LoopOptions(rate=cfg.rate, clock=cfg.clock, start_timeout=cfg.start_timeout,
                               max_duration=cfg.max_duration, on_progress=on_step)
         loop = RigLoop(bus, core, Codec(), options, None, plant.alive if plant else None)

@@ -8,9 +8,10 @@ from pathlib import Path
 
 import pytest
 
+from rig.control import fingerprint
 from rig.mcaplog import read_log
 from rig.replay import replay_log
-from rig.runner import RunConfig, build_core
+from rig.runner import RunConfig, _jsonable, build_core
 
 GOLDEN = Path(__file__).parent / "golden" / "replay_I_random.mcap"
 
@@ -21,10 +22,9 @@ def golden():
     cfg = dict(data.config["config"])
     cfg["inject"] = tuple(cfg.get("inject", ()))
     _core, _profile, controls = build_core(RunConfig(**cfg))
-    now = [c.law.describe() if c is not None else None for c in controls]
-    if now != data.config["laws"]:
-        pytest.skip("a control law changed since the golden log was recorded: "
-                    "re-record it with scripts/make_golden_log.py")
+    if _jsonable(fingerprint(controls)) != data.config.get("fingerprint"):
+        pytest.skip("a law, the damper, the lag or the estimator changed since the golden log was "
+                    "recorded: re-record it with scripts/make_golden_log.py")
     return data
 
 

@@ -67,6 +67,7 @@ class LoopStats:
     latencies: list[float] = field(default_factory=list)
     bus_latencies: list[float] = field(default_factory=list)
     wall_time: float = 0.0
+    discarded_at_start: int = 0
 
 
 @dataclass
@@ -185,6 +186,10 @@ class RigLoop:
         core, bus, codec, stats, log = self.core, self.bus, self.codec, self.stats, self.log
         period = self.period
         names = self._names
+        # frames queued before the loop started (a real-time plant streams from before we
+        # joined): old, not for this loop; counted, not logged, not decoded
+        while bus.recv(0.0) is not None:
+            stats.discarded_at_start += 1
         t_start = self.now()
         wall_end = None if opts.max_duration is None else t_start + opts.max_duration
         next_tick = t_start  # first heartbeat at once (lockstep plants wait for one)

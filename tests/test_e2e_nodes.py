@@ -1,4 +1,5 @@
-"""A lost damper driver and an interlocked shaker end a run with a one-line reason.
+"""A lost damper driver, an interlocked shaker (SAFE) and feedback beyond its limit (ESTOP)
+end a run with a one-line reason.
 
 The plant here is a small scripted rig in a thread, on its own rigvbus channel (the real
 plant cannot lose only its driver): it answers each RIG_DAMPER_CMD with the next DAQ sample
@@ -33,9 +34,10 @@ class ScriptedRig(threading.Thread):
 
     def publish(self) -> None:
         n = self.n
-        for name in DAQ_FRAMES:
-            self.bus.send(self.codec.encode(name, {f"{PREFIX[name]}_{c}": 0.0 for c in CORNERS}, counter=n))
         faulty = n >= self.after
+        for name in DAQ_FRAMES:
+            value = 60.0 if (faulty and self.fault == "accel" and name == "DAQ_ACCEL_BODY") else 0.0
+            self.bus.send(self.codec.encode(name, {f"{PREFIX[name]}_{c}": value for c in CORNERS}, counter=n))
         if n % 5 == 0 and not (faulty and self.fault == "driver"):
             self.bus.send(self.codec.encode("DRV_STATUS", {}))
         if n % 10 == 0:
@@ -64,11 +66,12 @@ class ScriptedRig(threading.Thread):
         self.bus.shutdown()
 
 
-@pytest.mark.parametrize("fault,reason,text", [
-    ("driver", "lost_driver", "lost damper driver: no DRV_STATUS for"),
-    ("interlock", "shaker_interlock", "shaker interlocked (cause: feedback beyond limit)"),
+@pytest.mark.parametrize("fault,reason,mode,text", [
+    ("driver", "lost_driver", "SAFE", "lost damper driver: no DRV_STATUS for"),
+    ("interlock", "shaker_interlock", "SAFE", "shaker interlocked (cause: feedback beyond limit)"),
+    ("accel", "feedback_limit", "ESTOP", "body acceleration 60.0 m/s^2 at FL beyond the limit 50.0"),
 ])
-def test_node_fault_ends_the_run(fault, reason, text):
+def test_node_fault_ends_the_run(fault, reason, mode, text):
     channel = fresh_channel("nodes")
     rig = ScriptedRig(f"rigvbus:{channel}", fault, after=200)
     rig.start()
@@ -77,6 +80,6 @@ def test_node_fault_ends_the_run(fault, reason, text):
     finally:
         rig.close()
         remove_channel(channel)
-    assert s["exit_reason"] == reason and s["final_mode"] == "SAFE"
+    assert s["exit_reason"] == reason and s["final_mode"] == mode
     assert s["message"].startswith(text) and "\n" not in s["message"]
     assert 200 <= s["samples"] < 1000

@@ -21,7 +21,9 @@ def register(subparsers) -> None:
     p.add_argument("--controller", choices=CONTROLLERS, default="I", help="control law (default I)")
     p.add_argument("--profile", default="random",
                    help="bump, seed-bump, random, iso-A..iso-H, sweep, or a drive FILE.csv (default random)")
-    p.add_argument("--duration", type=float, default=20.0, help="profile duration [s] (default 20)")
+    p.add_argument("--duration", type=float, default=None,
+                   help="profile duration [s] (default: the profile's own: random and iso 20 s, bump long "
+                        "enough for both axles plus 3 s, sweep 30 s, a CSV file its length)")
     p.add_argument("--plant", choices=("quarter", "full"), default="quarter",
                    help="virtual plant model (default quarter; ignored with --bus)")
     p.add_argument("--clock", choices=("realtime", "lockstep"), default="lockstep",
@@ -58,6 +60,9 @@ def run(args) -> int:
     def progress(message: str) -> None:
         if not args.json:
             print(f"rig run: {message}", file=sys.stderr, flush=True)
+
+    if args.duration is not None and not args.duration > 0:
+        raise RigError(f"--duration must be > 0 s, got {args.duration:g}")
 
     def on_step(step: int, n: int) -> None:
         if not args.json and step:

@@ -54,13 +54,15 @@ def in_process(model: str, samples: int) -> tuple[float, float]:
     return samples * plant.dt / wall, samples * plant.dt / cpu
 
 
-def lockstep(model: str, seconds: float, interface: str) -> tuple[float, float, float, float]:
+def lockstep(model: str, seconds: float, interface: str, config: str | None = None) -> tuple[float, float, float, float]:
     """(speed factor, wall s, plant CPU us/sample, controller CPU us/sample) of a lockstep run
     over the bus with a minimal controller."""
     channel = f"benchplant-{os.getpid()}-{secrets.token_hex(3)}"
     spec = f"{interface}:{channel}"
-    proc = subprocess.Popen([sys.executable, "-m", "rig.cli", "plant", "--model", model, "--clock", "lockstep",
-                             "--bus", spec], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    cmd = [sys.executable, "-m", "rig.cli", "plant", "--model", model, "--clock", "lockstep", "--bus", spec]
+    if config:
+        cmd += ["--config", config]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         line = proc.stdout.readline()
         if line.strip() != "ready":
@@ -182,6 +184,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[1])
     ap.add_argument("--seconds", type=float, default=10.0, help="simulated seconds per lockstep run (default 10)")
     ap.add_argument("--bus-interface", default="rigvbus", help="python-can interface for the lockstep run")
+    ap.add_argument("--config", default=None, help="plant TOML config for the lockstep runs")
     args = ap.parse_args()
     targets = {"quarter": 50.0, "full": 10.0}
     print(f"plant benchmark, default rate {build_settings().sample_rate_hz:g} Hz")
@@ -194,7 +197,7 @@ def main() -> int:
         speed, speed_cpu = in_process(model, 5000)
         print(f"  {model:8s} in-process step+sample+encode: {speed:8.1f}x real time "
               f"(CPU-time basis {speed_cpu:.1f}x)", flush=True)
-        factor, wall, plant_cpu, ctl_cpu = lockstep(model, args.seconds, args.bus_interface)
+        factor, wall, plant_cpu, ctl_cpu = lockstep(model, args.seconds, args.bus_interface, args.config)
         ok = "meets" if factor >= target else "MISSES"
         bound = 1e6 / build_settings(model=model).sample_rate_hz / (plant_cpu + ctl_cpu)
         print(f"  {model:8s} lockstep over {args.bus_interface}: {factor:8.1f}x real time "

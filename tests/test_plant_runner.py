@@ -6,7 +6,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from rig.codec import Codec
-from rig.plant.runner import PlantRunner
+from rig.plant.runner import ANSWER, PlantRunner
 from rig.plant.settings import build_settings
 from rig.plant.sim import Plant
 
@@ -39,7 +39,7 @@ _SHARED = runner()  # one plant for every example: its state only accumulates mo
 def test_garbage_frames_never_raise_and_the_plant_still_steps(frames):
     r = _SHARED
     for aid, data, ext in frames:
-        assert r.handle(can.Message(arbitration_id=aid, data=data, is_extended_id=ext)) in (True, False)
+        assert r.handle(can.Message(arbitration_id=aid, data=data, is_extended_id=ext)) in (0, 1, 2)
     r.plant.step()
     r.encode_sample()
     assert r.decode_errors == 0
@@ -50,16 +50,16 @@ def test_valid_damper_command_answers_the_sample_and_sets_currents():
     r = runner()
     ctl = Codec()
     hb = ctl.encode("RIG_HEARTBEAT", {"MODE": "RUN"})
-    assert r.handle(hb) is False and r.seen_heartbeat
+    assert r.handle(hb) == 0 and r.seen_heartbeat
     wrong = ctl.encode("RIG_DAMPER_CMD", {"COIL_CURRENT_FL": 1.2, "SAMPLE_ECHO": 5})
-    assert r.handle(wrong) is False  # not the current sample (0)
+    assert r.handle(wrong) == 0  # not the current sample (0)
     assert r.plant.driver.cmd[0] == 1.2  # but a valid command all the same
     right = ctl.encode("RIG_DAMPER_CMD", {"COIL_CURRENT_FL": 1.5, "SAMPLE_ECHO": 0})
-    assert r.handle(right) is True
+    assert r.handle(right) == ANSWER
     bad = ctl.encode("RIG_DAMPER_CMD", {"COIL_CURRENT_FL": 0.1, "SAMPLE_ECHO": 0})
     bad.data = bytearray(bad.data)
     bad.data[-1] ^= 1
-    assert r.handle(bad) is False and r.codec.drops["bad_crc"] == 1
+    assert r.handle(bad) == 0 and r.codec.drops["bad_crc"] == 1
     assert r.plant.driver.cmd[0] == 1.5
 
 
@@ -71,3 +71,63 @@ def test_daq_frames_of_a_sample_share_the_sample_counter():
         counters = {codec.decode(m).counter for m in r._frames if codec.name_of(m.arbitration_id).startswith("DAQ_")}
         assert counters == {n % 16}
         r.plant.step()
+
+
+class ScriptedBus:
+    """A controller in a bus: after each complete sample the plant sends, it queues that tick's
+    heartbeat, drive and damper command from `script(n, echo)` (a list of frames)."""
+
+    def __init__(self, script, last_name):
+        self.codec = Codec()
+        self.script = script
+        self.last_id = self.codec.frame_id(last_name)
+        self.queue: list[can.Message] = []
+        self.sent: list[bytes] = []
+        self.n = 0
+
+    def send(self, msg):
+        self.sent.append((msg.arbitration_id, bytes(msg.data)))
+        if msg.arbitration_id == self.last_id:
+            echo = self.codec.decode(msg).counter
+            self.queue.extend(self.script(self.codec, self.n, echo))
+            self.n += 1
+
+    def send_many(self, msgs):
+        for m in msgs:
+            self.send(m)
+
+    def recv(self, timeout=None):
+        return self.queue.pop(0) if self.queue else None
+
+
+def _script(codec, n, echo):
+    import math
+
+    mode = "ESTOP" if 300 <= n < 305 else ("IDLE" if 305 <= n < 310 else "RUN")
+    frames = [codec.encode("RIG_HEARTBEAT", {"MODE": mode}),
+              codec.encode("RIG_DRIVE_CMD", {f"POST_SETPOINT_{c}": 0.01 * math.sin(0.03 * n + k)
+                                             for k, c in enumerate(("FL", "FR", "RL", "RR"))})]
+    if not 150 <= n < 190:  # the controller goes quiet for 80 ms: the driver watchdog trips
+        currents = {f"COIL_CURRENT_{c}": 1.0 + math.sin(0.05 * n + k) for k, c in enumerate(("FL", "FR", "RL", "RR"))}
+        currents["SAMPLE_ECHO"] = echo
+        frames.append(codec.encode("RIG_DAMPER_CMD", currents))
+    return frames
+
+
+def test_early_step_gives_exactly_the_normal_lockstep_frames():
+    """Stepping on the tick's drive command (before its damper command, which cannot act
+    within the step) sends bit for bit the frames of the normal order, through changing
+    currents, a watchdog trip and recovery, and an e-stop and re-arm."""
+    out = {}
+    for model, last in (("full", "DAQ_ACCEL_BODY"), ("bench", "BENCH_FORCE")):
+        for early in (False, True):
+            bus = ScriptedBus(_script, last)
+            r = PlantRunner(Plant(build_settings({"plant": {"model": model}})), bus, Codec(), "lockstep",
+                            lockstep_timeout_s=1e-4, max_samples=400, early_steps=early)
+            r.seen_heartbeat = True
+            r.run_lockstep()
+            out[model, early] = (bus.sent, r.lockstep_timeouts, r.plant.driver.trips)
+            if early:
+                assert r.early_count > 300  # the early path did run
+        assert out[model, True] == out[model, False]
+        assert out[model, True][1] == 40 and out[model, True][2] == 1  # the quiet spell was there

@@ -47,4 +47,5 @@ def run(args: argparse.Namespace) -> int:
     plant = Plant(settings, drv_period_s=codec.cycle_time("DRV_STATUS"),
                   shaker_period_s=codec.cycle_time("SHAKER_STATUS"))
     return serve(plant, args.bus, args.clock, lockstep_timeout_s=settings.lockstep_timeout_s,
-                 spin_s=settings.section("plant")["realtime_spin_s"], max_samples=args.max_samples, codec=codec)
+                 spin_s=settings.section("plant")["realtime_spin_s"], max_samples=args.max_samples, codec=codec,
+                 early_steps=settings.section("plant")["lockstep_early_step"])

@@ -34,6 +34,7 @@ from rig.errors import BusError
 from rig.plant.sim import Plant
 
 STEP_MARGIN_S = 0.0003
+DRIVE, ANSWER = 1, 2  # `PlantRunner.handle` results
 RESYNC_PERIODS = 5
 POLL_S = 0.1  # longest blocking wait, so a stop request is seen quickly
 PLANT_SENT = ("DAQ_ACCEL_BODY", "DAQ_ACCEL_WHEEL", "DAQ_DEFLECTION", "DAQ_POST", "DAQ_TYRE_LOAD", "BENCH_FORCE",
@@ -44,7 +45,8 @@ class PlantRunner:
     """Runs a `Plant` on `bus` with `clock` ('realtime' or 'lockstep') until `stop()`."""
 
     def __init__(self, plant: Plant, bus: can.BusABC, codec: Codec, clock: str = "realtime",
-                 lockstep_timeout_s: float = 0.5, spin_s: float = 0.0001, max_samples: int | None = None):
+                 lockstep_timeout_s: float = 0.5, spin_s: float = 0.0001, max_samples: int | None = None,
+                 early_steps: bool = True):
         if clock not in ("realtime", "lockstep"):
             raise ValueError(f"unknown clock {clock!r}")
         self.plant = plant
@@ -77,35 +79,42 @@ class PlantRunner:
             fd = -1
         self._fd = fd if isinstance(fd, int) and fd >= 0 else None
         self._send_many = getattr(bus, "send_many", None)  # rigvbus extension (docs/contract.md)
+        self.early_steps = early_steps
+        self.early_count = 0
+        self._early: int | None = None  # sample counter mod 16 of a step taken early
 
     # ------------------------------------------------------------------ frames
     def stop(self, *_args) -> None:
         self.stopping = True
 
-    def handle(self, msg: can.Message) -> bool:
-        """Apply one received frame; True when it is a valid RIG_DAMPER_CMD answering the
-        current sample (lockstep's go signal)."""
+    def handle(self, msg: can.Message) -> int:
+        """Apply one received frame. Returns ANSWER for a valid RIG_DAMPER_CMD answering the
+        current sample (lockstep's go signal), DRIVE for a valid RIG_DRIVE_CMD, else 0."""
         self.received += 1
         aid = msg.arbitration_id
         if aid in self._ignore:
-            return False
+            return 0
         try:
             fr = self.codec.decode(msg, now=time.time() if self.check_age else None)
         except Exception:  # never let a frame end the plant (the codec should not raise)
             self.decode_errors += 1
-            return False
+            return 0
         if fr is None:
-            return False
+            return 0
         plant = self.plant
         if aid == self._dmp_id:
             plant.on_damper_cmd(fr.values)
-            return fr.values["SAMPLE_ECHO"] == plant.n % 16
+            want = plant.n % 16 if self._early is None else self._early
+            return ANSWER if fr.values["SAMPLE_ECHO"] == want else 0
         if aid == self._drv_id:
+            plant.end_tick()  # a second drive after an early step belongs to the next step
             plant.on_drive_cmd(fr.values)
-        elif aid == self._hb_id:
+            return DRIVE
+        if aid == self._hb_id:
             self.seen_heartbeat = True
+            plant.end_tick()
             plant.on_heartbeat(int(fr.values["MODE"]))
-        return False
+        return 0
 
     def encode_sample(self) -> None:
         """Encode the frames of the plant's current sample (sent by `send_sample`)."""
@@ -200,39 +209,52 @@ class PlantRunner:
             if msg is not None:
                 self.handle(msg)
         handle = self.handle
+        self.encode_sample()
         while not self._done():
-            # encode all, then send back to back: one wake-up of the controller per sample
-            # (frame-by-frame sending measured slower on this loaded 2-core machine)
-            self.encode_sample()
+            # the whole sample in one burst: one wake-up of the controller per sample
             self.send_sample()
             deadline = mono() + self.lockstep_timeout_s
             answered = False
+            stepped = False
             while not self.stopping:
                 msg = recv(min(POLL_S, max(0.0, deadline - mono())))
                 if msg is not None:
-                    if handle(msg):
+                    got = handle(msg)
+                    if got == ANSWER:
                         answered = True
                         break
+                    if got == DRIVE and not stepped and self.early_steps and plant.can_step_early():
+                        # the tick's drive is in and its damper command cannot act before
+                        # t_{n+1}: step and encode now, while the controller computes
+                        self._early = plant.n % 16
+                        self.early_count += 1
+                        plant.step_early()
+                        self.encode_sample()
+                        stepped = True
                 elif mono() >= deadline:
                     break
+            self._early = None
+            plant.end_tick()
             if self.stopping:
                 break
             if not answered:
                 self.lockstep_timeouts += 1
-            plant.step()
+            if not stepped:
+                plant.step()
+                self.encode_sample()
 
     # ------------------------------------------------------------------ report
     def summary(self) -> str:
         drops = ", ".join(f"{k} {v}" for k, v in self.codec.drops.items())
         p = self.plant
         return (f"samples {p.n} ({p.n * p.dt:.3f} s simulated), frames sent {self.sent}, received {self.received}, "
-                f"dropped: {drops}; lockstep timeouts {self.lockstep_timeouts}, overruns {self.overruns}, "
+                f"dropped: {drops}; lockstep timeouts {self.lockstep_timeouts}, early steps {self.early_count}, overruns {self.overruns}, "
                 f"tx errors {self.tx_errors}, decode errors {self.decode_errors}, driver watchdog trips {p.driver.trips}, shaker trips {p.shaker.trips or 0}")
 
 
 def serve(plant: Plant, bus_spec: str | None, clock: str, *, lockstep_timeout_s: float, spin_s: float,
           out: TextIO = sys.stdout, err: TextIO = sys.stderr, max_samples: int | None = None,
-          codec: Codec | None = None) -> int:
+          codec: Codec | None = None, early_steps: bool = True) -> int:
     """Open the bus, print ``ready``, run until SIGTERM/SIGINT (or max_samples), close the bus,
     print the counts on `err`. Returns the exit code (0)."""
     from rig.bus import open_bus
@@ -240,7 +262,7 @@ def serve(plant: Plant, bus_spec: str | None, clock: str, *, lockstep_timeout_s:
     codec = codec or Codec()
     bus = open_bus(bus_spec)
     runner = PlantRunner(plant, bus, codec, clock, lockstep_timeout_s=lockstep_timeout_s, spin_s=spin_s,
-                         max_samples=max_samples)
+                         max_samples=max_samples, early_steps=early_steps)
     old = {s: signal.signal(s, runner.stop) for s in (signal.SIGTERM, signal.SIGINT)}
     try:
         print("ready", file=out, flush=True)

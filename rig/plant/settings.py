@@ -28,6 +28,8 @@ SCHEMA: dict[str, Any] = {
         "seed": Field(integer(ge=0), 0, "sensor-noise RNG seed (--seed wins)"),
         "lockstep_timeout_s": Field(number(gt=0, le=60), 0.5,
                                     "lockstep: wall time to wait for the command of a sample before advancing anyway [s]"),
+        "lockstep_early_step": Field(boolean(), True,
+                                     "lockstep: step on the tick's drive command when the damper command cannot act within the step (same results)"),
         "realtime_spin_s": Field(number(ge=0, le=0.01), 0.0001,
                                  "realtime: busy-poll this long before each tick for low jitter [s]"),
     },

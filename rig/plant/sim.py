@@ -66,6 +66,10 @@ class Plant:
         self._noise: list[list[float]] = []
         self._cnoise: list[list[float]] = []
         self.frames_layout = model.sample_frames
+        # early step (lockstep): the damper command answering sample n cannot act before
+        # t_{n+1} when every dead time is at least one sample period
+        self.early_ok = min(settings.lag.dead_time_rise, settings.lag.dead_time_fall) >= dt + 1e-9
+        self._late_t: float | None = None  # t_n of a step taken before its damper command
         self._fb4 = [0.0] * len(CORNERS)
         self.setpoints = [0.0] * len(CORNERS)
         self.currents_cmd = [0.0] * len(CORNERS)
@@ -76,8 +80,38 @@ class Plant:
         self.shaker.on_heartbeat(self.t, mode)
 
     def on_damper_cmd(self, values: dict) -> None:
-        self.driver.on_command(self.t, (values["COIL_CURRENT_FL"], values["COIL_CURRENT_FR"],
-                                        values["COIL_CURRENT_RL"], values["COIL_CURRENT_RR"]))
+        currents = (values["COIL_CURRENT_FL"], values["COIL_CURRENT_FR"], values["COIL_CURRENT_RL"],
+                    values["COIL_CURRENT_RR"])
+        # after `step_early` the command keeps the time it has in the normal order (t_n);
+        # `end_tick` hands the tick's last command to the coils at that time
+        self.driver.on_command(self.t if self._late_t is None else self._late_t, currents)
+
+    def can_step_early(self) -> bool:
+        """True when `step_early` gives what `step` after this tick's damper command would:
+        every dead time >= one sample period, and the driver neither was fail-safe in the
+        last step (the coils then hold its last command) nor is at t_n whatever that command
+        says (no e-stop, watchdog not tripped)."""
+        d = self.driver
+        return self.early_ok and not d.failsafe and not d.estop and (self.t - d.last_cmd_t) <= d.watchdog_s
+
+    def step_early(self) -> None:
+        """`step` before this tick's damper command (lockstep, on the tick's drive command).
+        Damper commands until `end_tick` count from t_n, as they would before `step`."""
+        t_n = self.t
+        self.step()
+        self._late_t = t_n
+
+    def end_tick(self) -> None:
+        """Close a tick stepped early: the coils get the driver's command at t_n, as `step`
+        would have given it (it acts only after a dead time >= dt, beyond the step taken).
+        The driver was not fail-safe at t_n (`can_step_early`), so that is its command."""
+        t_late = self._late_t
+        if t_late is None:
+            return
+        self._late_t = None
+        cmd = self.driver.cmd
+        for k, c in enumerate(self.corners):
+            self.coils[k].command(t_late, cmd[c])
 
     def on_drive_cmd(self, values: dict) -> None:
         self.shaker.on_drive(self.t, (values["POST_SETPOINT_FL"], values["POST_SETPOINT_FR"],

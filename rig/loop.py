@@ -200,8 +200,10 @@ class RigLoop:
         progress_every = max(1, int(opts.rate))
         n_profile = len(core.profile)
         # longest wait for the rest of a sample once one of its frames came (frames of a
-        # sample are sent back to back; in lockstep a loaded machine may stall the plant)
-        partial_wait = 0.02 if lockstep else 0.5 * period
+        # sample are sent back to back; in lockstep a loaded machine may stall the plant, so
+        # wait as long as for a sample; a body frame that came but was dropped ends it at once)
+        partial_wait = opts.lockstep_timeout if lockstep else 0.5 * period
+        body_id = self._ids["DAQ_ACCEL_BODY"]
         self._progress = (progress_every, n_profile)
         with rt.no_gc():
             while not core.finished:
@@ -233,6 +235,12 @@ class RigLoop:
                     stats.received[name] = stats.received.get(name, 0) + 1
                 frame = decode(msg, t)
                 if frame is None:
+                    if msg.arbitration_id == body_id and core.assembler.pending:
+                        # the sample's last frame came but was dropped: complete it now
+                        self._event(t, "flush")
+                        self._handle_sample(core.flush_sample(t), t, progress_every, n_profile, flushed=True)
+                        next_tick = t + (opts.lockstep_timeout if lockstep and not core.safety.tripped
+                                         else 1.5 * period)
                     continue
                 if frame.name in STATUS_FRAMES and log is not None:
                     log.write("status", t, {"frame": frame.name, **frame.values})

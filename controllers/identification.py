@@ -24,11 +24,18 @@ import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from controllers.params import BinghamParams, LagParams
 
 LAG_FIGURES = ("dead_time", "time_constant", "t10", "t63", "t90")
+
+LAG_DEFINITION = (
+    "times from the commanded current step (sample time of the command) to 10/63/90 % of the "
+    "force change (F_before = mean of the 0.1 s before the step, F_after = mean of the last "
+    "0.1 s of the hold), read off a least-squares fit of dead time + first-order coil current "
+    "through the quadratic Bingham force (r = b g + (1-b) g^2); dead_time and time_constant are "
+    "that fit's current lag; response lag (Table 4.4) = t63"
+)
 
 
 @dataclass(frozen=True)
@@ -196,6 +203,8 @@ def analyse_step(
     tf, rf = ts[fit_mask], r[fit_mask]
     guess_dead = max(raw10 - 0.1 * (raw63 - raw10), 0.0)
     guess_tc = max(raw63 - guess_dead, 1e-3)
+    from scipy.optimize import least_squares  # imported on use: keeps `rig` start-up fast
+
     if shape is None:
         sol = least_squares(
             lambda p: force_response(tf, p[0], p[1], p[2]) - rf,

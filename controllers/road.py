@@ -22,7 +22,6 @@ from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
-from scipy import signal
 
 N0 = 0.1
 """Reference spatial frequency n0 [1/m] (eq. 4.4)."""
@@ -212,6 +211,7 @@ def filtered_white_noise(
     var_stationary = b**2 * q_intensity / (2 * omega0)
     e = g.standard_normal(n) * math.sqrt(var_stationary * (1 - a * a))
     x0 = g.standard_normal() * math.sqrt(var_stationary)
+    from scipy import signal  # imported on use: scipy.signal costs 0.4 s at start-up
     y, _ = signal.lfilter([1.0], [1.0, -a], e, zi=[a * x0])
     return y
 
@@ -377,6 +377,7 @@ def psd_fit_error(
         # at least 4 bins in the lowest 1/3-octave band
         want = 4 * fs / (lo * (2 ** (1 / 3) - 1))
         nperseg = int(min(2 ** math.ceil(math.log2(want)), len(x)))
+    from scipy import signal  # imported on use: scipy.signal costs 0.4 s at start-up
     f, pxx = signal.welch(x, fs=fs, nperseg=nperseg)
     df = f[1] - f[0]
     ptar = np.asarray(target(np.where(f > 0, f, np.nan)), float)
@@ -470,6 +471,7 @@ def road_study(grade_name: str, u: float, seed: int | None = 0, duration: float 
             entry["vs_eq_4_10_max_error_db"] = e2["max_abs_db"]
         out["generators"].append(entry)
         if keep_signals:
+            from scipy import signal  # imported on use: scipy.signal costs 0.4 s at start-up
             f, p = signal.welch(x, fs=rate, nperseg=e["nperseg"])
             psds[name] = (f, p)
     out["rms_m"] = sigma

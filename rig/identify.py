@@ -22,6 +22,7 @@ from typing import Callable
 import numpy as np
 
 from controllers.identification import (
+    LAG_DEFINITION,
     LAG_FIGURES,
     BinghamFit,
     NoResponseError,
@@ -31,7 +32,6 @@ from controllers.identification import (
     coulomb_curve,
     settled_forces,
     within_window_slope,
-    fit_bingham,
     force_response,
     lag_model_from_steps,
     summarise_lags,
@@ -41,13 +41,6 @@ from rig.codec import Codec
 from rig.errors import RigError
 from rig.mcaplog import McapLog
 
-LAG_DEFINITION = (
-    "times from the commanded current step (sample time of the command) to 10/63/90 % of the "
-    "force change (F_before = mean of the 0.1 s before the step, F_after = mean of the last "
-    "0.1 s of the hold), read off a least-squares fit of dead time + first-order coil current "
-    "through the quadratic Bingham force (r = b g + (1-b) g^2); dead_time and time_constant are "
-    "that fit's current lag; response lag (Table 4.4) = t63"
-)
 
 # Table 4.4 of the seed: response lag [ms] per transition.
 SEED_TABLE_4_4_MS = {

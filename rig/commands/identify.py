@@ -12,7 +12,7 @@ import time
 from contextlib import ExitStack
 from pathlib import Path
 
-from rig.identify import LAG_DEFINITION
+from controllers.identification import LAG_DEFINITION
 
 BUS_HELP = ("join a bench on this bus INTERFACE:CHANNEL (e.g. socketcan:can0); default: start the "
             "virtual bench (`rig plant --model bench`) on a fresh virtual-bus channel")

@@ -6,7 +6,6 @@ from __future__ import annotations
 import json
 import time
 
-from controllers.design import ga, ga_lqg
 from rig.commands.design._studies_common import (dump_json, make_executor, out_dir, pct,
                                                  positive_int, progress)
 from rig.errors import ConfigError
@@ -38,6 +37,7 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
+    from controllers.design import ga, ga_lqg  # heavy: imported on use, keeps `rig` start-up fast
     positive_int("population", args.population, 2)
     positive_int("generations", args.generations, 0)
     positive_int("workers", args.workers)

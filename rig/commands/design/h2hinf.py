@@ -8,7 +8,6 @@ import time
 
 import numpy as np
 
-from controllers.design import h2hinf as hh
 from rig.commands.design._studies_common import dump_json, out_dir, pct, progress
 from rig.errors import ConfigError
 
@@ -34,6 +33,7 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
+    from controllers.design import h2hinf as hh  # heavy: imported on use, keeps `rig` start-up fast
     schemes = tuple(s.strip() for s in args.schemes.split(",") if s.strip())
     bad = [s for s in schemes if s not in NAMES]
     if bad or not schemes:

@@ -7,7 +7,6 @@ import json
 
 import numpy as np
 
-from controllers.design import fullcar_hinf as fh
 from rig.commands.design._studies_common import dump_json, out_dir, pct, progress
 from rig.errors import ConfigError
 
@@ -23,8 +22,9 @@ def register(subparsers) -> None:
     p.add_argument("--seed", type=int, default=0,
                    help="accepted for a uniform interface; the study is deterministic (default 0)")
     p.add_argument("--orders", default="5-10", help="reduced orders, e.g. 5-10 or 6,8 (default 5-10)")
-    p.add_argument("--noise", type=float, nargs=3, default=list(fh.NOISE), metavar=("ACC", "ROLL", "PITCH"),
-                   help="sensor noise weights per unit w_bar [m/s^2, rad/s, rad/s] (default %(default)s)")
+    p.add_argument("--noise", type=float, nargs=3, default=None, metavar=("ACC", "ROLL", "PITCH"),
+                   help="sensor noise weights per unit w_bar [m/s^2, rad/s, rad/s] "
+                        "(default controllers.design.fullcar_hinf.NOISE: 0.01 0.001 0.001)")
     p.add_argument("--json", action="store_true", help="print the tables as one JSON object")
     p.add_argument("--out", metavar="DIR", default=None,
                    help="write reduce_fig4_40..44 PNGs and reduce.json into DIR")
@@ -46,7 +46,10 @@ def parse_orders(text: str) -> list[int]:
 
 
 def run(args) -> int:
+    from controllers.design import fullcar_hinf as fh  # heavy: imported on use, keeps `rig` start-up fast
     orders = parse_orders(args.orders)
+    if args.noise is None:
+        args.noise = list(fh.NOISE)
     if any(not (v > 0) for v in args.noise):
         raise ConfigError("--noise weights must be > 0 (the H-inf problem needs D21 of full row rank)")
     out = out_dir(args.out)
@@ -71,6 +74,7 @@ def run(args) -> int:
 
 
 def summarize(t: dict, orders: list[int]) -> dict:
+    from controllers.design import fullcar_hinf as fh  # heavy: imported on use, keeps `rig` start-up fast
     rows = t["rows"]
     ranking = {}
     for k in orders:
@@ -156,6 +160,7 @@ def _hinfsyn_line(c: dict | None) -> str:
 
 def plots(design, reduced: dict, orders: list[int], out) -> list[str]:
     """Figures 4.40-4.44 (closed-loop |x2'' / x0A| per order and method; MSV of E8)."""
+    from controllers.design import fullcar_hinf as fh  # heavy: imported on use, keeps `rig` start-up fast
     import matplotlib
 
     matplotlib.use("Agg")

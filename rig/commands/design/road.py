@@ -8,7 +8,6 @@ import math
 import sys
 from pathlib import Path
 
-from controllers import road
 from rig.errors import ConfigError
 
 
@@ -29,6 +28,7 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
+    from controllers import road  # heavy: imported on use, keeps `rig` start-up fast
     if not (math.isfinite(args.speed) and args.speed > 0):
         raise ConfigError(f"--speed must be a positive number of m/s, got {args.speed}")
     for key in ("duration", "rate"):
@@ -62,6 +62,7 @@ def run(args) -> int:
 
 def format_report(r: dict) -> str:
     """Table 4.1 side by side with our closed-form RMS, then the generators' fit."""
+    from controllers import road  # heavy: imported on use, keeps `rig` start-up fast
     lines = ["Table 4.1 (seed) vs ours: RMS over 0.011 < n < 2.83 1/m, w = 2",
              f"{'grade':>5} {'Gq(n0) 1e-6 m^3':>16} {'bounds':>15} {'sigma seed mm':>14} {'sigma ours mm':>14} {'diff %':>7}"]
     for g in road.GRADES.values():
@@ -90,6 +91,7 @@ def format_report(r: dict) -> str:
 
 def plot_fit(r: dict, psds: dict, path: Path) -> None:
     """Spatial PSDs Gq(n) (Welch, mapped by eq. 4.9) of each generator against eq. 4.4 and eq. 4.14."""
+    from controllers import road  # heavy: imported on use, keeps `rig` start-up fast
     import matplotlib
 
     matplotlib.use("Agg")

@@ -11,7 +11,8 @@ from scipy.integrate import solve_ivp
 from controllers.params import BinghamParams, QuarterCarParams
 from rig.plant.models import make_model
 from rig.plant.models.full import corner_geometry, static_tyre_loads
-from rig.plant.params import GRAVITY, FullCarParams
+from controllers.params import FullCarParams
+from rig.plant.params import GRAVITY
 from rig.plant.settings import build_settings
 
 DT = 0.002
@@ -180,8 +181,8 @@ def _full_reference(sp4, p: FullCarParams, cs):
             zd = v2 + al[i] * vth + be[i] * vph
             F.append(ks[i] * (x1[i] - z) + cs * (v1[i] - zd))
         a2 = sum(F) / p.m2  # 4.54
-        ath = (p.b * (F[2] + F[3]) - p.a * (F[0] + F[1])) / p.ip  # 4.55
-        aph = (p.t * (F[0] - F[1]) + p.t * (F[2] - F[3])) / p.ir  # 4.56
+        ath = (p.b * (F[2] + F[3]) - p.a * (F[0] + F[1])) / p.i_pitch  # 4.55
+        aph = (p.t * (F[0] - F[1]) + p.t * (F[2] - F[3])) / p.i_roll  # 4.56
         a1 = [(p.kt * (x0[i] - x1[i]) - F[i]) / p.m1 for i in range(4)]  # 4.57-4.60
         a0 = [wn * wn * (s[i] - x0[i]) - 2 * zeta * wn * v0[i] for i in range(4)]
         return [v2, vth, vph, *v1, a2, ath, aph, *a1, *v0, *a0]

@@ -10,15 +10,14 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from controllers.params import DAMPER_PRESETS, DEFAULT_DAMPER, BinghamParams, LagParams, QuarterCarParams
+from controllers.params import DAMPER_PRESETS, DEFAULT_DAMPER, BinghamParams, FullCarParams, LagParams, QuarterCarParams
 from rig.config import Field, boolean, choice, integer, load_toml, number, schema_doc, validate
 from rig.errors import ConfigError
-from rig.plant.params import FullCarParams, full_car_defaults
 
 MODELS = ("quarter", "full", "bench")
 _LAG = LagParams()
 _Q = QuarterCarParams()
-_F = full_car_defaults()
+_F = FullCarParams()
 
 SCHEMA: dict[str, Any] = {
     "plant": {
@@ -90,8 +89,8 @@ SCHEMA: dict[str, Any] = {
         "ks_front": Field(number(gt=0), _F.ks_front, "front suspension stiffness [N/m]"),
         "ks_rear": Field(number(gt=0), _F.ks_rear, "rear suspension stiffness [N/m]"),
         "kt": Field(number(gt=0), _F.kt, "tyre stiffness [N/m]"),
-        "ip": Field(number(gt=0), _F.ip, "pitch inertia [kg m^2]"),
-        "ir": Field(number(gt=0), _F.ir, "roll inertia [kg m^2]"),
+        "ip": Field(number(gt=0), _F.i_pitch, "pitch inertia [kg m^2]"),
+        "ir": Field(number(gt=0), _F.i_roll, "roll inertia [kg m^2]"),
         "passive_cs_front": Field(number(ge=0), 0.0,
                                   "viscous damper in parallel with the MR damper, front [N s/m] (Table 4.12: 1000)"),
         "passive_cs_rear": Field(number(ge=0), 0.0, "same, rear [N s/m] (Table 4.12: 1100)"),
@@ -131,7 +130,8 @@ class PlantSettings:
 
     def full_params(self) -> FullCarParams:
         f = self.raw["full"]
-        return replace(_F, **{k: f[k] for k in ("a", "b", "t", "m2", "m1", "ks_front", "ks_rear", "kt", "ip", "ir")})
+        values = {k: f[k] for k in ("a", "b", "t", "m2", "m1", "ks_front", "ks_rear", "kt")}
+        return replace(_F, i_pitch=f["ip"], i_roll=f["ir"], **values)
 
 
 def build_settings(data: dict | None = None, *, source: str = "defaults", model: str | None = None,

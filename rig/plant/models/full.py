@@ -17,7 +17,8 @@ from typing import Sequence
 
 from rig.plant.linear import build_car, make_corner_car
 from rig.plant.models.base import PlantModel, car_noise_kinds, car_sample_frames
-from rig.plant.params import GRAVITY, FullCarParams
+from controllers.params import FullCarParams
+from rig.plant.params import GRAVITY
 from rig.plant.settings import PlantSettings
 
 
@@ -50,7 +51,7 @@ class FullModel(PlantModel):
         cs_corner = [cs + extra["passive_cs_front"]] * 2 + [cs + extra["passive_cs_rear"]] * 2
         self.params = p
         self.mats = build_car(
-            Mb=[[p.m2, 0.0, 0.0], [0.0, p.ip, 0.0], [0.0, 0.0, p.ir]],
+            Mb=[[p.m2, 0.0, 0.0], [0.0, p.i_pitch, 0.0], [0.0, 0.0, p.i_roll]],
             P=corner_geometry(p), m1=[p.m1] * 4, ks=[p.ks_front] * 2 + [p.ks_rear] * 2, cs=cs_corner,
             kt=[p.kt] * 4, static_load=static_tyre_loads(p), wn=2.0 * math.pi * posts["bandwidth_hz"],
             zeta=posts["damping"],

@@ -125,7 +125,8 @@ def predictor_terms(params: QuarterCarParams | None, cs: float, dt: float, n: in
 
     with Phi = e^{A dt}, Gu, Gw the ZOH input matrices. For each row c this returns
     {"x": c Phi^n (4 floats), "u": [c Phi^{n-1-j} Gu for j = 0..n-1] (oldest first),
-    "w": c sum Phi^j Gw}. This is the exact form of eq. 4.35's integral term: to first order
+    "w": c sum Phi^j Gw, "wdot": c sum_j Phi^{n-1-j} Gw (j + 1/2) dt, the weight of the post
+    velocity when the road is taken as a ramp over the horizon instead of held}. This is the exact form of eq. 4.35's integral term: to first order
     in tau (e^{A xi} ~ I) c = G gives G x + GB sum u_j dt, the seed's s.
     """
     import scipy.linalg
@@ -148,6 +149,7 @@ def predictor_terms(params: QuarterCarParams | None, cs: float, dt: float, n: in
             "x": tuple(float(v) for v in c @ powers[n]),
             "u": tuple(float(c @ powers[n - 1 - j] @ gu) for j in range(n)),
             "w": float(sum(c @ powers[j] @ gw for j in range(n))) if n else 0.0,
+            "wdot": float(sum(c @ powers[n - 1 - j] @ gw * (j + 0.5) * dt for j in range(n))) if n else 0.0,
         })
     return out
 

@@ -34,7 +34,10 @@ u(t - xi) dxi. With a semi-active damper the first-order form is not enough: 28 
 the time the force arrives. The exact predictor (controllers.smc_design.predictor_terms,
 ZOH over the ring buffer of the law's own past outputs, post displacement held) replaces x
 by z = x^(t + tau) in the surface, the gain and the compensator, and the semi-active clip
-and the Bingham inverse use the predicted v:
+and the Bingham inverse use the predicted v. The road is taken as a ramp over the horizon,
+w(t + s) = w + w' s, with w' the post velocity from successive post displacements through a
+first-order filter (``wdot_filter_s``, default 10 ms): holding w instead mispredicts v on a
+bump and made the body-acceleration peak worse than passive.
 
     s_k = G z_k + Gamma_k,  u_k = K z_k - (GB)^-1 (GE w_k + alpha sat(s_k/phi) + beta s_k),
     Gamma_{k+1} = Gamma_k - dt G (A + B K) z_k
@@ -77,6 +80,7 @@ class SMCLaw(ControlLaw):
         anti_windup: bool = True,
         zeta: float | None = None,
         predictor: str = "exact",
+        wdot_filter_s: float = 0.01,
         **common,
     ) -> None:
         super().__init__(**common)
@@ -99,6 +103,7 @@ class SMCLaw(ControlLaw):
         if predictor not in ("exact", "integral"):
             raise ValueError(f"smc predictor must be 'exact' or 'integral', got {predictor!r}")
         self.predictor = predictor
+        self._wdot_gain = self.dt / (self.dt + check_positive("smc wdot_filter_s", wdot_filter_s, allow_zero=True))
         self._pred = None
         if predictor == "exact" and self._n:
             rows = [self._G, self._K, (0.0, 0.0, 0.0, 1.0), self._h]
@@ -108,6 +113,7 @@ class SMCLaw(ControlLaw):
                 tuple(t["x"] for t in terms),
                 tuple(zip(*(t["u"] for t in terms))),
                 tuple(t["w"] for t in terms),
+                tuple(t["wdot"] for t in terms),
             )
         self._z = (0.0, 0.0, 0.0, 0.0)  # row projections of the prediction: G z, K z, v(t+tau), h z
         self._reset()
@@ -118,13 +124,19 @@ class SMCLaw(ControlLaw):
         self._sum = 0.0
         self._gamma = 0.0
         self.last_s = 0.0
+        self._w_prev = None
+        self._wdot = 0.0
 
     def _predict(self, measurement: Measurement, estimate: Sequence[float]) -> tuple[float, float, float, float]:
         """(G z, K z, v(t + tau), h z) of the predicted state z (exact predictor)."""
         x0, x1, x2, x3 = estimate
-        wx, wu, ww = self._pred
+        wx, wu, ww, wwd = self._pred
         w = measurement.post_disp
-        acc = [r[0] * x0 + r[1] * x1 + r[2] * x2 + r[3] * x3 + ww[i] * w for i, r in enumerate(wx)]
+        if self._w_prev is not None:
+            self._wdot += self._wdot_gain * ((w - self._w_prev) / self.dt - self._wdot)
+        self._w_prev = w
+        wd = self._wdot
+        acc = [r[0] * x0 + r[1] * x1 + r[2] * x2 + r[3] * x3 + ww[i] * w + wwd[i] * wd for i, r in enumerate(wx)]
         ring, pos, n = self._ring, self._pos, self._n
         a0, a1, a2, a3 = acc
         for j in range(n):

@@ -113,7 +113,8 @@ def psd(x: Sequence[float], rate: float) -> tuple[np.ndarray, np.ndarray]:
 
 def response(post: Sequence[float], accel: Sequence[float], rate: float) -> tuple[np.ndarray, np.ndarray]:
     """Amplitude-frequency response post displacement -> body acceleration, H1 estimate
-    |S_xy / S_xx| [(m/s^2)/m] over f [Hz]."""
+    |S_xy / S_xx| [(m/s^2)/m] over f [Hz]. NaN where the post hardly moves (S_xx below 1e-4 of
+    its peak, e.g. above a band-limited drive's 20 Hz): there the ratio is noise over noise."""
     x = np.asarray(post, dtype=float)
     y = np.asarray(accel, dtype=float)
     nper = int(min(len(x), max(64, 4 * rate)))
@@ -121,4 +122,5 @@ def response(post: Sequence[float], accel: Sequence[float], rate: float) -> tupl
     _, sxy = sps.csd(x - x.mean(), y - y.mean(), fs=rate, nperseg=nper)
     with np.errstate(divide="ignore", invalid="ignore"):
         h = np.abs(sxy) / sxx
+    h[sxx < 1e-4 * sxx.max()] = np.nan
     return f, h

@@ -83,3 +83,19 @@ def test_report_of_a_synthetic_bump_log(tmp_path):
     h = corner_metrics({"post_disp_FL": [0.0] * 10, "body_accel_FL": [1.0, -1.0] * 5,
                         "deflection_FL": [0.0] * 10, "tyre_load_FL": [0.0] * 10}, RATE)
     assert h["FL"]["body_accel_rms"] == pytest.approx(1.0)
+
+
+def test_response_is_blank_where_the_post_does_not_move():
+    """Above a band-limited drive the H1 ratio is noise over noise: it must not be plotted."""
+    import numpy as np
+
+    from rig.metrics import response
+    from rig.profiles import random_profile
+
+    rate = 500.0
+    post = random_profile(20.0, rate, np.random.default_rng(0), f_hi_hz=20.0).x[:, 0]
+    rng = np.random.default_rng(1)
+    accel = np.convolve(post, [0.5, 0.3, 0.2], mode="same") * 100 + rng.normal(0, 0.01, post.size)
+    f, h = response(post, accel, rate)
+    assert np.all(np.isnan(h[f > 22.0]))
+    assert np.all(np.isfinite(h[(f > 1.0) & (f < 18.0)]))

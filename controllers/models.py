@@ -12,6 +12,12 @@ import numpy as np
 
 from controllers.params import FullCarParams, HalfCarParams, QuarterCarParams
 
+def _statespace(model, inputs, outputs, states) -> control.StateSpace:
+    """x' = A x + [B E] [f; w], y = C x + [D1 D2] [f; w] with named signals."""
+    return control.ss(model.A, np.hstack([model.B, model.E]), model.C, np.hstack([model.D1, model.D2]),
+                      inputs=list(inputs), outputs=list(outputs), states=list(states))
+
+
 QUARTER_STATES = ("body_disp", "deflection", "body_vel", "deflection_rate")
 QUARTER_OUTPUTS = ("body_accel", "deflection", "tyre_deflection")
 
@@ -38,15 +44,7 @@ class QuarterCarModel:
 
     def statespace(self) -> control.StateSpace:
         """Continuous StateSpace with inputs [u, w] and outputs y."""
-        return control.ss(
-            self.A,
-            np.hstack([self.B, self.E]),
-            self.C,
-            np.hstack([self.D1, self.D2]),
-            inputs=["u", "w"],
-            outputs=list(QUARTER_OUTPUTS),
-            states=list(QUARTER_STATES),
-        )
+        return _statespace(self, ["u", "w"], QUARTER_OUTPUTS, QUARTER_STATES)
 
 
 def quarter_car(params: QuarterCarParams | None = None, cs: float = 1317.0) -> QuarterCarModel:
@@ -118,15 +116,7 @@ class VehicleModel:
 
     def statespace(self) -> control.StateSpace:
         """Continuous StateSpace with inputs [f..., x0...] and named states/outputs."""
-        return control.ss(
-            self.A,
-            np.hstack([self.B, self.E]),
-            self.C,
-            np.hstack([self.D1, self.D2]),
-            inputs=list(self.force_inputs + self.road_inputs),
-            outputs=list(self.outputs),
-            states=list(self.states),
-        )
+        return _statespace(self, self.force_inputs + self.road_inputs, self.outputs, self.states)
 
     def natural_frequencies(self) -> np.ndarray:
         """Undamped natural frequencies [Hz], ascending: sqrt(eig(M^-1 K)) / 2 pi."""

@@ -383,17 +383,15 @@ class VirtualRigBus(BusABC):
             self._fd = -1
 
     # ---------------------------------------------------------------------- sending
-    def send(self, msg: Message, timeout: float | None = None) -> None:
-        """Put one frame on the bus; never blocks longer than the lock timeout.
-
-        Raises ``ValueError`` for a frame that cannot exist (length, id range) and
-        ``CanOperationError`` when the bus is closed or the channel lock stays taken.
-        """
+    def _usable(self) -> None:
         if self._closed or _getpid() != self._pid:
             raise CanOperationError(
                 "rigvbus: bus is shut down" if self._closed
                 else "rigvbus: bus was opened before fork(); open it in this process"
             )
+
+    def _fields(self, msg: Message) -> tuple:
+        """(arbitration id, flags, dlc, length, data) of a frame for its ring slot."""
         arb = msg.arbitration_id
         data = msg.data
         length = dlc = len(data)
@@ -410,6 +408,11 @@ class VirtualRigBus(BusABC):
                 length, data, dlc = 0, b"", msg.dlc
         else:  # the rig's frames: classic, data, 11-bit
             flags = FLAG_EXTENDED if msg.is_extended_id else 0
+        return arb, flags, dlc, length, data
+
+    def _publish(self, fields: list[tuple], timeout: float | None) -> None:
+        """Write the frames into consecutive ring slots under the channel lock, with one
+        timestamp, then ring every other member's doorbell once."""
         mm = self._mm
         fd = self._fd
         with self._send_lock:
@@ -424,12 +427,23 @@ class VirtualRigBus(BusABC):
                 ts = _now()
                 if last - CLOCK_STEP_S < ts < last:  # wall clock stepped back a little: hold
                     ts = last
-                _slot_into(mm, HEADER_SIZE + (seq % self._nslots) * SLOT_SIZE,
-                           seq, ts, self._id, arb, flags, dlc, length, data)
-                _head_ts_into(mm, HEAD_OFF, seq + 1, ts)  # publish (x86-64 keeps store order)
+                for arb, flags, dlc, length, data in fields:
+                    _slot_into(mm, HEADER_SIZE + (seq % self._nslots) * SLOT_SIZE,
+                               seq, ts, self._id, arb, flags, dlc, length, data)
+                    seq += 1
+                _head_ts_into(mm, HEAD_OFF, seq, ts)  # publish (x86-64 keeps store order)
             finally:
                 _flock(fd, _LOCK_UN)
             self._ring_bells()
+
+    def send(self, msg: Message, timeout: float | None = None) -> None:
+        """Put one frame on the bus; never blocks longer than the lock timeout.
+
+        Raises ``ValueError`` for a frame that cannot exist (length, id range) and
+        ``CanOperationError`` when the bus is closed or the channel lock stays taken.
+        """
+        self._usable()
+        self._publish([self._fields(msg)], timeout)
 
     def send_many(self, msgs: list[Message], timeout: float | None = None) -> None:
         """Put several frames on the bus back to back (rigvbus extension, not python-can API).
@@ -437,48 +451,10 @@ class VirtualRigBus(BusABC):
         Same result as ``send`` for each in turn, but one lock and one doorbell per member
         for all of them, no other member's frame in between, and one timestamp for all.
         """
-        if self._closed or _getpid() != self._pid:
-            raise CanOperationError("rigvbus: bus is shut down or was opened before fork()")
-        fields = []
-        for msg in msgs:
-            data = msg.data
-            length = len(data)
-            flags = (
-                msg.is_extended_id
-                | msg.is_remote_frame << 1
-                | msg.is_error_frame << 2
-                | msg.is_fd << 3
-                | msg.bitrate_switch << 4
-                | msg.error_state_indicator << 5
-            )
-            if self._check(msg, flags, length):
-                length, data = 0, b""
-            dlc = msg.dlc if flags & FLAG_REMOTE else length
-            fields.append((msg.arbitration_id, flags, dlc, length, data))
-        if not fields:
-            return
-        mm = self._mm
-        fd = self._fd
-        with self._send_lock:
-            try:
-                _flock(fd, _LOCK_EX_NB)
-            except BlockingIOError:
-                self._lock_slow(self._lock_timeout if timeout is None else timeout)
-            try:
-                if _u64_at(mm, GEN_OFF)[0] != self._gen:
-                    self._rescan_locked()
-                seq, last = _head_ts_at(mm, HEAD_OFF)
-                ts = _now()
-                if last - CLOCK_STEP_S < ts < last:
-                    ts = last
-                for arb, flags, dlc, length, data in fields:
-                    _slot_into(mm, HEADER_SIZE + (seq % self._nslots) * SLOT_SIZE,
-                               seq, ts, self._id, arb, flags, dlc, length, data)
-                    seq += 1
-                _head_ts_into(mm, HEAD_OFF, seq, ts)
-            finally:
-                _flock(fd, _LOCK_UN)
-            self._ring_bells()
+        self._usable()
+        fields = [self._fields(msg) for msg in msgs]
+        if fields:
+            self._publish(fields, timeout)
 
     @staticmethod
     def _check(msg: Message, flags: int, length: int) -> bool:

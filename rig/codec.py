@@ -30,7 +30,7 @@ import can
 import cantools
 
 from rig import CORNERS, DBC_PATH
-from rig.e2e import CRC8_TABLE, XOR_OUT, crc_byte_index, data_id_register
+from rig.e2e import crc_byte_index, data_id_register, payload_crc
 from rig.errors import CodecError
 
 COUNTER_SIGNAL = "COUNTER"
@@ -109,7 +109,7 @@ class _Spec:
     """Everything the hot path needs about one message, precomputed at load."""
 
     __slots__ = (
-        "name", "frame_id", "length", "message", "is_fd", "crc_index", "crc_init", "crc_tail",
+        "name", "frame_id", "length", "message", "is_fd", "crc_index", "crc_init",
         "be_fmt", "le_fmt", "dec_scaled", "enc", "choices", "names", "cycle_time",
         "max_age", "si_units", "ranges_si",
     )
@@ -190,7 +190,6 @@ class Codec:
             raise CodecError(f"{name}: only 11-bit frame IDs are used on the rig bus")
         spec.crc_index = crc_byte_index(signals[CRC_SIGNAL], message.length, name)
         spec.crc_init = data_id_register(message.frame_id)
-        spec.crc_tail = spec.crc_index + 1 < message.length
         formats = message._codecs["formats"]
         has_be = any(s.byte_order == "big_endian" for s in message.signals)
         has_le = any(s.byte_order == "little_endian" for s in message.signals)
@@ -351,14 +350,7 @@ class Codec:
         else:
             packed = int.from_bytes(spec.be_fmt.pack(raw), "big") | int.from_bytes(spec.le_fmt.pack(raw), "little")
             data = bytearray(packed.to_bytes(spec.length, "big"))
-        table, ci = CRC8_TABLE, spec.crc_index
-        crc = spec.crc_init
-        for b in data[:ci]:
-            crc = table[crc ^ b]
-        if spec.crc_tail:
-            for b in data[ci + 1 :]:
-                crc = table[crc ^ b]
-        data[ci] = crc ^ XOR_OUT
+        data[spec.crc_index] = payload_crc(spec.crc_init, data, spec.crc_index)
         return can.Message(
             arbitration_id=spec.frame_id, data=data, is_extended_id=False, is_fd=spec.is_fd,
             dlc=spec.length,
@@ -417,14 +409,7 @@ class Codec:
         data = msg.data
         if len(data) != spec.length:
             return self._drop("wrong_length", spec.name)
-        table, ci = CRC8_TABLE, spec.crc_index
-        crc = spec.crc_init
-        for b in data[:ci]:
-            crc = table[crc ^ b]
-        if spec.crc_tail:
-            for b in data[ci + 1 :]:
-                crc = table[crc ^ b]
-        if crc ^ XOR_OUT != data[ci]:
+        if payload_crc(spec.crc_init, data, spec.crc_index) != data[spec.crc_index]:
             return self._drop("bad_crc", spec.name)
         if spec.be_fmt is None:
             values = spec.le_fmt.unpack(data[::-1])

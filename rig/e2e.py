@@ -60,10 +60,21 @@ def data_id_register(frame_id: int) -> int:
     return crc8_update(INIT, data_id_bytes(frame_id))
 
 
+def payload_crc(register: int, data: bytes | bytearray, crc_index: int) -> int:
+    """CRC of every byte of ``data`` except ``data[crc_index]``, starting from ``register``
+    (data_id_register of the frame ID, computed once per message). The codec's hot path."""
+    table = CRC8_TABLE
+    crc = register
+    for b in data[:crc_index]:
+        crc = table[crc ^ b]
+    for b in data[crc_index + 1 :]:
+        crc = table[crc ^ b]
+    return crc ^ XOR_OUT
+
+
 def frame_crc(frame_id: int, data: bytes | bytearray, crc_index: int) -> int:
     """CRC of a frame: data ID, then every byte of ``data`` except ``data[crc_index]``."""
-    crc = crc8_update(data_id_register(frame_id), data[:crc_index])
-    return crc8_update(crc, data[crc_index + 1 :]) ^ XOR_OUT
+    return payload_crc(data_id_register(frame_id), data, crc_index)
 
 
 def protect(frame_id: int, data: bytearray, crc_index: int) -> bytearray:

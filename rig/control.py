@@ -17,13 +17,10 @@ from dataclasses import dataclass
 
 from controllers.estimator import SteadyStateEstimator
 from controllers.models import quarter_car
-from controllers.params import BinghamParams, LagParams, QuarterCarParams, damper_preset
+from controllers.params import BinghamParams, FullCarParams, LagParams, QuarterCarParams, damper_preset
 
 from rig import CORNERS
 
-# Table 4.12 (seed 4.6): a, b [m], m2 [kg], m1 [kg], ks front/rear [N/m], kt [N/m]
-_FULL = {"a": 1.4, "b": 1.7, "m2": 1500.0, "m1": 59.0, "ks_front": 35_000.0,
-         "ks_rear": 38_000.0, "kt": 190_000.0}
 
 LAW_NAMES = {"passive": "passive", "skyhook": "skyhook", "II": "controller_ii",
              "I": "controller_i", "lqg": "lqg"}
@@ -35,26 +32,31 @@ def corner_params(plant: str, corner: str) -> QuarterCarParams:
     if plant == "quarter":
         return QuarterCarParams()
     if plant == "full":
-        p = _FULL
+        p = FullCarParams()  # Table 4.12
         front = corner.startswith("F")
-        share = (p["b"] if front else p["a"]) / (p["a"] + p["b"]) / 2.0
-        return QuarterCarParams(ks=p["ks_front"] if front else p["ks_rear"], kt=p["kt"],
-                                m2=p["m2"] * share, m1=p["m1"])
+        share = (p.b if front else p.a) / (p.a + p.b) / 2.0
+        return QuarterCarParams(ks=p.ks_front if front else p.ks_rear, kt=p.kt, m2=p.m2 * share, m1=p.m1)
     raise ValueError(f"unknown plant model {plant!r} (quarter, full)")
 
 
 class CurrentBelief:
-    """Dead time + first-order lag of the coil current, rise/fall values (Table 4.4)."""
+    """Dead time + first-order lag of the coil current, rise/fall values (Table 4.4).
+
+    Each change of the commanded current takes effect after the dead time of its own
+    direction (the plant's model, rig.plant.lag), then the current follows the target with
+    the time constant of the direction it moves in. Discrete: dead times in whole samples.
+    """
 
     def __init__(self, lag: LagParams, dt: float, i0: float = 0.0):
         self.lag = lag
         self.n_rise = max(int(round(lag.dead_time_rise / dt)), 0)
         self.n_fall = max(int(round(lag.dead_time_fall / dt)), 0)
-        n = max(self.n_rise, self.n_fall) + 1
+        n = max(self.n_rise, self.n_fall) + 2
         self.hist = [i0] * n
         self.pos = 0
         self.a_rise = 1.0 - math.exp(-dt / lag.time_constant_rise) if lag.time_constant_rise > 0 else 1.0
         self.a_fall = 1.0 - math.exp(-dt / lag.time_constant_fall) if lag.time_constant_fall > 0 else 1.0
+        self.target = i0
         self.current = i0
 
     def push(self, commanded: float) -> None:
@@ -64,14 +66,18 @@ class CurrentBelief:
 
     def step(self) -> float:
         """Advance one sample; returns the believed coil current [A]."""
-        n = len(self.hist)
-        target_rise = self.hist[(self.pos - self.n_rise) % n]
-        target_fall = self.hist[(self.pos - self.n_fall) % n]
-        i = self.current
-        if target_rise > i:
-            i += self.a_rise * (target_rise - i)
-        elif target_fall < i:
-            i += self.a_fall * (target_fall - i)
+        hist, n, pos = self.hist, len(self.hist), self.pos
+        # a change made n_d samples ago takes effect now if its direction has that dead time;
+        # the one with the shorter dead time was made later, so it is applied last
+        for delay, rising in sorted(((self.n_rise, True), (self.n_fall, False)), reverse=True):
+            value, before = hist[(pos - delay) % n], hist[(pos - delay - 1) % n]
+            if (value > before) if rising else (value < before):
+                self.target = value
+        i, target = self.current, self.target
+        if target > i:
+            i += self.a_rise * (target - i)
+        elif target < i:
+            i += self.a_fall * (target - i)
         self.current = i
         return i
 

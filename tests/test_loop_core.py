@@ -256,3 +256,25 @@ def test_fault_injection_specs():
     got = [bus.recv(0.0) for _ in range(20)]
     flipped = [i for i, m in enumerate(got) if m.data[0] == 1]
     assert flipped == [6, 13] and bus.injected["corrupted"] == 2
+
+
+def test_current_belief_each_change_takes_its_own_dead_time():
+    """Rising dead time longer than falling (as a bench may identify): a down step starts
+    falling after the fall dead time and is not pulled back up while the rise one runs."""
+    from controllers.params import LagParams
+    from rig.control import CurrentBelief
+
+    dt = 0.002
+    belief = CurrentBelief(LagParams(0.012, 0.008, 0.006, 0.022), dt, i0=1.0)
+    trace = []
+    for k in range(30):
+        belief.push(0.0)
+        trace.append(belief.step())
+    assert trace[2] == 1.0 and trace[3] < 1.0  # 3 samples = 6 ms of fall dead time
+    assert all(b <= a for a, b in zip(trace, trace[1:]))  # monotone, never back up
+    belief = CurrentBelief(LagParams(0.012, 0.008, 0.006, 0.022), dt, i0=0.0)
+    up = []
+    for k in range(30):
+        belief.push(2.0)
+        up.append(belief.step())
+    assert up[5] == 0.0 and up[6] > 0.0  # 6 samples = 12 ms of rise dead time

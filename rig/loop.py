@@ -205,8 +205,12 @@ class RigLoop:
         partial_wait = opts.lockstep_timeout if lockstep else 0.5 * period
         body_id = self._ids["DAQ_ACCEL_BODY"]
         self._progress = (progress_every, n_profile)
+        if log is not None:
+            log.defer = True  # no log I/O between a sample's last frame and its command
         with rt.no_gc():
             while not core.finished:
+                if log is not None and not core.assembler.pending:
+                    log.commit()
                 if self._stop_signal is not None:
                     why = self._stop_signal
                     self._stop_signal = None

@@ -109,6 +109,10 @@ class McapLog:
         self._seq = 0
         self.frames_logged = 0
         self.closed = False
+        self.defer = False
+        """When True, records are held in memory until ``commit()``: the real-time loop sets it
+        so that no chunk is written between a sample's last frame and the command it sends."""
+        self._held: list[tuple[int, int, bytes]] = []
         self._writer.add_metadata("run", {k: json.dumps(v) if not isinstance(v, str) else v
                                           for k, v in run_config.items()})
         self.write("run", start_time, {"kind": "config", **run_config})
@@ -139,6 +143,12 @@ class McapLog:
 
     def _add(self, channel: int, t: float, data: bytes) -> None:
         ns = max(int(t * 1e9), 0)
+        if self.defer:
+            self._held.append((channel, ns, data))
+        else:
+            self._write(channel, ns, data)
+
+    def _write(self, channel: int, ns: int, data: bytes) -> None:
         self._seq += 1
         self._writer.add_message(channel, log_time=ns, data=data, publish_time=ns, sequence=self._seq)
         if self._last_flush_ns is None:
@@ -146,6 +156,12 @@ class McapLog:
         elif ns - self._last_flush_ns >= self._flush_period_ns:
             self.flush()
             self._last_flush_ns = ns
+
+    def commit(self) -> None:
+        """Write the records held while ``defer`` was set, in order (chunks, periodic flush)."""
+        held, self._held = self._held, []
+        for channel, ns, data in held:
+            self._write(channel, ns, data)
 
     def flush(self) -> None:
         """Close the current chunk so that it reaches the file (survives kill -9)."""
@@ -158,6 +174,8 @@ class McapLog:
         """Write the summary record (if any), the MCAP footer, and close the file."""
         if self.closed:
             return
+        self.defer = False
+        self.commit()
         if summary is not None:
             self.write("run", t, {"kind": "summary", **summary})
         self._writer.finish()

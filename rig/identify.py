@@ -292,7 +292,7 @@ def plot_lag_steps(record: BenchRecord, schedule: BenchSchedule, steps: list[Ste
         ax.set_xlim(-20, 200)
         ax.set_xlabel("time after the commanded step [ms]")
         ax.set_ylabel("normalised force change [-]")
-        ax.set_title(f"MR damper current step {label} ({len(items)} repeats)")
+        ax.set_title(f"MR damper current step {label} ({len(items)} steps: repeats x 2 strokes)")
         ax.legend(loc="lower right")
         ax.grid(True, alpha=0.3)
         path = out_dir / f"lag_{label.replace('.', 'p')}.png"

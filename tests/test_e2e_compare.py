@@ -2,9 +2,9 @@
 default lag), controller I beats passive on RMS body acceleration and controller II sits
 between the two.
 
-Short runs (6 s) vary with the drive's seed (I vs II differ by about 1 %), so the test
-compares the mean RMS over three drive seeds; the 20 s runs of `rig experiment` give the
-figures of the README table.
+Runs of 12 s, three drive seeds, each must order I < II < passive (measured: I beats II by
+1-3 % and passive by 6-9 % on this drive; 6 s runs, mostly ramp, do not always order). The
+20 s runs of `rig experiment` give the figures of the README table.
 """
 from __future__ import annotations
 
@@ -18,7 +18,7 @@ CONTROLLERS = ("passive", "II", "I")
 
 def _rms(task):
     controller, seed = task
-    s = execute(RunConfig(controller=controller, profile="random", duration=6.0, log=None, seed=seed))
+    s = execute(RunConfig(controller=controller, profile="random", duration=12.0, log=None, seed=seed))
     assert s["exit_reason"] == "completed"
     assert s["frames"]["dropped"]["total"] == 0
     return task, s["metrics"]["FL"]["body_accel_rms"]
@@ -28,5 +28,6 @@ def test_controller_i_beats_passive_and_ii_sits_between():
     tasks = [(c, s) for s in SEEDS for c in CONTROLLERS]
     with mp.get_context("fork").Pool(2) as pool:
         rms = dict(pool.map(_rms, tasks))
-    mean = {c: sum(rms[(c, s)] for s in SEEDS) / len(SEEDS) for c in CONTROLLERS}
-    assert mean["I"] < mean["II"] < mean["passive"], mean
+    for seed in SEEDS:
+        run = {c: rms[(c, seed)] for c in CONTROLLERS}
+        assert run["I"] < run["II"] < run["passive"], (seed, run)

@@ -152,23 +152,19 @@ class SMCLaw(ControlLaw):
         return self._z[2] if self._pred is not None else estimate[3]
 
     def _wanted(self, measurement: Measurement, estimate: Sequence[float]) -> float:
-        if self._pred is not None:
-            gz, kz, vz, hz = self._z = self._predict(measurement, estimate)
-            s = gz + self._gamma
-            self.last_s = s
-            z = s / self._phi
-            sat = 1.0 if z > 1.0 else (-1.0 if z < -1.0 else z)
-            return kz - (self._ge * measurement.post_disp + self._alpha * sat + self._beta * s) / self._gb
-        x0, x1, x2, x3 = estimate
-        g0, g1, g2, g3 = self._G
-        s = g0 * x0 + g1 * x1 + g2 * x2 + g3 * x3 + self._gb_dt * self._sum + self._gamma
+        if self._pred is not None:  # G z and K z of the predicted state
+            gz, kz, _, _ = self._z = self._predict(measurement, estimate)
+        else:  # eq. 4.35 as printed: G x + GB * (sum of the ring) dt
+            x0, x1, x2, x3 = estimate
+            g0, g1, g2, g3 = self._G
+            k0, k1, k2, k3 = self._K
+            gz = g0 * x0 + g1 * x1 + g2 * x2 + g3 * x3 + self._gb_dt * self._sum
+            kz = k0 * x0 + k1 * x1 + k2 * x2 + k3 * x3
+        s = gz + self._gamma
         self.last_s = s
         z = s / self._phi
         sat = 1.0 if z > 1.0 else (-1.0 if z < -1.0 else z)
-        k0, k1, k2, k3 = self._K
-        return (k0 * x0 + k1 * x1 + k2 * x2 + k3 * x3) - (
-            self._ge * measurement.post_disp + self._alpha * sat + self._beta * s
-        ) / self._gb
+        return kz - (self._ge * measurement.post_disp + self._alpha * sat + self._beta * s) / self._gb  # eq. 4.38
 
     def _record(self, u: float, estimate: Sequence[float]) -> None:
         if self._pred is not None:

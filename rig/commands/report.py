@@ -19,6 +19,16 @@ def register(subparsers) -> None:
     p.set_defaults(func=run)
 
 
+UNITS = {"body_accel": "m/s^2", "wheel_accel": "m/s^2", "deflection": "m", "post": "m", "tyre_load": "N"}
+
+
+def _unit(key: str) -> str:
+    """SI unit of a metric key such as body_accel_rms or tyre_load_settling_s."""
+    if key.endswith("_s"):
+        return "s"
+    return next((u for q, u in UNITS.items() if key.startswith(q)), "-")
+
+
 def run(args) -> int:
     if not args.json:
         print(f"rig report: reading {args.log}", file=sys.stderr)
@@ -29,9 +39,9 @@ def run(args) -> int:
     print(f"{rep['controller']} on {rep['profile']} ({rep['plant']}), {rep['run_samples']} samples, "
           f"exit {rep['exit_reason']}{'' if rep['complete_log'] else ', log cut short (no footer)'}")
     keys = [k for k in next(iter(rep["metrics"].values())).keys()] if rep["metrics"] else []
-    print(f"{'corner':6} " + " ".join(f"{k:>20}" for k in keys))
+    print(f"{'corner':6} " + " ".join(f"{k + ' [' + _unit(k) + ']':>24}" for k in keys))
     for c, m in rep["metrics"].items():
-        print(f"{c:6} " + " ".join(f"{'-' if m[k] is None else format(m[k], '.5g'):>20}" for k in keys))
+        print(f"{c:6} " + " ".join(f"{'-' if m[k] is None else format(m[k], '.5g'):>24}" for k in keys))
     for p in rep["plots"]:
         print(f"wrote {p}")
     return 0

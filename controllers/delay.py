@@ -305,6 +305,17 @@ def lmi_design(A, B, h: float, eps_grid=(0.001, 0.003, 0.01, 0.03, 0.1, 0.3, 1.0
 # The SMC loops, linearised in the boundary layer
 # ---------------------------------------------------------------------------------------
 
+def _smc_terms(gains, params, cs: float):
+    """A, B (vector), G, K, GB and beta_eff = beta + alpha/phi of the SMC on eq. 4.34."""
+    from controllers.models import quarter_car
+
+    m = quarter_car(params, cs=cs)
+    A, B = m.A, m.B[:, 0]
+    G = np.asarray(gains.G, float)
+    K = np.asarray(gains.K, float)
+    return A, B, G, K, float(G @ B), gains.beta + gains.alpha / gains.phi
+
+
 def smc_loop(gains, params=None, cs: float = 400.0, controller: str = "I", predictor: str = "exact"):
     """(A0, b, k) of the linearised closed loop that the SMC law of eq. 4.35-4.38 makes with
     the plant x' = A x + B u(t - tau), as a function of the plant lag tau.
@@ -326,14 +337,7 @@ def smc_loop(gains, params=None, cs: float = 400.0, controller: str = "I", predi
       u = K x - beta_eff/GB s: returns A0 = [[A, 0], [-GB K, 0]], b = [B; GB],
       k = [K, -beta_eff/GB].
     """
-    from controllers.models import quarter_car
-
-    m = quarter_car(params, cs=cs)
-    A, B = m.A, m.B[:, 0]
-    G = np.asarray(gains.G, float)
-    K = np.asarray(gains.K, float)
-    gb = float(G @ B)
-    beta_eff = gains.beta + gains.alpha / gains.phi
+    A, B, G, K, gb, beta_eff = _smc_terms(gains, params, cs)
     if predictor not in ("exact", "integral"):
         raise ValueError(f"predictor must be 'exact' or 'integral', got {predictor!r}")
     if controller == "I" and predictor == "exact":
@@ -378,28 +382,30 @@ def predictor_loop_terms(gains, tau_design: float, w: np.ndarray, params=None, c
 
     At tau_p = tau_d, a - b e^{-l tau_d} = 1 - H (l I - A)^-1 B: the delay-free loop.
     """
-    from controllers.models import quarter_car
+    return _predictor_evaluator(gains, tau_design, params, cs)(w)
 
-    m = quarter_car(params, cs=cs)
-    A, B = m.A, m.B[:, 0]
-    G = np.asarray(gains.G, float)
-    K = np.asarray(gains.K, float)
-    gb = float(G @ B)
-    beta_eff = gains.beta + gains.alpha / gains.phi
+
+def _predictor_evaluator(gains, tau_design: float, params, cs: float):
+    """w [rad/s] -> (a(jw), b(jw)) of predictor_loop_terms, with the model built once."""
+    A, B, G, K, gb, beta_eff = _smc_terms(gains, params, cs)
     phi = scipy.linalg.expm(A * tau_design)
     h_const = K - beta_eff / gb * G
     h_int = beta_eff / gb * (G @ (A + np.outer(B, K)))
     eye = np.eye(A.shape[0])
-    a = np.empty(w.size, complex)
-    b = np.empty(w.size, complex)
-    for i, ww in enumerate(w):
-        lam = 1j * ww
-        H = h_const + h_int / lam
-        res = np.linalg.solve(lam * eye - A, eye)
-        P = res @ (eye - np.exp(-lam * tau_design) * phi) @ B
-        a[i] = 1.0 - H @ P
-        b[i] = H @ phi @ res @ B
-    return a, b
+
+    def terms(w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        a = np.empty(w.size, complex)
+        b = np.empty(w.size, complex)
+        for i, ww in enumerate(w):
+            lam = 1j * ww
+            H = h_const + h_int / lam
+            res = np.linalg.solve(lam * eye - A, eye)
+            P = res @ (eye - np.exp(-lam * tau_design) * phi) @ B
+            a[i] = 1.0 - H @ P
+            b[i] = H @ phi @ res @ B
+        return a, b
+
+    return terms
 
 
 def predictor_mismatch_margin(gains, tau_design: float, params=None, cs: float = 400.0,
@@ -412,12 +418,13 @@ def predictor_mismatch_margin(gains, tau_design: float, params=None, cs: float =
     tau_p = tau_design when A + B K is Hurwitz (delay-free there); the nearest crossing lags
     below and above bound the interval. upper = inf when none up to tau_max [s].
     """
+    terms = _predictor_evaluator(gains, tau_design, params, cs)
     w = np.geomspace(w_min, w_max, n_grid)
-    a, b = predictor_loop_terms(gains, tau_design, w, params, cs)
+    a, b = terms(w)
     f = np.abs(a) - np.abs(b)
 
     def diff(ww: float) -> float:
-        aa, bb = predictor_loop_terms(gains, tau_design, np.array([ww]), params, cs)
+        aa, bb = terms(np.array([ww]))
         return float(abs(aa[0]) - abs(bb[0]))
 
     lower, upper = 0.0, math.inf
@@ -427,7 +434,7 @@ def predictor_mismatch_margin(gains, tau_design: float, params=None, cs: float =
             wc = brentq(diff, w[i], w[i + 1], xtol=1e-10) if f[i] != f[i + 1] else w[i]
         except ValueError:
             wc = w[i]
-        aa, bb = predictor_loop_terms(gains, tau_design, np.array([wc]), params, cs)
+        aa, bb = terms(np.array([wc]))
         base = (np.angle(bb[0] / aa[0]) % (2 * np.pi)) / wc
         step = 2 * np.pi / wc
         m = 0

@@ -32,6 +32,14 @@ def _check_positive(obj: object, names: tuple[str, ...]) -> None:
             raise ValueError(f"{type(obj).__name__}.{name} must be finite and > 0, got {value!r}")
 
 
+def _check_nonnegative(obj: object, names: tuple[str, ...]) -> None:
+    """ValueError unless every named field is finite and >= 0."""
+    for name in names:
+        value = getattr(obj, name)
+        if not (math.isfinite(value) and value >= 0.0):
+            raise ValueError(f"{type(obj).__name__}.{name} must be finite and >= 0, got {value!r}")
+
+
 @dataclass(frozen=True)
 class HalfCarParams:
     """4-DOF half car (pitch plane) of eq. 4.1-4.3, Figure 4.1.
@@ -58,10 +66,7 @@ class HalfCarParams:
 
     def __post_init__(self) -> None:
         _check_positive(self, ("m2", "i_pitch", "a", "b", "m1f", "m1r", "ksf", "ksr", "ktf", "ktr"))
-        for name in ("csf", "csr"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0.0):
-                raise ValueError(f"HalfCarParams.{name} must be finite and >= 0, got {value!r}")
+        _check_nonnegative(self, ("csf", "csr"))
 
     @property
     def distribution_coefficient(self) -> float:
@@ -103,10 +108,7 @@ class FullCarParams:
 
     def __post_init__(self) -> None:
         _check_positive(self, ("m2", "i_pitch", "i_roll", "a", "b", "t", "m1", "ks_front", "ks_rear", "kt"))
-        for name in ("cs_front", "cs_rear"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0.0):
-                raise ValueError(f"FullCarParams.{name} must be finite and >= 0, got {value!r}")
+        _check_nonnegative(self, ("cs_front", "cs_rear"))
 
     def half_car(self) -> HalfCarParams:
         """One side of this car as the half car of eq. 4.3 (half body mass and pitch inertia)."""

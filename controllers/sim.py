@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.linalg
 
+from controllers.lag import LagLine
 from controllers.laws.base import ControlLaw, Measurement
 from controllers.models import quarter_car
 from controllers.params import BinghamParams, LagParams, QuarterCarParams
@@ -125,47 +126,6 @@ class SimResult:
         return float(self.t[last + 1] - self.road.t0)
 
 
-class _Lag:
-    """Dead time then first order, rise/fall (LagParams), or a pure dead time (float), on a
-    scalar level, stepped every plant step h. For a signed force (ideal actuator) rise means
-    |target| > |y|."""
-
-    def __init__(self, lag: float | LagParams, h: float):
-        if isinstance(lag, LagParams):
-            self.n_rise = int(round(lag.dead_time_rise / h))
-            self.n_fall = int(round(lag.dead_time_fall / h))
-            self.a_rise = 1.0 - math.exp(-h / lag.time_constant_rise) if lag.time_constant_rise > 0 else 1.0
-            self.a_fall = 1.0 - math.exp(-h / lag.time_constant_fall) if lag.time_constant_fall > 0 else 1.0
-        else:
-            tau = float(lag)
-            if not (math.isfinite(tau) and tau >= 0):
-                raise ValueError(f"lag must be >= 0 s, got {lag!r}")
-            self.n_rise = self.n_fall = int(round(tau / h))
-            self.a_rise = self.a_fall = 1.0
-        self.size = max(self.n_rise, self.n_fall) + 1
-        self.buf = [0.0] * self.size
-        self.pos = 0
-        self.y = 0.0
-
-    def reset(self, value: float) -> None:
-        self.buf = [value] * self.size
-        self.y = value
-
-    def step(self, command: float) -> float:
-        size, pos = self.size, self.pos
-        self.buf[pos] = command
-        rise = self.buf[(pos - self.n_rise) % size]
-        fall = self.buf[(pos - self.n_fall) % size]
-        self.pos = (pos + 1) % size
-        y = self.y
-        if abs(rise) > abs(y) or (rise * y < 0.0):
-            y += (rise - y) * self.a_rise
-        elif abs(fall) < abs(y):
-            y += (fall - y) * self.a_fall
-        self.y = y
-        return y
-
-
 def _discretise(A: np.ndarray, B: np.ndarray, E: np.ndarray, h: float):
     n = A.shape[0]
     M = np.zeros((n + 2, n + 2))
@@ -219,7 +179,7 @@ def simulate(
     g3 = -gu[3]  # > 0: u decelerates v
     inv_eps = 1.0 / V_EPS
     mr = actuator == "mr"
-    lagger = _Lag(lag, h)
+    lagger = LagLine(lag, h)
     f_min = d.coulomb_force(d.i_min)
     a1c, a2c, a3c = d.a1, d.a2, d.a3
     if mr:
@@ -261,7 +221,7 @@ def simulate(
         cur[k] = i_c
         level = (a1c * i_c + a2c) * i_c + a3c if mr else u_c
         for _ in range(sub):
-            y = lagger.step(level)
+            y = lagger(level)
             wm = 0.5 * (float(x0s[k_fine]) + float(x0s[k_fine + 1]))
             r0, r1, r2, r3 = P
             n0 = r0[0] * s0 + r0[1] * s1 + r0[2] * s2 + r0[3] * s3 + gw[0] * wm

@@ -12,10 +12,10 @@ corner of the Table 4.12 car (sprung mass share m2 b/(a+b)/2 front, m2 a/(a+b)/2
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 from controllers.estimator import SteadyStateEstimator
+from controllers.lag import LagLine
 from controllers.models import quarter_car
 from controllers.params import BinghamParams, FullCarParams, LagParams, QuarterCarParams, damper_preset
 
@@ -39,47 +39,16 @@ def corner_params(plant: str, corner: str) -> QuarterCarParams:
     raise ValueError(f"unknown plant model {plant!r} (quarter, full)")
 
 
-class CurrentBelief:
-    """Dead time + first-order lag of the coil current, rise/fall values (Table 4.4).
-
-    Each change of the commanded current takes effect after the dead time of its own
-    direction (the plant's model, rig.plant.lag), then the current follows the target with
-    the time constant of the direction it moves in. Discrete: dead times in whole samples.
-    """
+class CurrentBelief(LagLine):
+    """The loop's belief of the coil current [A]: commanded currents through the driver's
+    dead time + first-order lag (controllers.lag.LagLine); ``current`` is the belief now."""
 
     def __init__(self, lag: LagParams, dt: float, i0: float = 0.0):
-        self.lag = lag
-        self.n_rise = max(int(round(lag.dead_time_rise / dt)), 0)
-        self.n_fall = max(int(round(lag.dead_time_fall / dt)), 0)
-        n = max(self.n_rise, self.n_fall) + 2
-        self.hist = [i0] * n
-        self.pos = 0
-        self.a_rise = 1.0 - math.exp(-dt / lag.time_constant_rise) if lag.time_constant_rise > 0 else 1.0
-        self.a_fall = 1.0 - math.exp(-dt / lag.time_constant_fall) if lag.time_constant_fall > 0 else 1.0
-        self.target = i0
-        self.current = i0
+        super().__init__(lag, dt, i0)
 
-    def push(self, commanded: float) -> None:
-        """Record the current commanded this sample."""
-        self.pos = (self.pos + 1) % len(self.hist)
-        self.hist[self.pos] = commanded
-
-    def step(self) -> float:
-        """Advance one sample; returns the believed coil current [A]."""
-        hist, n, pos = self.hist, len(self.hist), self.pos
-        # a change made n_d samples ago takes effect now if its direction has that dead time;
-        # the one with the shorter dead time was made later, so it is applied last
-        for delay, rising in sorted(((self.n_rise, True), (self.n_fall, False)), reverse=True):
-            value, before = hist[(pos - delay) % n], hist[(pos - delay - 1) % n]
-            if (value > before) if rising else (value < before):
-                self.target = value
-        i, target = self.current, self.target
-        if target > i:
-            i += self.a_rise * (target - i)
-        elif target < i:
-            i += self.a_fall * (target - i)
-        self.current = i
-        return i
+    @property
+    def current(self) -> float:
+        return self.y
 
 
 @dataclass

@@ -28,6 +28,16 @@ from rig.bus import vbus
 PEER = Path(__file__).with_name("bus_peer.py")
 
 
+@pytest.fixture(autouse=True, params=["native", "python"])
+def ring_path(request, monkeypatch):
+    """Every test runs twice: rigvbus's C fast path, then its pure-Python path (child
+    processes inherit the choice through RIGVBUS_NATIVE)."""
+    if request.param == "native" and vbus._native is None:
+        pytest.skip("rig.bus._ring is not built (test_native_extension_is_built fails)")
+    monkeypatch.setenv("RIGVBUS_NATIVE", "1" if request.param == "native" else "0")
+    return request.param
+
+
 class Peer:
     """A bus member in a child process (tests/bus_peer.py); always reaped by ``close``."""
 
@@ -465,3 +475,70 @@ def test_send_many_puts_frames_back_to_back(spec, buses):
     with pytest.raises(ValueError):
         tx.send_many([frame(0x1), frame(0x2, bytes(9))])  # checked before any is sent
     assert drain(rx, 0.05) == []
+
+
+# ------------------------------------------------------------------ native fast path
+def test_native_extension_is_built(ring_path):
+    """setup.py builds rig.bus._ring on install; the machines have gcc and Python headers."""
+    assert vbus._native is not None
+    with open_bus(fresh_spec()) as bus:
+        assert bus.native == (ring_path == "native")
+
+
+def test_native_and_python_members_share_a_channel(spec, buses):
+    """One channel, one member per path: each sees the other's frames of every kind, in
+    order, with the same timestamps as a third member; counters and flags survive."""
+    if vbus._native is None:
+        pytest.skip("rig.bus._ring is not built")
+    fast, slow = buses(spec, native=True), buses(spec, native=False)
+    watch = buses(spec, native=True)
+    assert fast.native and not slow.native
+    kinds = [
+        frame(0x10, b"\x01\x02"),
+        frame(0x12345, b"\x03"),  # 29-bit: the native bus hands it to the Python path
+        can.Message(arbitration_id=0x20, data=bytes(range(12)), is_fd=True, bitrate_switch=True,
+                    is_extended_id=False),
+        can.Message(arbitration_id=0x21, is_remote_frame=True, dlc=3, is_extended_id=False),
+        frame(0x11, bytes(8)),
+    ]
+    for k, msg in enumerate(kinds):
+        (fast if k % 2 == 0 else slow).send(msg)
+    fast.send_many([frame(0x30 + i, bytes([i])) for i in range(3)])
+    slow.send_many([frame(0x40 + i, bytes([i])) for i in range(3)])
+    seen = drain(watch)
+    assert [m.arbitration_id for m in seen] == [0x10, 0x12345, 0x20, 0x21, 0x11,
+                                                0x30, 0x31, 0x32, 0x40, 0x41, 0x42]
+    by_slow = {m.arbitration_id: m for m in drain(slow)}
+    by_fast = {m.arbitration_id: m for m in drain(fast)}
+    assert sorted(by_slow) == sorted([0x10, 0x20, 0x11, 0x30, 0x31, 0x32])
+    assert sorted(by_fast) == sorted([0x12345, 0x21, 0x40, 0x41, 0x42])
+    for m in seen:
+        other = by_slow.get(m.arbitration_id) or by_fast[m.arbitration_id]
+        assert other.timestamp == m.timestamp and bytes(other.data) == bytes(m.data)
+        assert (other.is_fd, other.bitrate_switch, other.is_remote_frame, other.dlc,
+                other.is_extended_id) == (m.is_fd, m.bitrate_switch, m.is_remote_frame, m.dlc,
+                                          m.is_extended_id)
+    assert by_slow[0x20].is_fd and by_slow[0x20].bitrate_switch and len(by_slow[0x20].data) == 12
+    assert by_fast[0x21].is_remote_frame and by_fast[0x21].dlc == 3
+    assert by_fast[0x12345].is_extended_id and not by_slow[0x10].is_extended_id
+
+
+def test_shutdown_wakes_a_thread_waiting_in_recv(spec, buses):
+    """A recv blocked in another thread ends promptly with CanOperationError (not after its
+    timeout, and without touching the unmapped ring)."""
+    bus = buses(spec)
+    outcome = []
+
+    def wait() -> None:
+        try:
+            outcome.append(bus.recv(30.0))
+        except CanOperationError as exc:
+            outcome.append(exc)
+
+    t = threading.Thread(target=wait)
+    t.start()
+    time.sleep(0.2)
+    bus.shutdown()
+    t.join(10.0)
+    assert not t.is_alive() and len(outcome) == 1
+    assert isinstance(outcome[0], CanOperationError) or outcome[0] is None

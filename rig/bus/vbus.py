@@ -28,6 +28,14 @@ arbitration id u32, flags u8 (``FLAG_*``: extended, remote, error, fd, brs, esi)
 data length u8, 5 pad bytes, then 64 data bytes. A writer fills the slot, then publishes it
 by advancing the head; a reader that was overtaken while copying sees the head a full ring
 ahead and drops the copy. This relies on x86-64 store/load ordering (TSO).
+
+Native fast path: where the optional C extension ``rig.bus._ring`` is built (``setup.py``,
+by ``pip install``), ``send``/``send_many``/``recv`` of the common frames (classic, data,
+11-bit) run in C on the same ring with the same lock and doorbells, waiting in ``ppoll``
+without the GIL; anything unusual (FD, remote, error, 29-bit frames, a busy lock, a changed
+member list) takes the Python path below. Both paths share one channel unchanged.
+``native=False`` (or ``RIGVBUS_NATIVE=0`` in the environment) forces the Python path;
+``bus.native`` says which one a bus uses.
 """
 from __future__ import annotations
 
@@ -48,6 +56,11 @@ from typing import Any
 import can
 from can import BusABC, CanProtocol, Message
 from can.exceptions import CanInitializationError, CanOperationError
+
+try:
+    from rig.bus import _ring as _native
+except ImportError:  # not built (no compiler at install time): the Python path does it all
+    _native = None
 
 MAGIC = 0x52564231  # "RVB1"
 VERSION = 2  # 1: an earlier header layout
@@ -177,6 +190,16 @@ def sweep_dead_channels(base: Path, keep: str = "", min_age_s: float = 10.0) -> 
     return removed
 
 
+def _use_native(native: bool | str | None) -> bool:
+    """Whether a new bus takes the C fast path: asked (``native``; python-can passes config
+    values as strings) or by default, unless ``RIGVBUS_NATIVE=0``; never if it is not built."""
+    if native is None:
+        native = os.environ.get("RIGVBUS_NATIVE", "1")
+    if isinstance(native, str):
+        native = native.strip().lower() not in ("0", "false", "no", "off", "")
+    return bool(native) and _native is not None
+
+
 def channel_dir(channel: str) -> Path:
     """The directory of one channel (not created)."""
     return base_dir() / channel
@@ -188,8 +211,9 @@ class VirtualRigBus(BusABC):
     Parameters: ``channel`` (name, ``[A-Za-z0-9_.-]``, default ``rig0``),
     ``receive_own_messages`` (get the frames this instance sends), ``fd`` (reported protocol
     only: every member sees classic and FD frames), ``nslots`` (ring size of a new channel),
-    ``lock_timeout`` (s, the longest ``send`` waits for the channel lock). Other python-can
-    keyword arguments (``bitrate``, ``single_handle``, ...) are accepted and ignored.
+    ``lock_timeout`` (s, the longest ``send`` waits for the channel lock), ``native`` (use the
+    C fast path where built; default: unless ``RIGVBUS_NATIVE=0``). Other python-can keyword
+    arguments (``bitrate``, ``single_handle``, ...) are accepted and ignored.
     """
 
     def __init__(
@@ -200,6 +224,7 @@ class VirtualRigBus(BusABC):
         fd: bool = False,
         nslots: int = DEFAULT_NSLOTS,
         lock_timeout: float = DEFAULT_LOCK_TIMEOUT_S,
+        native: bool | str | None = None,
         **kwargs: Any,
     ) -> None:
         name = "rig0" if channel is None else str(channel)
@@ -215,8 +240,11 @@ class VirtualRigBus(BusABC):
         self._can_protocol = CanProtocol.CAN_FD if fd else CanProtocol.CAN_20
         self._lock_timeout = float(lock_timeout)
         self._send_lock = threading.Lock()
-        self.stats = {"overrun": 0, "bell_full": 0, "stale_removed": 0, "lock_waits": 0}
+        self._stats = {"overrun": 0, "bell_full": 0, "stale_removed": 0, "lock_waits": 0}
         self._bells: dict[str, socket.socket] = {}  # member socket name -> connected socket
+        self._bell_names: tuple[str, ...] = ()  # the same, as tuples for the native path
+        self._bell_fds: tuple[int, ...] = ()
+        self._ring = None  # the native fast path (rig.bus._ring.Ring), if used
         self._rx: socket.socket | None = None
         self._own_bell: socket.socket | None = None
         self._rcvtimeo: float | None = -1.0  # SO_RCVTIMEO now set on self._rx (None: forever)
@@ -225,6 +253,11 @@ class VirtualRigBus(BusABC):
         self._id_filters: list[tuple[int, int, bool | None]] | None = None
         try:
             self._open(int(nslots))
+            if _use_native(native):
+                self._ring = _native.Ring(
+                    self._mm, self._fd, self._rx.fileno(), self._nslots, self._id, self._next,
+                    name, self.receive_own_messages, Message, _FAST_MESSAGE,
+                )
         except OSError as exc:
             self._close_fds()
             raise CanInitializationError(f"rigvbus: cannot join channel {name}: {exc}") from exc
@@ -316,6 +349,11 @@ class VirtualRigBus(BusABC):
                 self._remove_stale(name)
             except FileNotFoundError:  # left meanwhile
                 pass
+        self._bells_changed()
+
+    def _bells_changed(self) -> None:
+        self._bell_names = tuple(self._bells)
+        self._bell_fds = tuple(sock.fileno() for sock in self._bells.values())
 
     @staticmethod
     def _connect(path: str) -> socket.socket:
@@ -329,7 +367,7 @@ class VirtualRigBus(BusABC):
         return sock
 
     def _remove_stale(self, name: str) -> None:
-        self.stats["stale_removed"] += 1
+        self._stats["stale_removed"] += 1
         try:
             os.unlink(self._dir / name)
         except FileNotFoundError:
@@ -365,9 +403,17 @@ class VirtualRigBus(BusABC):
             fcntl.flock(self._fd, fcntl.LOCK_UN)
 
     def _close_fds(self) -> None:
+        if self._ring is not None:
+            self._ring.close()  # releases the mapping (later, if a recv is waiting in C)
+        if self._own_bell is not None:  # wake a recv waiting in another thread
+            try:
+                self._own_bell.send(b"\x00")
+            except OSError:
+                pass
         for sock in self._bells.values():
             sock.close()
         self._bells.clear()
+        self._bells_changed()
         for sock in (self._rx, self._own_bell):
             if sock is not None:
                 sock.close()
@@ -442,6 +488,12 @@ class VirtualRigBus(BusABC):
         Raises ``ValueError`` for a frame that cannot exist (length, id range) and
         ``CanOperationError`` when the bus is closed or the channel lock stays taken.
         """
+        ring = self._ring
+        if ring is not None and not self._closed and _getpid() == self._pid:
+            with self._send_lock:
+                done = ring.publish((msg,), self._bell_fds, self._gen, self._own_fd())
+            if done is None or self._published(done):
+                return
         self._usable()
         self._publish([self._fields(msg)], timeout)
 
@@ -451,10 +503,37 @@ class VirtualRigBus(BusABC):
         Same result as ``send`` for each in turn, but one lock and one doorbell per member
         for all of them, no other member's frame in between, and one timestamp for all.
         """
+        ring = self._ring
+        if ring is not None and not self._closed and _getpid() == self._pid:
+            with self._send_lock:
+                done = ring.publish(msgs, self._bell_fds, self._gen, self._own_fd())
+            if done is None or self._published(done):
+                return
         self._usable()
         fields = [self._fields(msg) for msg in msgs]
         if fields:
             self._publish(fields, timeout)
+
+    def _own_fd(self) -> int:
+        return self._own_bell.fileno() if self.receive_own_messages else -1
+
+    def _published(self, done: int | tuple[int, list[int]]) -> bool:
+        """Book a native publish: True if the frames went out, False if the Python path
+        must send them (an unusual frame, a busy lock or a changed member list: nothing
+        was written)."""
+        if isinstance(done, int):
+            return False
+        bell_full, stale = done
+        self._stats["bell_full"] += bell_full
+        if stale:
+            with self._send_lock:
+                for name in [self._bell_names[k] for k in stale]:
+                    sock = self._bells.pop(name, None)
+                    if sock is not None:
+                        sock.close()
+                        self._remove_stale(name)
+                self._bells_changed()
+        return True
 
     @staticmethod
     def _check(msg: Message, flags: int, length: int) -> bool:
@@ -473,7 +552,7 @@ class VirtualRigBus(BusABC):
 
     def _lock_slow(self, timeout: float) -> None:
         """Wait for the channel lock without blocking forever (its holder may be stopped)."""
-        self.stats["lock_waits"] += 1
+        self._stats["lock_waits"] += 1
         deadline = time.monotonic() + max(timeout, 0.0)
         spins = 0
         while True:
@@ -498,7 +577,7 @@ class VirtualRigBus(BusABC):
             try:
                 sock.send(b"\x01")
             except BlockingIOError:  # its queue is full: wake-ups are pending already
-                self.stats["bell_full"] += 1
+                self._stats["bell_full"] += 1
             except OSError:  # ECONNREFUSED: the member died (or left and closed)
                 stale = stale or []
                 stale.append(name)
@@ -511,6 +590,7 @@ class VirtualRigBus(BusABC):
             for name in stale:
                 self._bells.pop(name).close()
                 self._remove_stale(name)
+            self._bells_changed()
 
     # -------------------------------------------------------------------- receiving
     def _read_ring(self) -> Message | None:
@@ -528,7 +608,7 @@ class VirtualRigBus(BusABC):
                 return None
             if head - r >= nslots:  # overtaken: skip to half a ring behind the head
                 newr = head - nslots // 2
-                self.stats["overrun"] += newr - r
+                self._stats["overrun"] += newr - r
                 self._next = newr
                 continue
             off = HEADER_SIZE + (r % nslots) * SLOT_SIZE
@@ -536,7 +616,7 @@ class VirtualRigBus(BusABC):
             data = bytearray(mm[off + DATA_OFFSET : off + DATA_OFFSET + length])
             self._next = r + 1
             if _u64_at(mm, HEAD_OFF)[0] - r >= nslots:
-                self.stats["overrun"] += 1  # overwritten while we copied it
+                self._stats["overrun"] += 1  # overwritten while we copied it
                 continue
             own = sender == self._id
             if own and not self.receive_own_messages:
@@ -565,10 +645,12 @@ class VirtualRigBus(BusABC):
         """python-can hook: filter in the ring reader, before a Message is built."""
         if not filters:
             self._id_filters = None
-            return
-        self._id_filters = [
-            (f["can_id"], f["can_mask"], f.get("extended")) for f in filters
-        ]
+        else:
+            self._id_filters = [
+                (f["can_id"], f["can_mask"], f.get("extended")) for f in filters
+            ]
+        if self._ring is not None:
+            self._ring.set_filters(self._id_filters)
 
     def _accepts(self, arb: int, flags: int) -> bool:
         ext = bool(flags & FLAG_EXTENDED)
@@ -581,11 +663,23 @@ class VirtualRigBus(BusABC):
 
     def recv(self, timeout: float | None = None) -> Message | None:
         """Next frame (filtered in the reader), or None after ``timeout`` s (None: wait)."""
+        if self._ring is not None:
+            if self._closed:
+                raise CanOperationError("rigvbus: bus is shut down")
+            try:
+                return self._ring.recv(timeout)
+            except ValueError:
+                if self._closed:  # shut down by another thread while we waited
+                    raise CanOperationError("rigvbus: bus is shut down") from None
+                raise
         return self._recv_internal(timeout)[0]
 
     def _recv_internal(self, timeout: float | None) -> tuple[Message | None, bool]:
         if self._closed:
             raise CanOperationError("rigvbus: bus is shut down")
+        if self._ring is not None:
+            msg = self.recv(timeout)
+            return msg, msg is not None
         msg = self._read_ring()
         if msg is not None:
             return msg, True
@@ -620,6 +714,8 @@ class VirtualRigBus(BusABC):
                     rx.recv(16, socket.MSG_DONTWAIT)
                 except BlockingIOError:
                     pass
+            if self._closed:  # shut down by another thread while we waited
+                raise CanOperationError("rigvbus: bus is shut down")
             msg = self._read_ring()
             if msg is not None:
                 return msg, True
@@ -635,6 +731,21 @@ class VirtualRigBus(BusABC):
     def fileno(self) -> int:
         """The doorbell socket: readable when frames may be waiting (for select/Notifier)."""
         return self._rx.fileno()
+
+    @property
+    def native(self) -> bool:
+        """Whether this bus uses the C fast path (``rig.bus._ring``)."""
+        return self._ring is not None
+
+    @property
+    def stats(self) -> dict[str, int]:
+        """Counters: ``overrun`` (frames lost to being overtaken), ``bell_full`` (doorbells
+        not sent: wake-ups were pending), ``stale_removed`` (dead members' sockets removed),
+        ``lock_waits`` (sends that found the channel lock taken)."""
+        stats = dict(self._stats)
+        if self._ring is not None:
+            stats["overrun"] += self._ring.overrun
+        return stats
 
     @property
     def members(self) -> int:

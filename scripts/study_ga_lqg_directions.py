@@ -1,11 +1,22 @@
 """Which way does the GA + LQG study (seed 4.3) push ks and kt, and why?
 
-Prints J (eq. 4.21, normalised by the passive initial car) on a grid over ks and kt, at
-m1 = 34 kg, for the seed's weights and for a few others and LQG control weights. The seed
-reports ks raised (14000 -> 15200) and kt lowered (120000 -> 100670). In this linear model
-kt always goes down. ks goes down whenever body acceleration dominates the weights.
+The seed reports ks raised (14000 -> 15200) and kt lowered (120000 -> 100670). Ours lowers
+both. This script prints the evidence (README "Design studies"):
 
-    .venv/bin/python scripts/study_ga_lqg_directions.py
+1. Physics of the quarter car under white road velocity (intensity W):
+   - passive travel variance is W (m1 + m2) / (2 cs), the same for every ks and kt, so a
+     stiffer spring does not reduce travel (the seed's stated reason for raising ks);
+   - the active LQG realises about the same spring, ks + Kc[x2-x1], whatever ks is, so J
+     hardly depends on ks.
+2. The optimum over a (ks, kt) grid, m1 = 34 kg, for four readings of eq. 4.21 / 4.3:
+   A  ideal-force LQG, J_i normalised by the passive initial car (what `rig design ga-lqg` uses);
+   B  the same LQG realised semi-actively (force only when it dissipates, |U| <= 493 N),
+      simulated with common random numbers;
+   C  J_i normalised by the passive car of the same individual;
+   D  J_i = the raw variances in SI units (the seed's words "total variance").
+3. The ks optimum of A for other weights and LQG control weights.
+
+    .venv/bin/python scripts/study_ga_lqg_directions.py        (~1 min)
 """
 from __future__ import annotations
 
@@ -15,25 +26,81 @@ import numpy as np
 
 from controllers.design import ga_lqg
 
-
-def grid_optimum(setup: ga_lqg.GALQGSetup) -> tuple[float, float, float]:
-    best = (np.inf, 0.0, 0.0)
-    for ks in np.linspace(8000, 18000, 11):
-        for kt in np.linspace(80000, 180000, 11):
-            s = replace(setup.base, ks=float(ks), kt=float(kt))
-            J = ga_lqg.index_j(ga_lqg.rms_lqg(s, setup), setup)
-            best = min(best, (J, float(ks), float(kt)))
-    return best
+KS = np.linspace(8000.0, 18000.0, 6)
+KT = np.linspace(80000.0, 180000.0, 5)
 
 
-def main() -> None:
-    print(f"{'weights (acc, tyre, travel)':<28} {'rho 1/N^2':>10} {'J init':>8} {'J best':>8} {'ks best':>8} {'kt best':>8}")
+def j_of(rms, ref, weights=(0.65, 0.25, 0.1)) -> float:
+    Ji = np.array([rms[k] for k in ga_lqg.OUTPUTS]) / np.asarray(ref, float)
+    w = np.asarray(weights, float)
+    return float(np.sqrt(np.sum(w * Ji**2) / np.sum(w)))
+
+
+def physics(setup: ga_lqg.GALQGSetup) -> None:
+    W = setup.road_intensity()
+    print("1. Passive travel (white road velocity) and the LQG's effective spring, m1 = 34 kg, kt = 120000")
+    print(f"{'ks N/m':>8} {'travel passive':>15} {'W(m1+m2)/(2cs)':>15} {'accel passive':>14} "
+          f"{'ks+Kc[x2-x1]':>13} {'J active LQG':>13}")
+    for ks in KS:
+        s = replace(setup.base, ks=float(ks))
+        p = ga_lqg.rms_passive(s, W)
+        formula = np.sqrt(W * (s.m1 + s.m2) / (2 * s.cs))
+        keff = ga_lqg.effective_stiffness(s, setup)
+        J = ga_lqg.index_j(ga_lqg.rms_lqg(s, setup), setup)
+        print(f"{ks:>8.0f} {p[2]:>15.5f} {formula:>15.5f} {p[0]:>14.4f} {keff:>13.0f} {J:>13.5f}")
+    print()
+
+
+def formulations(setup: ga_lqg.GALQGSetup) -> None:
+    W = setup.road_intensity()
+    grid = [(float(ks), float(kt)) for ks in KS for kt in KT]
+    structs = [replace(setup.base, ks=ks, kt=kt) for ks, kt in grid]
+    active = [ga_lqg.rms_lqg(s, setup) for s in structs]
+    semi = ga_lqg.simulate_lqg(structs, setup, semi_active=True, duration=100.0, seed=1)
+    own = [ga_lqg.rms_passive(s, W) for s in structs]
+    readings = {
+        "A ideal force, J / passive initial car": [j_of(r, setup.reference) for r in active],
+        "B semi-active realisation, same J": [j_of(r, setup.reference) for r in semi],
+        "C ideal force, J / own passive car": [j_of(r, p) for r, p in zip(active, own)],
+        "D ideal force, raw variances (SI)": [float(np.sqrt(np.sum(np.array([0.65, 0.25, 0.1]) * np.array(
+            [r[k] ** 2 for k in ga_lqg.OUTPUTS]) ** 2))) for r in active],
+    }
+    print("2. Grid optimum over ks x kt (6 x 5), m1 = 34 kg")
+    print(f"{'reading':<40} {'ks best':>8} {'kt best':>8} {'J(14000,kt*)':>13} {'J(best)':>10} "
+          f"{'f range':>9} {'accel at best':>14} {'accel at 14000':>15} {'J_A at best':>12}")
+    for name, Js in readings.items():
+        Js = np.asarray(Js)
+        ib = int(np.argmin(Js))
+        ks_b, kt_b = grid[ib]
+        i14 = grid.index((14000.0, kt_b))
+        rms = semi if name.startswith("B") else active
+        f = 1.0 / Js
+        ja = j_of(active[ib], setup.reference)
+        print(f"{name:<40} {ks_b:>8.0f} {kt_b:>8.0f} {Js[i14]:>13.5g} {Js[ib]:>10.5g} {f.max() - f.min():>9.3g} "
+              f"{rms[ib]['body_accel']:>14.4f} {rms[i14]['body_accel']:>15.4f} {ja:>12.5f}")
+    print("   J(14000,kt*): J of the same reading at ks = 14000 and the best kt; J_A at best: reading A's J")
+    print("   (ideal force, passive-initial normalisation) at that reading's optimum.")
+    print("   f range = f_max - f_min over the grid: the GA stops at generation 0 when it is < 0.05 (step 7).")
+    print()
+
+
+def weights_sweep() -> None:
+    print("3. Reading A: ks optimum (grid above, kt at its optimum) for other weights / LQG control weights")
+    print(f"{'weights (acc, tyre, travel)':<28} {'rho 1/N^2':>10} {'ks+Kc at 14000':>15} {'ks best':>8} {'kt best':>8}")
     for weights in ((0.65, 0.25, 0.1), (0.4, 0.2, 0.4), (0.2, 0.2, 0.6), (0.1, 0.1, 0.8)):
         for rho in (1e-7, 1e-5):
             setup = ga_lqg.GALQGSetup(weights=weights, rho=rho).with_reference()
-            J0 = ga_lqg.index_j(ga_lqg.rms_lqg(setup.base, setup), setup)
-            J, ks, kt = grid_optimum(setup)
-            print(f"{str(weights):<28} {rho:>10.0e} {J0:>8.4f} {J:>8.4f} {ks:>8.0f} {kt:>8.0f}")
+            best = min((ga_lqg.index_j(ga_lqg.rms_lqg(replace(setup.base, ks=float(ks), kt=float(kt)), setup),
+                                       setup), float(ks), float(kt)) for ks in KS for kt in KT)
+            keff = ga_lqg.effective_stiffness(setup.base, setup)
+            print(f"{str(weights):<28} {rho:>10.0e} {keff:>15.0f} {best[1]:>8.0f} {best[2]:>8.0f}")
+
+
+def main() -> None:
+    setup = ga_lqg.GALQGSetup().with_reference()
+    physics(setup)
+    formulations(setup)
+    weights_sweep()
 
 
 if __name__ == "__main__":

@@ -17,8 +17,26 @@ what makes the seed's stop rule delta f < 0.05 meaningful. w = (0.65, 0.25, 0.1)
 
 LQG (eq. 4.22-4.29, ``controllers.lqg.design_lqg``): the cost is the same normalised output
 cost, E[sum_i w_i (z_i / z_i,passive)^2 + rho u^2], so Q = C_z' W C_z, Nc = C_z' W D_z,
-R = D_z' W D_z + rho. RMS values come from the closed-loop covariance (plant + Kalman
-filter, 8 states), not from simulation.
+R = D_z' W D_z + rho (the Nc of eq. 4.22 is there because x2'' depends on u). RMS values come
+from the closed-loop covariance (plant + Kalman filter, 8 states), not from simulation.
+
+The GA treats U as an ideal force. `simulate_lqg` also gives the *semi-active* realisation
+of the same LQG (4.3.1: "the semi-active suspension system is achieved by controlling the
+damping force of a shock absorber"): U is applied only when it dissipates, U (x2'-x1') <= 0
+(U acts +U on m2, -U on m1, eq. 4.18), otherwise 0, and |U| <= the controllable force of the
+seed's MR damper (Table 4.5, F_MR(2 A) = 493 N). It is a time-domain simulation with common
+random numbers, used for Table 4.3's semi-active rows and the directions study.
+
+Why ks goes down here (README "Design studies", scripts/study_ga_lqg_directions.py):
+- passive car, white road velocity: travel variance = W (m1 + m2) / (2 cs), independent of ks
+  and kt, while body acceleration grows with ks;
+- active LQG: the force can replace any spring, so the controller realises about the same
+  effective stiffness ks + Kc[x2-x1] (~9.3 kN/m with the seed's weights) whatever ks is, and J
+  changes by < 0.1 % over ks in [8000, 18000]; ks drifts to whichever end the small remaining
+  effect prefers (down), and stays wherever the GA stops when that effect is below its
+  resolution;
+- semi-active realisation: a damper cannot produce that softening spring force, only a
+  softer spring can, so J rises with ks by ~5 % over the range (ks goes down more firmly).
 """
 from __future__ import annotations
 
@@ -43,7 +61,13 @@ __all__ = [
     "rms_lqg",
     "rms_passive",
     "run_ga_lqg",
+    "simulate_lqg",
+    "effective_stiffness",
 ]
+
+# Largest controllable force of the seed's MR damper (Table 4.5, eq. 4.32 at 2 A) [N]: the
+# bound of the semi-active realisation.
+SEMI_ACTIVE_UMAX = 18.98 * 2.0**2 + 51.22 * 2.0 + 314.77
 
 OUTPUTS = ("body_accel", "tyre_load", "travel")
 
@@ -160,6 +184,79 @@ def rms_lqg(s: Structure, setup: GALQGSetup, speed: float | None = None) -> dict
             "force": float(r[3])}
 
 
+def effective_stiffness(s: Structure, setup: GALQGSetup, speed: float | None = None) -> float:
+    """Spring rate the LQG closed loop realises on x2-x1 [N/m]: ks + Kc[x2-x1] (u = -Kc x^
+    pushes +u on m2, so a negative gain on x2-x1 softens the suspension)."""
+    _, d = design_for(s, setup, setup.road_intensity(speed))
+    return float(s.ks + d.Kc[0, 1])
+
+
+def _zoh(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    n, m = A.shape[0], B.shape[1]
+    M = np.zeros((n + m, n + m))
+    M[:n, :n], M[:n, n:] = A, B
+    E = sla.expm(M * dt)
+    return E[:n, :n], E[:n, n:]
+
+
+def simulate_lqg(structures: list[Structure], setup: GALQGSetup, speed: float | None = None, *,
+                 semi_active: bool = True, umax: float = SEMI_ACTIVE_UMAX, duration: float = 100.0,
+                 dt: float = 2e-3, settle: float = 5.0, seed: int = 1) -> list[dict[str, float]]:
+    """Time-domain RMS of the LQG of `design_for` on each structure, all driven by the same
+    road and sensor-noise samples (common random numbers, so structures compare on equal
+    terms). Plant and Kalman filter are ZOH-discretised at dt; the road velocity is white,
+    piecewise constant with variance W / dt (W = `road_intensity`), the accelerometer noise
+    likewise. semi_active: U = U_lqg where U_lqg (x2'-x1') < 0, else 0, clipped to |U| <= umax;
+    otherwise U = U_lqg (ideal force, for checking against `rms_lqg`). The filter is fed the
+    applied U. Returns per structure body_accel, tyre_load, travel, force (RMS after `settle`
+    seconds) and power_max, the largest U (x2'-x1') seen [W] (<= 0 when semi-active)."""
+    W = setup.road_intensity(speed)
+    n = len(structures)
+    Phi = np.zeros((n, 8, 8))
+    Gu = np.zeros((n, 8))
+    Gy = np.zeros((n, 8))
+    Gw = np.zeros((n, 8))
+    Kc = np.zeros((n, 4))
+    Cy = np.zeros((n, 4))
+    Dy = np.zeros(n)
+    kt = np.array([s.kt for s in structures])
+    for i, s in enumerate(structures):
+        m, d = design_for(s, setup, W)
+        A, B, C, D, G = m["A"], m["B"], m["C"], m["D"], m["G"]
+        Ap, Bp = _zoh(A, np.hstack([B, G]), dt)
+        Ao, Bo = _zoh(A - d.Ki @ C, np.hstack([B - d.Ki @ D, d.Ki]), dt)
+        Phi[i, :4, :4], Phi[i, 4:, 4:] = Ap, Ao
+        Gu[i, :4], Gu[i, 4:] = Bp[:, 0], Bo[:, 0]
+        Gw[i, :4] = Bp[:, 1]
+        Gy[i, 4:] = Bo[:, 1]
+        Kc[i], Cy[i], Dy[i] = d.Kc[0], C[0], D[0, 0]
+    rng = np.random.default_rng(seed)
+    steps = int(round(duration / dt))
+    skip = int(round(settle / dt))
+    if steps <= skip:
+        raise ValueError("duration must exceed settle")
+    w = rng.standard_normal(steps) * math.sqrt(W / dt)
+    v = rng.standard_normal(steps) * math.sqrt(setup.accel_noise / dt)
+    PhiT = np.transpose(Phi, (0, 2, 1))
+    x = np.zeros((n, 8))
+    sums = np.zeros((n, 4))
+    pmax = np.full(n, -math.inf)
+    for k in range(steps):
+        u = -np.einsum("ij,ij->i", Kc, x[:, 4:])
+        rel = x[:, 3] - x[:, 2]
+        if semi_active:
+            u = np.clip(np.where(u * rel < 0.0, u, 0.0), -umax, umax)
+        acc = np.einsum("ij,ij->i", Cy, x[:, :4]) + Dy * u
+        if k >= skip:
+            sums += np.column_stack([acc, kt * x[:, 0], x[:, 1], u]) ** 2
+            np.maximum(pmax, u * rel, out=pmax)
+        x = (np.einsum("nj,nji->ni", x, PhiT) + Gu * u[:, None] + Gy * (acc + v[k])[:, None]
+             + Gw * w[k])
+    rms = np.sqrt(sums / (steps - skip))
+    return [{"body_accel": float(r[0]), "tyre_load": float(r[1]), "travel": float(r[2]),
+             "force": float(r[3]), "power_max": float(p)} for r, p in zip(rms, pmax)]
+
+
 def index_j(rms: dict[str, float], setup: GALQGSetup) -> float:
     """Eq. 4.21 with J_i = RMS_i / RMS_i,passive(initial structure)."""
     ref = np.asarray(setup.reference, float)
@@ -202,8 +299,11 @@ def run_ga_lqg(setup: GALQGSetup | None = None, config: GAConfig = GAConfig(), *
     return result, setup
 
 
-def tables(result: GAResult, setup: GALQGSetup, speeds: tuple[float, ...] = (20.0, 30.0)) -> dict[str, Any]:
-    """Our Tables 4.2 and 4.3 next to the seed's, plus J and passive references."""
+def tables(result: GAResult, setup: GALQGSetup, speeds: tuple[float, ...] = (20.0, 30.0), *,
+           semi_active: bool = True, semi_seed: int = 1) -> dict[str, Any]:
+    """Our Tables 4.2 and 4.3 next to the seed's, plus J and passive references. With
+    semi_active, Table 4.3 also gets the semi-active realisation of both LQGs
+    (`simulate_lqg`, 100 s, road samples from semi_seed)."""
     ks, kt, m1 = result.best_x
     after = replace(setup.base, ks=float(ks), kt=float(kt), m1=float(m1))
     t42 = {
@@ -214,14 +314,18 @@ def tables(result: GAResult, setup: GALQGSetup, speeds: tuple[float, ...] = (20.
         "seed": SEED_TABLE_4_2,
     }
     t43: dict[str, Any] = {}
+    keys = ("tyre_load", "body_accel", "travel", "force")
     for v in speeds:
         m1r = rms_lqg(after, setup, v)
         m2r = rms_lqg(setup.base, setup, v)
         pas = rms_passive(setup.base, setup.road_intensity(v))
         seed = SEED_TABLE_4_3.get(float(v))
+        semi = simulate_lqg([after, setup.base], setup, v, semi_active=True, seed=semi_seed) if semi_active else None
         t43[f"{v:g}"] = {
-            "method1": {k: m1r[k] for k in ("tyre_load", "body_accel", "travel", "force")},
-            "method2": {k: m2r[k] for k in ("tyre_load", "body_accel", "travel", "force")},
+            "method1": {k: m1r[k] for k in keys},
+            "method2": {k: m2r[k] for k in keys},
+            "method1_semi_active": {k: semi[0][k] for k in keys} if semi else None,
+            "method2_semi_active": {k: semi[1][k] for k in keys} if semi else None,
             "passive": dict(zip(OUTPUTS, map(float, pas))),
             "seed_method1": dict(zip(("tyre_load", "body_accel", "travel"), seed["method1"])) if seed else None,
             "seed_method2": dict(zip(("tyre_load", "body_accel", "travel"), seed["method2"])) if seed else None,
@@ -236,5 +340,8 @@ def tables(result: GAResult, setup: GALQGSetup, speeds: tuple[float, ...] = (20.
         "evaluations": result.evaluations,
         "road": {"gq_n0": setup.gq_n0, "speed": setup.speed,
                  "road_velocity_psd_one_sided": road.gq_velocity_temporal(setup.speed, setup.gq_n0)},
-        "lqg": {"rho": setup.rho, "accel_noise": setup.accel_noise, "cs": setup.base.cs},
+        "lqg": {"rho": setup.rho, "accel_noise": setup.accel_noise, "cs": setup.base.cs,
+                "effective_stiffness_before": effective_stiffness(setup.base, setup),
+                "effective_stiffness_after": effective_stiffness(after, setup),
+                "semi_active_umax": SEMI_ACTIVE_UMAX},
     }

@@ -17,7 +17,8 @@ def register(subparsers) -> None:
         description="Genetic algorithm over ks in [8000, 18000] N/m, kt in [80000, 180000] N/m, "
                     "m1 in [30, 40] kg with an LQG controller designed per individual; index J of "
                     "eq. 4.21 (weights 0.65/0.25/0.1, each RMS normalised by the initial passive car). "
-                    "RMS values from the closed-loop covariance (Lyapunov), not simulation.")
+                    "RMS values from the closed-loop covariance (Lyapunov); Table 4.3 adds the semi-active "
+                    "realisation of the same LQGs (dissipative force only, simulated).")
     p.add_argument("--seed", type=int, default=0, help="RNG seed (default 0)")
     p.add_argument("--population", type=int, default=100, help="population size (seed: 100)")
     p.add_argument("--generations", type=int, default=200, help="generation cap (default 200)")
@@ -91,8 +92,13 @@ def format_tables(t: dict) -> str:
                      f"{o['ks']:>8.0f} | {s['ks']:<7.0f} {o['kt']:>9.0f} | {s['kt']:<8.0f}")
     lines.append(f"J (eq. 4.21, passive initial car = 1): before {t['J_before']:.4f}, after {t['J_after']:.4f}; "
                  f"{t['generations']} generations, stop: {t['stop_reason']}")
+    lq = t["lqg"]
+    lines.append(f"LQG effective spring ks + Kc[x2-x1]: before {lq['effective_stiffness_before']:.0f} N/m, "
+                 f"after {lq['effective_stiffness_after']:.0f} N/m (the LQG realises ~this stiffness whatever ks is)")
     lines.append("")
     lines.append("Table 4.3  RMS, method 1 = integrated, method 2 = LQG on the initial structure (ours | seed, diff)")
+    lines.append("  (m1/m2 semi: the same LQG realised semi-actively, force only when it dissipates, "
+                 "|U| <= 493 N; 100 s simulation)")
     lines.append(f"{'v m/s':<6} {'method':<8} {'sigma Fd N':>26} {'sigma x2dd m/s^2':>26} {'sigma x2-x1 m':>28}")
     for v, row in t["table_4_3"].items():
         for mth in ("method1", "method2"):
@@ -102,6 +108,11 @@ def format_tables(t: dict) -> str:
                 sv = s.get(k)
                 cells.append(f"{fmt.format(o[k]):>9} | {fmt.format(sv) if sv else '-':<8} {pct(o[k], sv):>5}")
             lines.append(f"{v:<6} {mth:<8} " + " ".join(cells))
+        for mth in ("method1", "method2"):
+            o = row.get(f"{mth}_semi_active")
+            if o:
+                lines.append(f"{v:<6} {mth[:1] + mth[-1] + ' semi':<8} {o['tyre_load']:>9.1f} {'':>15} "
+                             f"{o['body_accel']:>9.4f} {'':>15} {o['travel']:>9.4f}")
         p = row["passive"]
         lines.append(f"{v:<6} {'passive':<8} {p['tyre_load']:>9.1f} {'':>15} {p['body_accel']:>9.4f} {'':>15} "
                      f"{p['travel']:>9.4f}")

@@ -193,3 +193,86 @@ def test_ga_lqg_small_run_lowers_kt_and_improves_j():
     assert t["J_after"] < t["J_before"]
     assert t["table_4_3"]["20"]["method1"]["tyre_load"] < t["table_4_3"]["20"]["method2"]["tyre_load"]
     assert result.history[-1]["f_max"] == pytest.approx(1.0 / t["J_after"])
+    semi = t["table_4_3"]["20"]
+    # the semi-active realisation keeps the softer tyre's advantage (the GA's kt is well below
+    # 120000, a tyre-load gap of > 10 %, against ~5 % statistical error of a 100 s run)
+    assert semi["method1_semi_active"]["tyre_load"] < semi["method2_semi_active"]["tyre_load"]
+
+
+# ---- why ks goes down (README "Design studies", scripts/study_ga_lqg_directions.py) --------
+
+
+@pytest.mark.parametrize("ks,kt,m1,cs", [(8000.0, 120000.0, 34.0, 1000.0), (18000.0, 80000.0, 30.0, 1000.0),
+                                         (14000.0, 180000.0, 40.0, 300.0)])
+def test_passive_travel_does_not_depend_on_ks_or_kt(ks, kt, m1, cs):
+    """White road velocity of intensity W: var(x2 - x1) = W (m1 + m2) / (2 cs) exactly, for any
+    ks and kt. So a stiffer spring does not reduce the passive car's travel."""
+    s = ga_lqg.Structure(ks=ks, kt=kt, m1=m1, cs=cs)
+    W = SETUP.road_intensity()
+    travel = ga_lqg.rms_passive(s, W)[2]
+    assert travel**2 == pytest.approx(W * (s.m1 + s.m2) / (2.0 * s.cs), rel=1e-9)
+
+
+def test_passive_body_accel_rises_with_ks():
+    W = SETUP.road_intensity()
+    acc = [ga_lqg.rms_passive(ga_lqg.Structure(ks=ks), W)[0] for ks in (8000.0, 11000.0, 14000.0, 18000.0)]
+    assert all(b > a for a, b in zip(acc, acc[1:]))
+    assert acc[-1] / acc[0] > 1.2           # 0.89 -> 1.13 m/s^2
+
+
+def test_active_lqg_realises_its_own_spring_so_j_is_flat_in_ks():
+    """An ideal force can add or cancel any spring force: the LQG realises about the same
+    effective spring ks + Kc[x2-x1] for every ks, and J hardly moves; the passive car's J
+    changes by > 10 % over the same range."""
+    lo, hi = ga_lqg.Structure(ks=8000.0), ga_lqg.Structure(ks=18000.0)
+    k_lo, k_hi = ga_lqg.effective_stiffness(lo, SETUP), ga_lqg.effective_stiffness(hi, SETUP)
+    assert abs(k_hi - k_lo) < 0.05 * (hi.ks - lo.ks)        # measured 2 %: 9226 vs 9424 N/m
+    J_lo = ga_lqg.index_j(ga_lqg.rms_lqg(lo, SETUP), SETUP)
+    J_hi = ga_lqg.index_j(ga_lqg.rms_lqg(hi, SETUP), SETUP)
+    assert abs(J_hi - J_lo) < 5e-3 * J_lo                   # measured 0.05 %
+    W = SETUP.road_intensity()
+    pas = [ga_lqg.index_j(dict(zip(ga_lqg.OUTPUTS, ga_lqg.rms_passive(s, W))), SETUP) for s in (lo, hi)]
+    assert pas[1] - pas[0] > 0.1 * pas[0]
+
+
+def test_simulated_active_lqg_matches_covariance():
+    """`simulate_lqg` without the clip reproduces the Lyapunov RMS. Tolerance: 195 s of a body
+    mode with ~0.5 s correlation time is ~400 independent samples, so the RMS has ~3.5 %
+    standard error; plus ~1 % from the 2 ms ZOH discretisation -> 12 % is ~3 sigma."""
+    s = SETUP.base
+    sim = ga_lqg.simulate_lqg([s], SETUP, semi_active=False, duration=200.0, seed=2)[0]
+    cov = ga_lqg.rms_lqg(s, SETUP)
+    for k in ("body_accel", "tyre_load", "travel", "force"):
+        assert sim[k] == pytest.approx(cov[k], rel=0.12), k
+    assert sim["power_max"] > 0.0       # the ideal LQG force does put energy in at times
+
+
+def test_semi_active_force_only_dissipates_and_the_softer_spring_wins():
+    """Semi-active realisation: U (x2' - x1') <= 0 at every step and |U| <= umax. A damper
+    cannot make the softening spring force the LQG wants, so the softer spring does better:
+    J 0.887 at ks 8000 against 0.936 at 18000 (same road samples, so the ~5 % gap is far
+    above the run-to-run noise of the difference)."""
+    structs = [ga_lqg.Structure(ks=8000.0), ga_lqg.Structure(ks=18000.0)]
+    r = ga_lqg.simulate_lqg(structs, SETUP, semi_active=True, duration=60.0, seed=3)
+    assert all(x["power_max"] <= 0.0 for x in r)
+    assert ga_lqg.index_j(r[0], SETUP) < ga_lqg.index_j(r[1], SETUP)
+    capped = ga_lqg.simulate_lqg(structs[:1], SETUP, semi_active=True, umax=20.0, duration=20.0, seed=3)[0]
+    assert capped["force"] <= 20.0 and capped["power_max"] <= 0.0
+
+
+def test_own_passive_normalisation_raises_ks_only_by_rewarding_a_worse_passive_car():
+    """Reading C of the directions study: J_i / RMS_i of the *same* structure's passive car
+    prefers ks 18000 over 14000 (the seed's direction), yet the LQG car it picks has higher
+    body acceleration and a higher J by the initial-car normalisation: the ratio improves
+    because the stiffer passive reference gets worse, not because the design does."""
+    W = SETUP.road_intensity()
+    mid, stiff = ga_lqg.Structure(ks=14000.0, kt=80000.0), ga_lqg.Structure(ks=18000.0, kt=80000.0)
+    r_mid, r_stiff = ga_lqg.rms_lqg(mid, SETUP), ga_lqg.rms_lqg(stiff, SETUP)
+
+    def own(r, s):
+        ref = ga_lqg.rms_passive(s, W)
+        return float(np.sqrt(np.sum(np.array(SETUP.weights) * (np.array([r[k] for k in ga_lqg.OUTPUTS]) / ref) ** 2)))
+
+    assert own(r_stiff, stiff) < own(r_mid, mid) - 0.02          # 0.757 vs 0.811
+    assert r_stiff["body_accel"] > r_mid["body_accel"]
+    assert ga_lqg.index_j(r_stiff, SETUP) > ga_lqg.index_j(r_mid, SETUP)

@@ -6,9 +6,11 @@ converts at the boundary by the unit string of each signal in the DBC (``"mm"`` 
 ``"mm/s"`` are 1e-3 of m and m/s; the others are SI already).
 
 Hot path. cantools' compiled bit layouts (``Message._codecs['formats']``, bitstruct) pack and
-unpack the payload; the scaling, clipping and unit conversion are folded into one precomputed
-factor per signal, so a frame costs one pack/unpack, one CRC-8 over <= 9 bytes and a few
-multiplications. ``encode`` clips to the signal's DBC range (never wraps, never raises on a
+unpack the payload; the scaling, clipping and unit conversion of every signal are generated
+once per message as plain float code with the DBC's constants (``_raw_function``,
+``_unpack_function``), so a frame costs one pack/unpack, one CRC-8 over <= 9 bytes and a few
+multiplications. ``encoder(name, signals)`` takes the values as a sequence in a fixed signal
+order (a sender's per-cycle frames, no dict); ``encode`` is that encoder for the dict's keys. ``encode`` clips to the signal's DBC range (never wraps, never raises on a
 finite value); ``encode_strict``/``validate`` refuse out-of-range values with an error naming
 the signal. A test cross-checks both paths against ``cantools.Message.encode``/``decode``.
 
@@ -38,6 +40,14 @@ CRC_SIGNAL = "CRC"
 DROP_REASONS = ("bad_crc", "counter_skip", "counter_repeat", "wrong_length", "unknown_id", "stale")
 DEFAULT_STALE_CYCLES = 10.0
 _MAX_DROP_KEYS = 256
+_MAX_ENCODERS = 1024
+_new_object = object.__new__
+# `encode` builds its can.Message without __init__ only while python-can's Message has exactly
+# these slots (python-can 4.x); otherwise through the constructor.
+_FAST_MESSAGE = set(getattr(can.Message, "__slots__", ())) == {
+    "__weakref__", "arbitration_id", "bitrate_switch", "channel", "data", "dlc", "error_state_indicator",
+    "is_error_frame", "is_extended_id", "is_fd", "is_remote_frame", "is_rx", "timestamp",
+}  # cached `Codec.encoder`s (one per message and signal order in use)
 
 UNIT_FACTORS: dict[str, tuple[float, str]] = {
     "": (1.0, ""),
@@ -111,7 +121,7 @@ class _Spec:
     __slots__ = (
         "name", "frame_id", "length", "message", "is_fd", "crc_index", "crc_init",
         "be_fmt", "le_fmt", "dec_scaled", "enc", "choices", "names", "cycle_time",
-        "max_age", "si_units", "ranges_si",
+        "max_age", "si_units", "ranges_si", "unpack",
     )
 
 
@@ -126,6 +136,52 @@ def _raw_bounds(signal) -> tuple[int, int]:
     a, b = (smin - conv.offset) / conv.scale, (smax - conv.offset) / conv.scale
     a, b = min(a, b), max(a, b)
     return max(lo, math.ceil(a - 1e-6)), min(hi, math.floor(b + 1e-6))
+
+
+def _raw_function(spec: "_Spec", signals: tuple[str, ...]):
+    """Generated ``raw(values) -> {signal: raw int}`` for the payload signals of ``spec``, the
+    values given in the order of ``signals`` (others 0): per signal
+    ``x = (v / unit factor - offset) / scale``, clipped to its raw range, rounded. Plain float
+    code with the DBC's constants baked in; raises TypeError/ValueError on a value that is not
+    a number (a choice name) or NaN, or on a wrong number of values."""
+    pos = {sig: k for k, sig in enumerate(signals)}
+    args = [f"a{pos[sig]}" if sig not in (COUNTER_SIGNAL, CRC_SIGNAL) else "_" for sig in signals]
+    lines = ["def raw(v):"]
+    if args:
+        lines.append(f"    {', '.join(args)}, = v")
+    else:
+        lines.append("    () = v")
+    items = []
+    for j, (sig, inv_factor, offset, scale, lo, hi) in enumerate(spec.enc):
+        if sig in pos:
+            lines.append(f"    x = (a{pos[sig]} * {inv_factor!r} - {offset!r}) / {scale!r}")
+            lines.append(f"    r{j} = {lo} if x < {lo} else {hi} if x > {hi} else round(x)")
+            items.append(f"{sig!r}: r{j}")
+        else:  # not given: the raw value of 0.0
+            x = (0.0 * inv_factor - offset) / scale
+            items.append(f"{sig!r}: {lo if x < lo else hi if x > hi else round(x)}")
+    lines.append("    return {" + ", ".join(items) + "}")
+    ns: dict = {}
+    exec("\n".join(lines), ns)  # noqa: S102 - generated from the DBC's constants
+    return ns["raw"]
+
+
+def _unpack_function(spec: "_Spec"):
+    """Generated ``unpack(data) -> {signal: value}`` of a payload: cantools' compiled layouts
+    (bitstruct) unpack the raw integers, then each physical signal becomes SI,
+    ``raw / divisor + offset`` (divisor and offset baked in); unitless ones stay raw ints."""
+    if spec.be_fmt is None:
+        lines = ["def unpack(data):", "    d = le(data[::-1])"]
+    elif spec.le_fmt is None:
+        lines = ["def unpack(data):", "    d = be(data)"]
+    else:
+        lines = ["def unpack(data):", "    d = {**be(data), **le(data[::-1])}"]
+    for sig, divisor, off in spec.dec_scaled:
+        lines.append(f"    d[{sig!r}] = d[{sig!r}] / {divisor!r} + {off!r}")
+    lines.append("    return d")
+    ns: dict = {"be": spec.be_fmt.unpack if spec.be_fmt else None, "le": spec.le_fmt.unpack if spec.le_fmt else None}
+    exec("\n".join(lines), ns)  # noqa: S102 - generated from the DBC's constants
+    return ns["unpack"]
 
 
 class Codec:
@@ -165,6 +221,7 @@ class Codec:
             for spec in self._by_name.values():
                 spec.max_age = float(max_age)
         self._tx_next: dict[str, int] = {name: 0 for name in self._by_name}
+        self._encoders: dict[tuple[str, tuple[str, ...]], object] = {}
         self._rx_last: dict[int, int] = {}
         self.drops: dict[str, int] = dict.fromkeys(DROP_REASONS, 0)
         self.drops_by_message: dict[str, dict[str, int]] = {}
@@ -220,6 +277,7 @@ class Codec:
                 # raw = (v_si / factor - offset) / scale, clipped to [lo, hi], rounded
                 enc.append((s.name, 1.0 / factor, float(conv.offset), float(conv.scale), lo, hi))
         spec.dec_scaled, spec.enc, spec.choices = tuple(dec_scaled), tuple(enc), choices
+        spec.unpack = _unpack_function(spec)
         spec.si_units, spec.ranges_si = si_units, ranges
         spec.names = frozenset(signals)
         spec.cycle_time = (message.cycle_time or 0) * 1e-3
@@ -294,32 +352,51 @@ class Codec:
         COUNTER is ``counter % 16`` when given (e.g. the DAQ sample counter), else this codec's
         own rolling counter of the message; either way the rolling counter continues after it.
         Values are clipped to the DBC range; NaN, an unknown signal or an unknown choice raise
-        CodecError.
+        CodecError. The same as ``encoder(name, tuple(values))(values.values(), counter)``.
         """
+        enc = self._encoders.get((name, tuple(values)))
+        if enc is None:
+            enc = self.encoder(name, tuple(values))
+        return enc(values.values(), counter)
+
+    def encoder(self, name: str, signals: Sequence[str]):
+        """``enc(values, counter=None) -> can.Message``: ``encode`` of ``name`` with the values
+        given as a sequence in the order of ``signals`` (signals not named are 0; COUNTER and
+        CRC in ``signals`` are ignored, as in ``encode``). For a sender that encodes the same
+        frame every cycle (no dict per frame). Cached per (name, signals)."""
+        signals = tuple(signals)
+        key = (name, signals)
+        enc = self._encoders.get(key)
+        if enc is not None:
+            return enc
         try:
             spec = self._by_name[name]
         except KeyError:
             raise CodecError(f"no message {name!r} in {self.dbc_path.name}") from None
-        if not spec.names.issuperset(values):
-            unknown = sorted(set(values) - spec.names)
+        unknown = sorted(set(signals) - spec.names)
+        if unknown:
             raise CodecError(f"{name}: no signal {unknown[0]!r} in this message")
-        try:
-            raw = self._raw_values(spec, values)
-        except (TypeError, ValueError):
-            raw = self._raw_values_slow(spec, values)
-        return self._finish(spec, raw, counter)
+        if len(set(signals)) != len(signals):
+            raise CodecError(f"{name}: a signal is named twice in {signals}")
+        raw_fn = _raw_function(spec, signals)
+        finish, slow = self._finish, self._raw_values_slow
 
-    @staticmethod
-    def _raw_values(spec: _Spec, values: Mapping) -> dict[str, int]:
-        raw = {}
-        get = values.get
-        for sig, inv_factor, offset, scale, lo, hi in spec.enc:
-            x = (get(sig, 0.0) * inv_factor - offset) / scale
-            raw[sig] = lo if x < lo else hi if x > hi else round(x)  # round(NaN) raises
-        return raw
+        def enc(values: Sequence, counter: int | None = None) -> can.Message:
+            try:
+                raw = raw_fn(values)
+            except (TypeError, ValueError):  # a choice name, NaN, not a number, wrong count
+                if len(values) != len(signals):
+                    raise CodecError(f"{name}: {len(values)} values for {len(signals)} signals") from None
+                raw = slow(spec, dict(zip(signals, values)))
+            return finish(spec, raw, counter)
+
+        if len(self._encoders) < _MAX_ENCODERS:
+            self._encoders[key] = enc
+        return enc
 
     def _raw_values_slow(self, spec: _Spec, values: Mapping) -> dict[str, int]:
-        """Same as _raw_values, with choice names and a signal-naming error for bad values."""
+        """The raw values of the generated encoder (`_raw_function`), with choice names and a
+        signal-naming error for bad values."""
         raw = {}
         for sig, inv_factor, offset, scale, lo, hi in spec.enc:
             v = values.get(sig, 0.0)
@@ -351,6 +428,21 @@ class Codec:
             packed = int.from_bytes(spec.be_fmt.pack(raw), "big") | int.from_bytes(spec.le_fmt.pack(raw), "little")
             data = bytearray(packed.to_bytes(spec.length, "big"))
         data[spec.crc_index] = payload_crc(spec.crc_init, data, spec.crc_index)
+        if _FAST_MESSAGE:  # what the call below builds, without its ~0.7 us of argument checks
+            msg = _new_object(can.Message)
+            msg.timestamp = 0.0
+            msg.arbitration_id = spec.frame_id
+            msg.is_extended_id = False
+            msg.is_remote_frame = False
+            msg.is_error_frame = False
+            msg.channel = None
+            msg.dlc = spec.length
+            msg.data = data
+            msg.is_fd = spec.is_fd
+            msg.is_rx = True
+            msg.bitrate_switch = False
+            msg.error_state_indicator = False
+            return msg
         return can.Message(
             arbitration_id=spec.frame_id, data=data, is_extended_id=False, is_fd=spec.is_fd,
             dlc=spec.length,
@@ -411,12 +503,7 @@ class Codec:
             return self._drop("wrong_length", spec.name)
         if payload_crc(spec.crc_init, data, spec.crc_index) != data[spec.crc_index]:
             return self._drop("bad_crc", spec.name)
-        if spec.be_fmt is None:
-            values = spec.le_fmt.unpack(data[::-1])
-        elif spec.le_fmt is None:
-            values = spec.be_fmt.unpack(data)
-        else:
-            values = {**spec.be_fmt.unpack(data), **spec.le_fmt.unpack(data[::-1])}
+        values = spec.unpack(data)
         counter = values[COUNTER_SIGNAL]
         fid = spec.frame_id
         last = self._rx_last.get(fid)
@@ -430,8 +517,6 @@ class Codec:
                 return self._drop("counter_repeat", spec.name)
             if delta > self.max_counter_delta:
                 return self._drop("counter_skip", spec.name)
-        for sig, divisor, off in spec.dec_scaled:
-            values[sig] = values[sig] / divisor + off
         return Frame(spec.name, values, counter, timestamp, fid)
 
     def _drop(self, reason: str, where: str) -> None:

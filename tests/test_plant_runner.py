@@ -131,3 +131,28 @@ def test_early_step_gives_exactly_the_normal_lockstep_frames():
                 assert r.early_count > 300  # the early path did run
         assert out[model, True] == out[model, False]
         assert out[model, True][1] == 40 and out[model, True][2] == 1  # the quiet spell was there
+
+
+def test_encoded_sample_is_the_codec_encode_of_the_sample_dicts():
+    """The runner's positional encoders give byte for byte what Codec.encode gives for the
+    plant's sample as {signal: value} dicts (DAQ frames with the sample counter)."""
+    import math
+
+    for model in ("quarter", "full", "bench"):
+        settings = build_settings({"plant": {"model": model}})
+        a, b = Plant(settings), Plant(settings)
+        r = PlantRunner(a, StubBus(), Codec(), "lockstep")
+        ref = Codec()
+        for p in (a, b):
+            p.on_heartbeat(2)
+        for n in range(60):
+            for p in (a, b):
+                p.on_drive_cmd({f"POST_SETPOINT_{c}": 0.01 * math.sin(0.3 * n) for c in ("FL", "FR", "RL", "RR")})
+                p.on_damper_cmd({f"COIL_CURRENT_{c}": 1.0 + math.sin(0.2 * n) for c in ("FL", "FR", "RL", "RR")})
+            r.encode_sample()
+            want = [ref.encode(name, values, b.n % 16 if name.startswith(("DAQ_", "BENCH_")) else None)
+                    for name, values in b.sample()]
+            assert [(m.arbitration_id, bytes(m.data)) for m in r._frames] == \
+                   [(m.arbitration_id, bytes(m.data)) for m in want], (model, n)
+            a.step()
+            b.step()

@@ -69,6 +69,8 @@ class PlantRunner:
         self._drv_id = codec.frame_id("RIG_DRIVE_CMD")
         self._ignore = frozenset(codec.frame_id(n) for n in PLANT_SENT if n in codec.names)
         self._frames: list[can.Message] = []
+        self._encoders = {name: (codec.encoder(name, sigs), name.startswith("DAQ_") or name == "BENCH_FORCE")
+                          for name, sigs in plant.sample_signals.items()}
         # Stale-age check on wall time in real time only. In lockstep the plant's time is
         # simulated: a command that answers the current sample is current however late it
         # comes on a loaded machine (the echo, not the age, says it is fresh).
@@ -117,15 +119,14 @@ class PlantRunner:
         return 0
 
     def encode_sample(self) -> None:
-        """Encode the frames of the plant's current sample (sent by `send_sample`)."""
+        """Encode the frames of the plant's current sample (sent by `send_sample`). DAQ (and
+        bench) frames carry the sample counter, the status frames their own rolling one."""
         counter = self.plant.n % 16
-        enc = self.codec.encode
+        enc = self._encoders
         frames = []
-        for name, values in self.plant.sample():
-            if name.startswith("DAQ_") or name == "BENCH_FORCE":
-                frames.append(enc(name, values, counter))
-            else:
-                frames.append(enc(name, values))
+        for name, values in self.plant.sample_values():
+            encode, daq = enc[name]
+            frames.append(encode(values, counter if daq else None))
         self._frames = frames
 
     def send_sample(self) -> None:

@@ -27,6 +27,11 @@ NOISE_KEYS = {
     "vel": "vel_std_mps",
 }
 _BLOCK = 512
+STATUS_SIGNALS = {
+    "DRV_STATUS": ("COIL_CURRENT_FL", "COIL_CURRENT_FR", "COIL_CURRENT_RL", "COIL_CURRENT_RR", "WATCHDOG", "FAULT",
+                   "FAILSAFE"),
+    "SHAKER_STATUS": ("STATE", "CAUSE"),
+}
 
 
 class Plant:
@@ -66,6 +71,13 @@ class Plant:
         self._noise: list[list[float]] = []
         self._cnoise: list[list[float]] = []
         self.frames_layout = model.sample_frames
+        self.sample_signals: dict[str, tuple[str, ...]] = {**dict(model.sample_frames), **STATUS_SIGNALS}
+        """Signal names of every frame the plant sends, in the order of `sample_values`."""
+        self._frame_slices = []
+        k = 0
+        for name, sigs in model.sample_frames:
+            self._frame_slices.append((name, k, k + len(sigs)))
+            k += len(sigs)
         # early step (lockstep): the damper command answering sample n cannot act before
         # t_{n+1} when every dead time is at least one sample period
         self.early_ok = min(settings.lag.dead_time_rise, settings.lag.dead_time_fall) >= dt + 1e-9
@@ -169,30 +181,33 @@ class Plant:
             self._cnoise.reverse()
         return self._cnoise.pop()
 
-    def sample(self) -> list[tuple[str, dict]]:
-        """Frames of sample n in send order: the DAQ (or bench) frames, then DRV_STATUS and
+    def sample_values(self) -> list[tuple[str, list]]:
+        """Frames of sample n in send order, each as (message, values in the order of
+        `sample_signals[message]`): the DAQ (or bench) frames, then DRV_STATUS and
         SHAKER_STATUS when due (every drv_every / shaker_every samples). Values SI."""
         vals = self.truth()
         if self.noise_on:
-            nz = self._noise_row()
-            vals = [v + e for v, e in zip(vals, nz)]
-        out = []
-        k = 0
-        for name, sigs in self.frames_layout:
-            m = len(sigs)
-            out.append((name, dict(zip(sigs, vals[k:k + m]))))
-            k += m
+            vals = [v + e for v, e in zip(vals, self._noise_row())]
+        out = [(name, vals[a:b]) for name, a, b in self._frame_slices]
         n = self.n
         if n % self.drv_every == 0:
-            out.append(("DRV_STATUS", self.drv_status()))
+            out.append(("DRV_STATUS", self.drv_status_values()))
         if n % self.shaker_every == 0:
-            out.append(("SHAKER_STATUS", {"STATE": self.shaker.state, "CAUSE": self.shaker.cause}))
+            out.append(("SHAKER_STATUS", [self.shaker.state, self.shaker.cause]))
         return out
 
-    def drv_status(self) -> dict:
+    def sample(self) -> list[tuple[str, dict]]:
+        """`sample_values` with each frame's values as a {signal: value} dict."""
+        sigs = self.sample_signals
+        return [(name, dict(zip(sigs[name], vals))) for name, vals in self.sample_values()]
+
+    def drv_status_values(self) -> list:
+        """DRV_STATUS values in the order of `sample_signals['DRV_STATUS']`."""
         cur = self.currents()
         if self.noise_on:
             cur = [max(0.0, c + e) for c, e in zip(cur, self._cnoise_row())]  # std 0 off-model
         d = self.driver
-        return {"COIL_CURRENT_FL": cur[0], "COIL_CURRENT_FR": cur[1], "COIL_CURRENT_RL": cur[2],
-                "COIL_CURRENT_RR": cur[3], "WATCHDOG": int(d.watchdog), "FAULT": 0, "FAILSAFE": int(d.failsafe)}
+        return [cur[0], cur[1], cur[2], cur[3], int(d.watchdog), 0, int(d.failsafe)]
+
+    def drv_status(self) -> dict:
+        return dict(zip(self.sample_signals["DRV_STATUS"], self.drv_status_values()))

@@ -25,6 +25,7 @@ import time
 
 from rig.bus import open_bus
 from rig.codec import Codec
+from rig.plant.runner import PlantRunner
 from rig.plant.settings import build_settings
 from rig.plant.sim import Plant
 
@@ -35,11 +36,24 @@ def proc_cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
+class _NoBus:
+    """Stands in for the bus of `in_process` (nothing is sent or received)."""
+
+    def send(self, msg) -> None:
+        pass
+
+    def recv(self, timeout=None):
+        return None
+
+
 def in_process(model: str, samples: int) -> tuple[float, float]:
-    """(wall, CPU) simulated seconds per second of the plant alone (step + sample + encode)."""
+    """(wall, CPU) simulated seconds per second of the plant alone (step + sample + encode, as
+    the plant process does them: `PlantRunner.encode_sample`)."""
     settings = build_settings(model=model)
     codec = Codec()
-    plant = Plant(settings)
+    plant = Plant(settings, drv_period_s=codec.cycle_time("DRV_STATUS"),
+                  shaker_period_s=codec.cycle_time("SHAKER_STATUS"))
+    runner = PlantRunner(plant, _NoBus(), codec, "lockstep")
     sp = {f"POST_SETPOINT_{c}": 0.0 for c in ("FL", "FR", "RL", "RR")}
     t0, c0 = time.perf_counter(), time.process_time()
     for n in range(samples):
@@ -48,8 +62,7 @@ def in_process(model: str, samples: int) -> tuple[float, float]:
             sp[k] = v
         plant.on_drive_cmd(sp)
         plant.step()
-        for name, values in plant.sample():
-            codec.encode(name, values, plant.n % 16)
+        runner.encode_sample()
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     return samples * plant.dt / wall, samples * plant.dt / cpu
 

@@ -166,13 +166,9 @@ class CornerCar:
         # product M2 za gives the next free response (and its v, tyre compression) directly
         self.M2 = np.hstack([self.M, self.M[:, :n] @ Gf])
         self.Ml = self.M2[:, n + p:n + 2 * p].copy()  # columns of the lift-off forces
-        self._pgs = self._make_pgs(G.tolist(), self.Ginv_diag, self.sweeps)
-        terms = [" + ".join([f"tc[{i}]"] + [f"{c!r} * f[{j}]" for j, c in enumerate(row) if c != 0.0])
-                 for i, row in enumerate(self.TGf)]
-        ns: dict = {}
-        exec(f"def tgf(tc, f):\n    return [{', '.join(terms)}]", ns)  # noqa: S102 - our own matrices
-        self._tgf = ns["tgf"]
-        self.za = np.zeros(n + 3 * p)
+        # the product's input [X_free, s, l, f] and output [X_free', v, tc], two buffers in turn
+        self._za, self._zb = np.zeros(n + 3 * p), np.zeros(n + 3 * p)
+        self._bufs = tuple(a for z in (self._za, self._zb) for a in (z, z[:n + 2 * p], z[n:n + 2 * p]))
         self.x = np.zeros(n)
         self.s = [0.0] * p
         self.f = [0.0] * p  # Coulomb forces of the last substep [N]
@@ -190,32 +186,64 @@ class CornerCar:
         self._pv = mats.post_vel
         assert list(self._pp) + list(self._pv) == list(range(self._pp[0], n)), "posts are the last states"
         self._post = [0.0] * (2 * p)
+        self._substeps = self._make_step()
 
-    @staticmethod
-    def _make_pgs(G, gid, sweeps):
-        """Projected Gauss-Seidel for f_i in F_i Sgn(v_free_i - sum_j G_ij f_j), generated as
-        plain float code with G baked in (warm start from the last substep's forces)."""
-        p = len(G)
-        L = ["def pgs(v, F, f):",
-             f"    {', '.join(f'v{i}' for i in range(p))}, = v",
-             f"    {', '.join(f'F{i}' for i in range(p))}, = F",
-             f"    {', '.join(f'f{i}' for i in range(p))}, = f",
-             f"    for _ in range({sweeps}):"]
-        for i in range(p):
-            terms = "".join(f" - {G[i][j]!r} * f{j}" for j in range(p) if j != i and G[i][j] != 0.0)
-            L.append(f"        x = (v{i}{terms}) * {gid[i]!r}")
-            L.append(f"        x = F{i} if x > F{i} else (-F{i} if x < -F{i} else x)")
-            L.append(f"        c{i} = x - f{i}")
-            L.append(f"        f{i} = x")
-        L.append("        if " + " + ".join(f"abs(c{i})" for i in range(p)) + " < 1e-6:")
-        L.append("            break")
-        L.append(f"    return [{', '.join(f'f{i}' for i in range(p))}]")
-        ns: dict = {}
+    def _make_step(self):
+        """The substep loop of `step` as plain code for this car: projected Gauss-Seidel for
+        f_i in F_i Sgn(v_free_i - sum_j G_ij f_j) (warm start from the last substep's forces;
+        stops when a sweep changes them by < 1e-6 N in all), force interpolation and tyre
+        compressions in floats with G and T Gf baked in; numpy does only the product of each
+        substep (into one of two buffers, which take turns as input and output)."""
+        p, n = self.p, self.n
+        r = range(p)
+        fs, vs, ts = [f"f{i}" for i in r], [f"v{i}" for i in r], [f"t{i}" for i in r]
+        G, gid, TGf = self.G, self.Ginv_diag, self.TGf
+        tmin = f"min({', '.join(ts)})" if p > 1 else ts[0]
+        L = ["def step(car, s, Fa, Fb):",
+             "    A, Ao, Avt, B, Bo, Bvt = car._bufs",
+             f"    A[:{n}] = car.x",
+             f"    A[{n}:] = [*s, *car.l{', 0.0' * p}]",
+             f"    {', '.join(f'Fa{i}' for i in r)}, = Fa",
+             f"    {', '.join(f'Fb{i}' for i in r)}, = Fb",
+             f"    {', '.join(fs)}, = car.f",
+             "    tc = car.tc",
+             "    liftoff = car.liftoff",
+             "    lifted = any(car.l)",
+             f"    N = {self.substeps}",
+             "    for k in range(N):",
+             "        w = (k + 0.5) / N",
+             f"        if liftoff and (lifted or min(tc) < {-self._gmin!r}):",
+             "            car._predict_lift(A)",
+             "        dot(M2, A, out=Bo)",
+             f"        {', '.join(vs + ts)}, = Bvt.tolist()",
+             f"        if liftoff and (lifted or min(tc) < {-self._gmin!r} or {tmin} < {-self._gmin!r}):",
+             f"            if car._correct_lift(Bo, [{', '.join(ts)}]):",
+             f"                {', '.join(vs + ts)}, = Bvt.tolist()",
+             "            lifted = any(car.l)"]
+        L += [f"        F{i} = Fa{i} + w * (Fb{i} - Fa{i})" for i in r]
+        L.append(f"        for _ in range({self.sweeps}):")
+        for i in r:
+            terms = "".join(f" - {G[i][j]!r} * f{j}" for j in r if j != i and G[i][j] != 0.0)
+            L.append(f"            x = (v{i}{terms}) * {gid[i]!r}")
+            L.append(f"            x = F{i} if x > F{i} else (-F{i} if x < -F{i} else x)")
+            L.append(f"            c{i} = x - f{i}")
+            L.append(f"            f{i} = x")
+        L.append("            if " + " + ".join(f"abs(c{i})" for i in r) + " < 1e-6:")
+        L.append("                break")
+        L.append(f"        B[{n}:] = [*s, *car.l, {', '.join(fs)}]")
+        terms = [" + ".join([f"t{i}"] + [f"{c!r} * f{j}" for j, c in enumerate(row) if c != 0.0])
+                 for i, row in enumerate(TGf)]
+        L.append(f"        car.tc = tc = [{', '.join(terms)}]  # tyre compression at the end of the substep")
+        L.append("        A, Ao, Avt, B, Bo, Bvt = B, Bo, Bvt, A, Ao, Avt")
+        L.append(f"    car.f = f = [{', '.join(fs)}]")
+        L.append(f"    car.x[:] = A[:{n}] + Gf @ f")
+        ns: dict = {"dot": np.dot, "M2": self.M2, "Gf": self.Gf}
         exec("\n".join(L), ns)  # noqa: S102 - generated from our own matrices
-        return ns["pgs"]
+        return ns["step"]
 
     def reset(self) -> None:
-        self.za[:] = 0.0
+        self._za[:] = 0.0
+        self._zb[:] = 0.0
         self.x[:] = 0.0
         self._post = [0.0] * (2 * self.p)
         self.f = [0.0] * self.p
@@ -224,46 +252,19 @@ class CornerCar:
 
     def step(self, setpoints, fmr_start, fmr_end) -> None:
         """Advance one sample. setpoints: post setpoints [m] (p); fmr_start/fmr_end: Coulomb
-        force magnitudes F_MR [N] at the start and end of the sample (linear in between)."""
-        p, n, N = self.p, self.n, self.substeps
-        za, M2, gid, pgs = self.za, self.M2, self.Ginv_diag, self._pgs
+        force magnitudes F_MR [N] at the start and end of the sample (linear in between).
+
+        Per substep k (w = (k + 1/2)/N): lift-off predictor, one product M2 [X_free, s, l, f]
+        -> [X_free', v, tc], lift-off corrector, PGS on v with F = F_start + w (F_end - F_start),
+        tyre compression after the forces; at the end X = X_free + Gf f, then the post limits.
+        """
         self.s = list(setpoints)
-        za[:n] = self.x
-        za[n:n + p] = setpoints
-        za[n + 2 * p:] = 0.0
-        f = self.f
-        tgf = self._tgf
-        liftoff = self.liftoff
-        gmin = self._gmin
-        lifted = any(self.l)
-        for k in range(N):
-            w = (k + 0.5) / N
-            if liftoff and (lifted or min(self.tc) < -gmin):
-                self._predict_lift()
-            xe = M2 @ za
-            vals = xe[n:].tolist()
-            v, tc = vals[:p], vals[p:]
-            if liftoff and (lifted or min(self.tc) < -gmin or min(tc) < -gmin):
-                if self._correct_lift(xe, tc):
-                    vals = xe[n:].tolist()
-                    v, tc = vals[:p], vals[p:]
-                lifted = any(self.l)
-            if p == 1:
-                F = fmr_start[0] + w * (fmr_end[0] - fmr_start[0])
-                fi = v[0] * gid[0]
-                f = [F if fi > F else (-F if fi < -F else fi)]
-            else:
-                F = [a + w * (b - a) for a, b in zip(fmr_start, fmr_end)]
-                f = pgs(v, F, f)
-            za[:n] = xe[:n]
-            za[n + 2 * p:] = f
-            self.tc = tgf(tc, f)  # tyre compression at the end of the substep
-        self.f = list(f)
-        self.x[:] = xe[:n] + self.Gf @ f
+        self._substeps(self, setpoints, fmr_start, fmr_end)
         self._limit_posts()
 
-    def _predict_lift(self) -> None:
-        """Predictor: lift-off forces from the tyre compression at the start of the substep."""
+    def _predict_lift(self, za: np.ndarray) -> None:
+        """Predictor: lift-off forces from the tyre compression at the start of the substep,
+        into the l columns of the product's input `za`."""
         l, tc = self.l, self.tc
         st, kt = self.m.static_load, self.m.kt
         changed = False
@@ -273,7 +274,7 @@ class CornerCar:
                 l[i] = li
                 changed = True
         if changed:
-            self.za[self.n + self.p:self.n + 2 * self.p] = l
+            za[self.n + self.p:self.n + 2 * self.p] = l
 
     def _correct_lift(self, xe: np.ndarray, tce: list[float]) -> bool:
         """Corrector: lift-off forces from the tyre compression at mid-substep (start and the
@@ -287,10 +288,8 @@ class CornerCar:
             lnew.append((-st[i] - kt[i] * tm) if -tm > gap else 0.0)
         if lnew == l:
             return False
-        n, p = self.n, self.p
         xe += self.Ml @ (np.array(lnew) - np.array(l))
         self.l = lnew
-        self.za[n + p:n + 2 * p] = lnew
         return True
 
     def _limit_posts(self) -> None:

@@ -1,0 +1,130 @@
+"""The plant's generated steppers (rig.plant.linear) against the plain formulation they replace.
+
+`ReferenceCar` is the substep loop as it was written before it was generated as plain float
+code (numpy product into a fresh array, PGS and tyre compressions as separate functions): the
+test reference only. Both steppers must give the same trajectory (to 1e-9 of its scale; they
+do the same float operations in the same order, so in practice exactly), with stick-slip, sign
+changes and tyre lift-off on every corner.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from rig.plant.linear import CornerCar
+from rig.plant.models.full import FullModel
+from rig.plant.models.quarter import QuarterModel
+from rig.plant.settings import build_settings
+
+
+class ReferenceCar(CornerCar):
+    """CornerCar.step in its plain form (test reference)."""
+
+    def __init__(self, mats, dt, substeps, **kw):
+        super().__init__(mats, dt, substeps, **kw)
+        self.za = np.zeros(self.n + 3 * self.p)
+
+    def reset(self) -> None:
+        super().reset()
+        self.za[:] = 0.0
+
+    def _pgs_ref(self, v, F, f):
+        G, gid, p = self.G, self.Ginv_diag, self.p
+        f = list(f)
+        for _ in range(self.sweeps):
+            c = []
+            for i in range(p):
+                x = v[i]
+                for j in range(p):
+                    if j != i and G[i][j] != 0.0:
+                        x = x - G[i][j] * f[j]
+                x = x * gid[i]
+                x = F[i] if x > F[i] else (-F[i] if x < -F[i] else x)
+                c.append(x - f[i])
+                f[i] = x
+            if sum(abs(ci) for ci in c) < 1e-6:
+                break
+        return f
+
+    def _tgf_ref(self, tc, f):
+        out = []
+        for i, row in enumerate(self.TGf):
+            acc = tc[i]
+            for j, cij in enumerate(row):
+                if cij != 0.0:
+                    acc = acc + cij * f[j]
+            out.append(acc)
+        return out
+
+    def step(self, setpoints, fmr_start, fmr_end) -> None:
+        p, n, N = self.p, self.n, self.substeps
+        za, M2 = self.za, self.M2
+        self.s = list(setpoints)
+        za[:n] = self.x
+        za[n:n + p] = setpoints
+        za[n + 2 * p:] = 0.0
+        f = self.f
+        liftoff, gmin = self.liftoff, self._gmin
+        lifted = any(self.l)
+        for k in range(N):
+            w = (k + 0.5) / N
+            if liftoff and (lifted or min(self.tc) < -gmin):
+                self._predict_lift(za)
+            xe = M2 @ za
+            vals = xe[n:].tolist()
+            v, tc = vals[:p], vals[p:]
+            if liftoff and (lifted or min(self.tc) < -gmin or min(tc) < -gmin):
+                if self._correct_lift(xe, tc):
+                    vals = xe[n:].tolist()
+                    v, tc = vals[:p], vals[p:]
+                    za[n + p:n + 2 * p] = self.l
+                lifted = any(self.l)
+            F = [a + w * (b - a) for a, b in zip(fmr_start, fmr_end)]
+            f = self._pgs_ref(v, F, f)
+            za[:n] = xe[:n]
+            za[n + 2 * p:] = f
+            self.tc = self._tgf_ref(tc, f)
+        self.f = list(f)
+        self.x[:] = xe[:n] + self.Gf @ f
+        self._limit_posts()
+
+
+def _drive(n, k, amp, p):
+    """Post setpoints and Coulomb force magnitudes of sample n: a chirp up to the wheel hop,
+    phase-shifted per corner, with force steps (stick-slip) and a large-amplitude part that
+    lifts the tyres."""
+    t = n * 0.002
+    f = 0.5 + 7.0 * t / 2.0
+    sp = [amp * math.sin(2 * math.pi * f * t + 0.7 * i) for i in range(p)]
+    fa = [(200.0 if (n // 40 + i) % 3 else 900.0) for i in range(p)]
+    fb = [(200.0 if ((n + 1) // 40 + i) % 3 else 900.0) for i in range(p)]
+    return sp, fa, fb
+
+
+@pytest.mark.parametrize("model_cls, model", [(QuarterModel, "quarter"), (FullModel, "full")])
+def test_generated_stepper_matches_the_plain_formulation(model_cls, model):
+    settings = build_settings({"plant": {"model": model}})
+    m = model_cls(settings)
+    posts = settings.section("posts")
+    kw = dict(v_max=posts["velocity_limit_mps"], end_stop=posts["end_stop_m"], liftoff=True)
+    ref = ReferenceCar(m.mats, settings.dt, settings.substeps, **kw)
+    new = CornerCar(m.mats, settings.dt, settings.substeps, **kw)
+    cars = [new, ref]
+    if model == "quarter":
+        cars.append(m.car)  # the scalar stepper the quarter model runs
+    p = ref.p
+    lifted = 0
+    for n in range(2500):
+        amp = 0.02 if n < 1500 else 0.06  # then far beyond the tyres' static deflection
+        sp, fa, fb = _drive(n, 0, amp, p)
+        for car in cars:
+            car.step(sp, fa, fb)
+        xr = ref.state
+        scale = np.abs(xr).max() + 1e-12
+        for car in cars[:1] + cars[2:]:
+            assert np.abs(car.state - xr).max() <= 1e-9 * scale, (model, n)
+            assert np.allclose(car.outputs(), ref.outputs(), rtol=1e-9, atol=1e-9 * 1e4), (model, n)
+        lifted += any(ref.l)
+    assert lifted > 50  # the lift-off branch was exercised

@@ -2,7 +2,8 @@
 
 The loop owns time: it reads the one monotonic clock (rig.rt.monotonic, shifted once to the
 bus's epoch time base so log times and frame time stamps compare), and passes times down to
-the codec (stale check), the core and the log. Nothing below it reads the clock, so a replay
+the codec (stale check, real time only: in lockstep the plant waits for us, so a frame's wall
+age says nothing and the sample counter keeps it current), the core and the log. Nothing below it reads the clock, so a replay
 of a log through the same core (rig.replay) reproduces the commands.
 
 Per received frame: log it raw, decode it (E2E check, drops counted by reason), give it to
@@ -197,6 +198,7 @@ class RigLoop:
         self._event(t_start, "start", clock=opts.clock, rate_hz=opts.rate)
         recv = bus.recv
         decode = codec.decode
+        age_check = not lockstep  # see the module doc
         progress_every = max(1, int(opts.rate))
         n_profile = len(core.profile)
         # longest wait for the rest of a sample once one of its frames came (frames of a
@@ -237,7 +239,7 @@ class RigLoop:
                 name = names.get(msg.arbitration_id)
                 if name is not None:
                     stats.received[name] = stats.received.get(name, 0) + 1
-                frame = decode(msg, t)
+                frame = decode(msg, t if age_check else None)
                 if frame is None:
                     if msg.arbitration_id == body_id and core.assembler.pending:
                         # the sample's last frame came but was dropped: complete it now

@@ -73,6 +73,9 @@ def replay_log(data: LogData | str | Path) -> ReplayResult:
 
     seen_sample = False
     records = data.records
+    # the loop checks frame age in real time only (rig.loop)
+    age_check = not any(rec.get("kind") == "start" and rec.get("clock") == "lockstep"
+                        for _t, rec in records.get("event", []))
     for kind, index in data.order:
         if kind == "frame":
             fr = data.frames[index]
@@ -81,7 +84,7 @@ def replay_log(data: LogData | str | Path) -> ReplayResult:
                 continue
             msg = can.Message(arbitration_id=fr.arbitration_id, data=fr.data, timestamp=fr.timestamp,
                               is_extended_id=False)
-            frame = codec.decode(msg, fr.t)
+            frame = codec.decode(msg, fr.t if age_check else None)
             if frame is None:
                 continue
             sample = core.on_frame(frame, fr.t)

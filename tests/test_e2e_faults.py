@@ -169,3 +169,27 @@ def test_over_limit_profile_refused_with_one_line(tmp_path):
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("rig run: error:") and "velocity" in lines[0]
     assert not (tmp_path / "x.mcap").exists()
+
+
+def test_lockstep_controller_stalled_by_the_machine_drops_no_frame(tmp_path):
+    """In lockstep the plant waits for the controller, so frames that waited in the bus while
+    the controller was descheduled (SIGSTOP here, 0.2 s: ten times the DAQ frames' 20 ms max
+    age, under the plant's 0.5 s lockstep timeout) are current, not stale: none is dropped."""
+    proc, log = start_run(tmp_path, "--clock", "lockstep")
+    try:
+        wait_running(proc, log)
+        for _ in range(3):
+            os.kill(proc.pid, signal.SIGSTOP)
+            time.sleep(0.2)
+            os.kill(proc.pid, signal.SIGCONT)
+            time.sleep(0.1)
+        out, err = proc.communicate(timeout=GUARD_S)
+    finally:
+        if proc.poll() is None:
+            os.kill(proc.pid, signal.SIGCONT)
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 0, err
+    summary = json.loads(out)
+    assert summary["exit_reason"] == "completed"
+    assert summary["frames"]["dropped"]["total"] == 0, summary["frames"]["dropped"]

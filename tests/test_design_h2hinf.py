@@ -146,3 +146,80 @@ def test_hinf_lmi_matches_riccati_synthesis():
     _, g_ric, _ = hinf_synthesis(P.sys, 2, 1, rtol=1e-4)
     assert lmi.bound_hinf == pytest.approx(g_ric, rel=2e-3)
     assert lmi.Tall_inf <= lmi.bound_hinf * (1 + 1e-4)
+
+
+# --- multi-Lyapunov (dilated) formulation --------------------------------------------------
+
+@pytest.fixture(scope="module")
+def dilated():
+    P = small_plant()
+    return P, {s: hh.synthesize_dilated(P, s, eps=0.1, gamma0=0.7, rho_u=0.0)
+               for s in ("hinf", "h2", "scheme1", "scheme2")}
+
+
+def test_dilated_lmis_hold_by_eigenvalues(dilated):
+    """Every solved dilated LMI (and each channel's Pt_i > 0) holds strictly, and each channel's
+    own closed-loop Lyapunov matrix satisfies the plain bounded-real / H2 inequality."""
+    _, res = dilated
+    for name, r in res.items():
+        assert r.extra["formulation"] == "dilated"
+        for lmi, margin in r.lmi_margins.items():
+            assert margin > 0, (name, lmi, margin)
+        assert r.closed_loop_margins
+        for lmi, margin in r.closed_loop_margins.items():
+            assert margin > -1e-7, (name, lmi, margin)
+        # the closed loop is stable: eigenvalues of A_cl
+        CL = hh.closed_loop(P := small_plant(), r.K)
+        assert np.max(np.linalg.eigvals(np.asarray(CL.A)).real) < 0, name
+    assert res["scheme1"].extra["lyapunov_distinct"] > 1e-3     # two different Lyapunov matrices
+
+
+def test_dilated_achieved_norms_respect_bounds(dilated):
+    _, res = dilated
+    tol = 1 + 1e-4
+    assert res["hinf"].Tall_inf <= res["hinf"].bound_hinf * tol
+    assert res["h2"].Tzw_2 <= res["h2"].bound_h2 * tol
+    for s in ("scheme1", "scheme2"):
+        r = res[s]
+        assert r.Tqp_inf <= r.bound_hinf * tol and r.Tzw_2 <= r.bound_h2 * tol, s
+    assert res["scheme1"].bound_hinf <= 0.7 * tol
+    assert res["scheme2"].bound_hinf <= 1.0 * tol and res["scheme2"].bound_h2 <= 1.0 * tol
+
+
+def test_dilated_is_less_conservative_than_common(solved, dilated):
+    """Single channel: no conservatism to remove, the optima agree. Mixed: the dilated bound is
+    below the common-Lyapunov one (small plant: scheme I 0.626 -> 0.58)."""
+    _, common = solved
+    _, dil = dilated
+    assert dil["hinf"].bound_hinf == pytest.approx(common["hinf"].bound_hinf, rel=1e-4)
+    assert dil["h2"].bound_h2 == pytest.approx(common["h2"].bound_h2, rel=1e-4)
+    assert dil["scheme1"].bound_h2 < 0.97 * common["scheme1"].bound_h2
+    obj = lambda r: 0.5 * r.bound_hinf**2 + 0.5 * r.bound_h2**2
+    assert obj(dil["scheme2"]) < obj(common["scheme2"])
+
+
+def test_eps_line_search_keeps_the_best_point():
+    P = small_plant()
+    r = hh.synthesize_multi(P, "scheme1", eps_grid=(0.01, 0.1, 1.0), refine=2, gamma0=0.7)
+    tried = [v for v in r.extra["eps_tried"].values() if v is not None]
+    assert len(tried) >= 3
+    assert r.extra["objective"] == pytest.approx(min(tried))
+    assert r.Tzw_2 <= r.bound_h2 * (1 + 1e-4) and r.Tqp_inf <= 0.7 * (1 + 1e-4)
+    with pytest.raises(ValueError):
+        hh.synthesize_dilated(P, "scheme1", eps=0.0)
+
+
+def test_general_recovery_matches_symmetric_recovery():
+    """With symmetric X, Y the general (X, Yv) controller recovery is the SGC97 one."""
+    rng = np.random.default_rng(1)
+    n, nu, ny = 3, 1, 2
+    A = rng.normal(size=(n, n))
+    B2 = rng.normal(size=(n, nu))
+    C2 = rng.normal(size=(ny, n))
+    X = np.eye(n) * 2 + 0.1 * (lambda M: M + M.T)(rng.normal(size=(n, n)))
+    Y = np.eye(n) * 3 + 0.1 * (lambda M: M + M.T)(rng.normal(size=(n, n)))
+    Ah, Bh, Ch, Dh = rng.normal(size=(n, n)), rng.normal(size=(n, ny)), rng.normal(size=(nu, n)), rng.normal(size=(nu, ny))
+    K1 = hh._recover(A, B2, C2, X, Y, Ah, Bh, Ch, Dh)
+    K2 = hh._recover_general(A, B2, C2, X, Y, Ah, Bh, Ch, Dh)
+    for M1, M2 in zip((K1.A, K1.B, K1.C, K1.D), (K2.A, K2.B, K2.C, K2.D)):
+        np.testing.assert_allclose(np.asarray(M1), np.asarray(M2), rtol=1e-9, atol=1e-9)

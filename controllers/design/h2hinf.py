@@ -28,11 +28,18 @@ z_bar directly and ||T_zw||_2 would be infinite. The torque therefore enters thr
 first-order shaping filter, tp = Sw3 w_t / (tau s + 1), tau = 1/(2 pi 2 Hz) (manoeuvres are
 slow), one extra state. The plant has 12 + 1 + 4 (Ws) + 4 (W11, W12) = 21 states.
 
-Controller synthesis: the change of variables of Scherer, Gahinet and Chilali
-(IEEE TAC 42(7), 1997) with one Lyapunov pair (X, Y) shared by both channels (the seed's
-conservative "common X, Y" formulation), solved with cvxpy + Clarabel. Every solution is
-verified twice: the LMIs evaluated at the solution are checked by eigenvalues, and the
-recovered controller's closed-loop norms are computed directly.
+Controller synthesis (full-order output feedback from y, as the seed's K, L, M, N): the change
+of variables of Scherer, Gahinet and Chilali (IEEE TAC 42(7), 1997), solved with cvxpy +
+Clarabel, in two formulations:
+- `synthesize`: one Lyapunov pair (X, Y) shared by both channels (the seed's "common X, Y"
+  formulation, conservative for the mixed schemes);
+- `synthesize_dilated`: the dilated (extended, slack-variable) LMIs of Apkarian, Tuan &
+  Bernussou (2001) / Ebihara & Hagiwara (2004) for continuous time, with a scalar eps: each
+  channel has its own closed-loop Lyapunov matrix, the slack (X, Y, controller variables) is
+  shared; `synthesize_multi` line-searches eps.
+Every solution is verified: the LMIs evaluated at the solution are checked by eigenvalues, the
+plain (undilated) inequalities are rebuilt in closed-loop coordinates with each channel's
+Lyapunov matrix, and the recovered controller's closed-loop norms are computed directly.
 """
 from __future__ import annotations
 
@@ -52,6 +59,8 @@ __all__ = [
     "generalized_plant",
     "half_car_active",
     "synthesize",
+    "synthesize_dilated",
+    "synthesize_multi",
     "study",
 ]
 
@@ -499,6 +508,273 @@ def closed_loop_lmi_margins(plant: Plant, K: control.StateSpace, res: SynthesisR
     return out
 
 
+# ---------------------------------------------------------------------------------------------
+# Multi-Lyapunov (dilated / slack-variable) formulation
+# ---------------------------------------------------------------------------------------------
+#
+# Analysis lemma (continuous time, the "extended" LMI of Apkarian, Tuan & Bernussou, IEEE TAC
+# 46(12) 2001, Ebihara & Hagiwara, Automatica 40(11) 2004, with a scalar eps as in both): for
+# Phi(P) = R + He(E P Acal) with Acal = [A_cl, B_cl, 0] and E = [I; 0; 0] (the bounded-real and
+# the H2 inequalities are of this form), and any eps > 0,
+#     [[R + He(Acal' G E'),  E P - E G' + eps Acal' G],
+#      [      *           ,  -eps (G + G')          ]] < 0     ==>     Phi(P) < 0
+# ([I, Acal'] times the left side times its transpose is Phi(P)), and conversely Phi(P) < 0
+# gives the left side with G = P for eps small enough. The slack G is shared by the channels and
+# each channel keeps its own closed-loop Lyapunov matrix P_i. Restricting G so that
+# G Pi1 = Pi2 (Pi1 = [[X, I], [M', 0]], Pi2 = [[I, Y], [0, N']], M N' = I - X'Y; X, Y general
+# square matrices) and applying the congruence diag(Pi1, I, Pi1) makes every product of G with
+# the closed loop affine in the controller variables of the SGC97 change of variables:
+#     Pi2' A_cl Pi1 = [[A X + B2 Ch, A + B2 Dh C2], [Ah, Yv A + Bh C2]]    (Yv = Y')
+#     Pi2' B_cl     = [[B1 + B2 Dh D21], [Yv B1 + Bh D21]],  C_cl Pi1 = [C1 X + D12 Ch, C1 + D12 Dh C2]
+#     Pi2' Pi1      = S = [[X, I], [I, Yv]],   Pi1' P_i Pi1 = Pt_i (a free symmetric matrix).
+# The common-Lyapunov solution (symmetric X, Y, G = the shared P) satisfies these LMIs for eps
+# small enough, so a line search over eps is no more conservative than the shared (X, Y); with
+# eps > 0 each channel's own Lyapunov matrix makes it less so.
+
+
+def _dilated_lmi(A2, B2c, C2c, D2c, Sv, Pt, eps, mu):
+    """The dilated inequality in the new variables (all cvxpy expressions):
+    A2 = Pi2' A_cl Pi1 (2n x 2n), B2c = Pi2' B_cl, C2c = C_cl Pi1, D2c = D_cl, Sv = Pi2' Pi1.
+    Bounded-real (mu = gamma^2) when C2c is given, the H2 Gramian inequality when C2c is None."""
+    import cvxpy as cp
+
+    nn = A2.shape[0]
+    nw = B2c.shape[1]
+    if C2c is None:
+        big = cp.bmat([[A2 + A2.T, B2c], [B2c.T, -np.eye(nw)]])
+        side = cp.bmat([[Pt - Sv + eps * A2.T], [eps * B2c.T]])
+    else:
+        nz = C2c.shape[0]
+        big = cp.bmat([[A2 + A2.T, B2c, C2c.T],
+                       [B2c.T, -np.eye(nw), D2c.T],
+                       [C2c, D2c, -mu * np.eye(nz)]])
+        side = cp.bmat([[Pt - Sv + eps * A2.T], [eps * B2c.T], [np.zeros((nz, nn))]])
+    return cp.bmat([[big, side], [side.T, -eps * (Sv + Sv.T)]])
+
+
+def synthesize_dilated(plant: Plant, scheme: str, *, eps: float, gamma0: float = 0.7, m1: float = 1.0,
+                       n1: float | None = 1.0, a: float = 0.5, b: float = 0.5, rho_u: float = 0.01,
+                       margin: float = 1e-6, solver_eps: float = 1e-7) -> SynthesisResult:
+    """Mixed scheme by the dilated LMIs (one Lyapunov matrix per channel, shared slack), for
+    one fixed eps. Same schemes, meanings and verification as `synthesize`."""
+    import cvxpy as cp
+
+    if scheme not in ("hinf", "h2", "scheme1", "scheme2"):
+        raise ValueError(f"unknown scheme {scheme!r}; known: hinf, h2, scheme1, scheme2")
+    if not eps > 0:
+        raise ValueError("eps must be > 0")
+    A, B, C, D, ip, iw, iu, oq, oz, oy = _blocks(plant)
+    n = A.shape[0]
+    B2, C2, D22 = B[:, iu], C[oy], D[oy, iu]
+    if np.any(np.abs(D22) > 0):
+        raise ValueError("synthesis assumes D22 = 0")
+    nu, ny = B2.shape[1], C2.shape[0]
+    X = cp.Variable((n, n))
+    Yv = cp.Variable((n, n))
+    Ah = cp.Variable((n, n))
+    Bh = cp.Variable((n, ny))
+    Ch = cp.Variable((nu, n))
+    Dh = cp.Variable((nu, ny))
+    I = np.eye(n)
+    Sv = cp.bmat([[X, I], [I, Yv]])
+    A2 = cp.bmat([[A @ X + B2 @ Ch, A + B2 @ Dh @ C2], [Ah, Yv @ A + Bh @ C2]])
+
+    def chan(B1, C1, D11, D12, D21):
+        B2c = cp.bmat([[B1 + B2 @ Dh @ D21], [Yv @ B1 + Bh @ D21]])
+        C2c = None if C1 is None else cp.hstack([C1 @ X + D12 @ Ch, C1 + D12 @ Dh @ C2])
+        D2c = None if D11 is None else D11 + D12 @ Dh @ D21
+        return B2c, C2c, D2c
+
+    def sym(M):
+        return 0.5 * (M + M.T)
+
+    cons = []
+    lmis: dict[str, Any] = {}          # name -> (expression, sign): sign -1 means "< 0"
+    Pts: dict[str, Any] = {}
+    mu = cp.Variable(nonneg=True)
+    nu2 = cp.Variable(nonneg=True)
+    B_p, B_w = B[:, ip], B[:, iw]
+    C_q, C_z = C[oq], C[oz]
+    objective = None
+    if scheme == "hinf":
+        cs = plant.current_scale
+        B1 = np.hstack([B_p / cs, B_w])
+        C1 = np.vstack([C_q * cs, C_z])
+        D11 = np.block([[D[oq, ip], cs * D[oq, iw]], [D[oz, ip] / cs, D[oz, iw]]])
+        D12 = np.vstack([cs * D[oq, iu], D[oz, iu]])
+        D21 = np.hstack([D[oy, ip] / cs, D[oy, iw]])
+        Pts["hinf_all"] = cp.Variable((2 * n, 2 * n), symmetric=True)
+        lmis["hinf_all"] = (_dilated_lmi(A2, *chan(B1, C1, D11, D12, D21), Sv, Pts["hinf_all"], eps, mu), -1)
+        objective = mu
+    if scheme in ("scheme1", "scheme2"):
+        Pts["hinf_qp"] = cp.Variable((2 * n, 2 * n), symmetric=True)
+        lmis["hinf_qp"] = (_dilated_lmi(A2, *chan(B_p, C_q, D[oq, ip], D[oq, iu], D[oy, ip]), Sv,
+                                        Pts["hinf_qp"], eps, mu), -1)
+    if scheme in ("h2", "scheme1", "scheme2"):
+        C1 = C_z
+        D12 = D[oz, iu]
+        if scheme == "h2":
+            C1 = np.vstack([C_z, np.zeros((nu, n))])
+            D12 = np.vstack([D12, rho_u * np.eye(nu)])
+        D11 = np.vstack([D[oz, iw], np.zeros((C1.shape[0] - plant.n_z, plant.n_w))])
+        D21 = D[oy, iw]
+        Pt = Pts["h2"] = cp.Variable((2 * n, 2 * n), symmetric=True)
+        B2c, C2c, _ = chan(B_w, C1, None, D12, D21)
+        lmis["h2_a"] = (_dilated_lmi(A2, B2c, None, None, Sv, Pt, eps, None), -1)
+        Qv = cp.Variable((C1.shape[0], C1.shape[0]), symmetric=True)
+        lmis["h2_b"] = (cp.bmat([[Pt, C2c.T], [C2c, Qv]]), +1)
+        cons.append(cp.trace(Qv) <= nu2)
+        cons.append(D11 + D12 @ Dh @ D21 == 0)
+        objective = nu2 if scheme in ("h2", "scheme1") else a * mu + b * nu2
+    for name, Pt in Pts.items():
+        lmis["P_" + name] = (Pt, +1)
+    if scheme == "scheme1":
+        cons.append(mu <= gamma0**2)
+    if scheme == "scheme2":
+        cons.append(mu <= m1**2)
+        if n1 is not None:
+            cons.append(nu2 <= n1**2)
+    for name, (L, sign) in lmis.items():
+        k = L.shape[0]
+        cons.append(sym(L) >> margin * np.eye(k) if sign > 0 else sym(L) << -margin * np.eye(k))
+    prob = cp.Problem(cp.Minimize(objective), cons)
+    try:
+        prob.solve(solver=cp.CLARABEL, tol_gap_abs=solver_eps, tol_gap_rel=solver_eps)
+    except cp.error.SolverError:
+        raise ValueError(f"dilated LMIs of {scheme} infeasible at eps {eps:g} (solver failed)") from None
+    if prob.status not in ("optimal", "optimal_inaccurate"):
+        raise ValueError(f"dilated LMIs of {scheme} infeasible at eps {eps:g} ({prob.status})")
+    margins = {}
+    for name, (L, sign) in lmis.items():
+        Lv = np.asarray(L.value, float)
+        ev = np.linalg.eigvalsh(0.5 * (Lv + Lv.T))
+        scale = max(1.0, float(np.abs(ev).max()))
+        margins[name] = (float(ev.min()) if sign > 0 else float(-ev.max())) / scale
+    Xv, Yvv = np.asarray(X.value), np.asarray(Yv.value)
+    K = _recover_general(A, B2, C2, Xv, Yvv, Ah.value, Bh.value, Ch.value, Dh.value)
+    CL = closed_loop(plant, K)
+    Tqp = CL[0:plant.n_q, 0:plant.n_p]
+    Tzw = CL[plant.n_q:, plant.n_p:plant.n_p + plant.n_w]
+    has_inf = "hinf_all" in lmis or "hinf_qp" in lmis
+    res = SynthesisResult(
+        scheme=scheme, K=K,
+        bound_hinf=float(np.sqrt(mu.value)) if has_inf else None,
+        bound_h2=float(np.sqrt(nu2.value)) if "h2_a" in lmis else None,
+        Tqp_inf=hinf_norm(Tqp), Tzw_2=h2_norm(Tzw), Tall_inf=hinf_norm(_physical_joint(plant, CL)),
+        lmi_margins=margins, closed_loop_margins={}, status=str(prob.status),
+        extra={"objective": float(prob.value), "eps": eps, "formulation": "dilated",
+               "plant_order": n, "controller_order": K.nstates})
+    # independent check: the closed-loop Lyapunov matrix of each channel, P_i = Pi1^-T Pt_i Pi1^-1,
+    # must satisfy the plain (undilated) bounded-real / H2 inequality of its channel
+    Pi1 = np.block([[Xv, I], [I, np.zeros((n, n))]])            # M = I
+    Pinv = np.linalg.inv(Pi1)
+    Ps = {k: Pinv.T @ np.asarray(v.value) @ Pinv for k, v in Pts.items()}
+    res.closed_loop_margins = _closed_loop_checks(plant, CL, res, Ps)
+    res.extra["lyapunov_distinct"] = _lyap_distance(Ps)
+    return res
+
+
+def _lyap_distance(Ps: dict[str, np.ndarray]) -> float | None:
+    """Relative distance between the channels' Lyapunov matrices (0: one shared matrix)."""
+    if len(Ps) < 2:
+        return None
+    a, b = list(Ps.values())[:2]
+    return float(np.linalg.norm(a / np.linalg.norm(a) - b / np.linalg.norm(b)))
+
+
+def _recover_general(A, B2, C2, X, Yv, Ah, Bh, Ch, Dh) -> control.StateSpace:
+    """Controller from the change of variables with general (non-symmetric) X and Yv = Y':
+    M = I, N = I - Yv X (M N' = I - X' Y)."""
+    n = A.shape[0]
+    N = np.eye(n) - Yv @ X
+    Dk = np.asarray(Dh)
+    Ck = np.asarray(Ch) - Dk @ C2 @ X
+    Bk = np.linalg.solve(N, np.asarray(Bh) - Yv @ B2 @ Dk)
+    inner = np.asarray(Ah) - N @ Bk @ C2 @ X - Yv @ B2 @ Ck - Yv @ (A + B2 @ Dk @ C2) @ X
+    Ak = np.linalg.solve(N, inner)
+    return control.ss(Ak, Bk, Ck, Dk)
+
+
+def _closed_loop_checks(plant: Plant, CL: control.StateSpace, res: SynthesisResult,
+                        Ps: dict[str, np.ndarray]) -> dict[str, float]:
+    """Relative eigenvalue margins (> 0: holds) of the undilated inequalities, each with its
+    own closed-loop Lyapunov matrix: P_i > 0, bounded-real lemma at the solved bound, and the H2
+    Gramian inequality A'P + P A + P Bw Bw' P < 0 (trace bound checked through the norms)."""
+    Acl, Bcl, Ccl, Dcl = (np.asarray(M, float) for M in (CL.A, CL.B, CL.C, CL.D))
+    nq, npp, nw = plant.n_q, plant.n_p, plant.n_w
+
+    def rel(L, sign=-1.0):
+        ev = np.linalg.eigvalsh(0.5 * (L + L.T))
+        worst = -ev.max() if sign < 0 else ev.min()
+        return float(worst / max(1.0, np.abs(ev).max()))
+
+    def brl(P, Bc, Cc, Dc, mu):
+        return rel(np.block([[Acl.T @ P + P @ Acl, P @ Bc, Cc.T],
+                             [Bc.T @ P, -np.eye(Bc.shape[1]), Dc.T],
+                             [Cc, Dc, -mu * np.eye(Cc.shape[0])]]))
+
+    out = {}
+    for k, P in Ps.items():
+        P = 0.5 * (P + P.T)
+        out["P_" + k] = rel(P, +1.0)
+        if k == "hinf_all":
+            j = _physical_joint(plant, CL)
+            out[k] = brl(P, np.asarray(j.B), np.asarray(j.C), np.asarray(j.D), res.bound_hinf**2)
+        elif k == "hinf_qp":
+            out[k] = brl(P, Bcl[:, :npp], Ccl[:nq], Dcl[:nq, :npp], res.bound_hinf**2)
+        elif k == "h2":
+            Bw = Bcl[:, npp:npp + nw]
+            out["h2_lyap"] = rel(Acl.T @ P + P @ Acl + P @ Bw @ Bw.T @ P)
+    return out
+
+
+def synthesize_multi(plant: Plant, scheme: str, *, eps_grid=(1e-4, 1e-3, 3e-3, 1e-2, 3e-2, 0.1),
+                     refine: int = 4, progress=None, **kw) -> SynthesisResult:
+    """Line search over the dilation scalar eps (log grid, then golden-section steps on log eps
+    around the best grid point); returns the best verified solution. Infeasible points are
+    skipped; ValueError when none is feasible."""
+    tried: dict[float, SynthesisResult | None] = {}
+
+    def attempt(e):
+        if e in tried:
+            return tried[e]
+        try:
+            r = synthesize_dilated(plant, scheme, eps=e, **kw)
+            ok = np.isfinite(r.Tqp_inf) and np.isfinite(r.Tzw_2)
+            tried[e] = r if ok else None
+        except ValueError:
+            tried[e] = None
+        if progress:
+            r = tried[e]
+            progress(f"  {scheme} eps {e:.3g}: " + ("infeasible" if r is None else f"objective {r.extra['objective']:.5g}"))
+        return tried[e]
+
+    for e in eps_grid:
+        attempt(float(e))
+    feas = {e: r for e, r in tried.items() if r is not None}
+    if not feas:
+        raise ValueError(f"dilated LMIs of {scheme} infeasible for every eps in {list(eps_grid)}")
+    grid = sorted(float(e) for e in eps_grid)
+    best = min(feas, key=lambda e: feas[e].extra["objective"])
+    i = grid.index(best)
+    lo, hi = np.log(grid[max(i - 1, 0)]), np.log(grid[min(i + 1, len(grid) - 1)])
+    g = (np.sqrt(5) - 1) / 2
+    for _ in range(refine if hi > lo else 0):
+        c1, c2 = hi - g * (hi - lo), lo + g * (hi - lo)
+        r1, r2 = attempt(float(np.exp(c1))), attempt(float(np.exp(c2)))
+        f1 = r1.extra["objective"] if r1 else np.inf
+        f2 = r2.extra["objective"] if r2 else np.inf
+        if f1 <= f2:
+            hi = c2
+        else:
+            lo = c1
+    feas = {e: r for e, r in tried.items() if r is not None}
+    best = min(feas, key=lambda e: feas[e].extra["objective"])
+    r = feas[best]
+    r.extra["eps_tried"] = {f"{e:.4g}": (None if v is None else v.extra["objective"]) for e, v in sorted(tried.items())}
+    return r
+
+
 def passive_norms(plant: Plant) -> dict[str, float]:
     """||T_zbar w_bar||_2 of the passive car (no actuator, same weights)."""
     m = plant.model
@@ -508,9 +784,22 @@ def passive_norms(plant: Plant) -> dict[str, float]:
     return {"Tzw_2": h2_norm(zbar)}
 
 
+def _row(r: SynthesisResult, relaxed, seed_key: str) -> dict[str, Any]:
+    return {"Tqp_inf": r.Tqp_inf, "Tzw_2": r.Tzw_2, "Tall_inf": r.Tall_inf,
+            "bound_hinf": r.bound_hinf, "bound_h2": r.bound_h2, "lmi_margin_min": min(r.lmi_margins.values()),
+            "closed_loop_margin_min": min(r.closed_loop_margins.values()), "status": r.status,
+            "controller_order": r.K.nstates, "relaxed": relaxed,
+            "formulation": r.extra.get("formulation", "common"), "eps": r.extra.get("eps"),
+            "seed": SEED_NORMS.get(seed_key)}
+
+
 def study(params: HalfCarParams | None = None, servo: ServoValve = ServoValve(),
-          schemes=("hinf", "h2", "scheme1", "scheme2"), progress=None, **kw) -> dict[str, Any]:
-    """All four designs and the table of norms next to the seed's."""
+          schemes=("hinf", "h2", "scheme1", "scheme2"), progress=None, dilated_eps: float | None = None,
+          **kw) -> dict[str, Any]:
+    """All four designs and the table of norms next to the seed's.
+
+    dilated_eps: also solve the mixed schemes I and II by the multi-Lyapunov (dilated) LMIs at
+    this eps (rows 'scheme1_dil', 'scheme2_dil'; several minutes each on the 21-state plant)."""
     plant = generalized_plant(params, servo)
     rows = {}
     results = {}
@@ -529,13 +818,31 @@ def study(params: HalfCarParams | None = None, servo: ServoValve = ServoValve(),
                 progress(f"scheme2: {relaxed}")
             r = synthesize(plant, s, **{**kw, "n1": None})
         results[s] = r
-        rows[s] = {"Tqp_inf": r.Tqp_inf, "Tzw_2": r.Tzw_2, "Tall_inf": r.Tall_inf,
-                   "bound_hinf": r.bound_hinf, "bound_h2": r.bound_h2, "lmi_margin_min": min(r.lmi_margins.values()),
-                   "closed_loop_margin_min": min(r.closed_loop_margins.values()), "status": r.status,
-                   "controller_order": r.K.nstates, "relaxed": relaxed,
-                   "seed": SEED_NORMS.get(s)}
+        rows[s] = _row(r, relaxed, s)
         if progress:
             progress(f"{s}: ||Tqp||_inf {r.Tqp_inf:.4g}, ||Tzw||_2 {r.Tzw_2:.4g}, LMI margin {rows[s]['lmi_margin_min']:.2e}")
+    if dilated_eps is not None:
+        dkw = {k: v for k, v in kw.items() if k in ("gamma0", "m1", "n1", "a", "b", "rho_u")}
+        for s in ("scheme1", "scheme2"):
+            if s not in schemes:
+                continue
+            if progress:
+                progress(f"solving {s} by the dilated multi-Lyapunov LMIs (eps {dilated_eps:g}; minutes)")
+            relaxed = None
+            try:
+                r = synthesize_dilated(plant, s, eps=dilated_eps, **dkw)
+            except ValueError as exc:
+                if s != "scheme2":
+                    raise
+                relaxed = f"infeasible with m1 = 1, n1 = 1 ({exc}); solved without the n1 bound"
+                if progress:
+                    progress(f"scheme2 (dilated): {relaxed}")
+                r = synthesize_dilated(plant, s, eps=dilated_eps, **{**dkw, "n1": None})
+            results[s + "_dil"] = r
+            rows[s + "_dil"] = _row(r, relaxed, s)
+            if progress:
+                progress(f"{s} (dilated): ||Tqp||_inf {r.Tqp_inf:.4g}, ||Tzw||_2 {r.Tzw_2:.4g}, "
+                         f"bounds {r.bound_hinf:.4g} / {r.bound_h2:.4g}")
     return {"rows": rows, "passive": passive_norms(plant), "plant_order": plant.sys.nstates,
             "servo": {"f_hz": servo.f_hz, "zeta": servo.zeta, "gain_n_per_a": servo.gain_n_per_a},
             "_results": results, "_plant": plant}

@@ -11,7 +11,9 @@ import numpy as np
 from rig.commands.design._studies_common import dump_json, out_dir, pct, progress
 from rig.errors import ConfigError
 
-NAMES = {"hinf": "H-inf (ass1)", "h2": "H2 (ass2)", "scheme1": "mixed I (ass3)", "scheme2": "mixed II (ass4)"}
+NAMES = {"hinf": "H-inf (ass1)", "h2": "H2 (ass2)", "scheme1": "mixed I (ass3)", "scheme2": "mixed II (ass4)",
+         "scheme1_dil": "mixed I, dilated", "scheme2_dil": "mixed II, dilated"}
+SCHEMES = ("hinf", "h2", "scheme1", "scheme2")
 
 
 def register(subparsers) -> None:
@@ -27,6 +29,9 @@ def register(subparsers) -> None:
                    help="comma list of hinf, h2, scheme1, scheme2 (default all)")
     p.add_argument("--gamma0", type=float, default=0.7, help="scheme I bound on ||Tqp||_inf (seed 0.7)")
     p.add_argument("--servo-hz", type=float, default=15.0, help="servo-valve natural frequency [Hz] (our choice, 15)")
+    p.add_argument("--dilated-eps", type=float, default=None, metavar="EPS",
+                   help="also solve schemes I and II by the multi-Lyapunov dilated LMIs (one Lyapunov matrix "
+                        "per channel, shared slack) at this eps, e.g. 0.01; ~7 min per scheme (default off)")
     p.add_argument("--json", action="store_true", help="print the table as one JSON object")
     p.add_argument("--out", metavar="DIR", default=None, help="write h2hinf_*.png and h2hinf.json into DIR")
     p.set_defaults(func=run)
@@ -35,9 +40,11 @@ def register(subparsers) -> None:
 def run(args) -> int:
     from controllers.design import h2hinf as hh  # heavy: imported on use, keeps `rig` start-up fast
     schemes = tuple(s.strip() for s in args.schemes.split(",") if s.strip())
-    bad = [s for s in schemes if s not in NAMES]
+    bad = [s for s in schemes if s not in SCHEMES]
     if bad or not schemes:
-        raise ConfigError(f"--schemes: unknown {', '.join(bad) or '(empty)'}; known: {', '.join(NAMES)}")
+        raise ConfigError(f"--schemes: unknown {', '.join(bad) or '(empty)'}; known: {', '.join(SCHEMES)}")
+    if args.dilated_eps is not None and not (0 < args.dilated_eps < 10):
+        raise ConfigError("--dilated-eps must be in (0, 10)")
     if not (0 < args.gamma0 < 100):
         raise ConfigError("--gamma0 must be in (0, 100)")
     if not (1.0 <= args.servo_hz <= 200.0):
@@ -47,7 +54,7 @@ def run(args) -> int:
     t0 = time.monotonic()
     try:
         result = hh.study(servo=hh.ServoValve(f_hz=args.servo_hz), schemes=schemes, progress=say,
-                          gamma0=args.gamma0)
+                          gamma0=args.gamma0, dilated_eps=args.dilated_eps)
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
     results = result.pop("_results")
@@ -70,7 +77,7 @@ def format_table(r: dict) -> str:
     lines = [f"Half car, mixed H2/H-inf by LMI: generalised plant order {r['plant_order']}, servo valve "
              f"{r['servo']['f_hz']:g} Hz / zeta {r['servo']['zeta']:g} / {r['servo']['gain_n_per_a']:g} N/A",
              f"passive car: ||T zbar wbar||_2 = {r['passive']['Tzw_2']:.4f}",
-             f"{'design':<16} {'||Tqp||_inf':>22} {'||Tzw||_2':>22} {'joint ||.||_inf':>16} "
+             f"{'design':<18} {'||Tqp||_inf':>22} {'||Tzw||_2':>22} {'joint ||.||_inf':>16} "
              f"{'LMI bounds inf/2':>18} {'LMI margin':>11} {'CL margin':>10}"]
     for s, row in r["rows"].items():
         seed = row.get("seed") or {}
@@ -78,12 +85,17 @@ def format_table(r: dict) -> str:
         bh = "-" if row["bound_hinf"] is None else f"{row['bound_hinf']:.3f}"
         b2 = "-" if row["bound_h2"] is None else f"{row['bound_h2']:.3f}"
         lines.append(
-            f"{NAMES[s]:<16} {row['Tqp_inf']:>7.4f} | {('%.3f' % sq) if sq else '-':<5} {pct(row['Tqp_inf'], sq):>5} "
+            f"{NAMES[s]:<18} {row['Tqp_inf']:>7.4f} | {('%.3f' % sq) if sq else '-':<5} {pct(row['Tqp_inf'], sq):>5} "
             f"{row['Tzw_2']:>7.4f} | {('%.3f' % sz) if sz else '-':<5} {pct(row['Tzw_2'], sz):>5} "
             f"{row['Tall_inf']:>16.4f} {bh + ' / ' + b2:>18} {row['lmi_margin_min']:>11.2e} "
             f"{row['closed_loop_margin_min']:>10.2e}")
-    lines.append("(ours | seed, diff). LMI margin: min eigenvalue margin of the solved LMIs (> 0: satisfied);"
-                 " CL margin: the same inequalities rebuilt in closed-loop coordinates, relative.")
+    for s, row in r["rows"].items():
+        if row.get("relaxed"):
+            lines.append(f"{NAMES[s]}: {row['relaxed']}")
+    lines.append("(ours | seed, diff). ||Tqp||, ||Tzw||: achieved by the recovered controller; LMI bounds: the "
+                 "certified ones. LMI margin: min eigenvalue margin of the solved LMIs (> 0: satisfied); CL margin: "
+                 "the plain inequalities rebuilt in closed-loop coordinates (each channel's own Lyapunov "
+                 "matrix for the dilated rows), relative. Common rows: one shared Lyapunov pair.")
     return "\n".join(lines)
 
 

@@ -776,12 +776,14 @@ def synthesize_multi(plant: Plant, scheme: str, *, eps_grid=(1e-4, 1e-3, 3e-3, 1
 
 
 def passive_norms(plant: Plant) -> dict[str, float]:
-    """||T_zbar w_bar||_2 of the passive car (no actuator, same weights)."""
+    """||T_zbar w_bar||_2 of the passive car (no actuator, same weights), also per input."""
     m = plant.model
     car = control.ss(m["A0"], m["Bw0"] @ np.diag(SW), m["Cz0"], m["Dzw0"] @ np.diag(SW))
     W1 = _append(_tf_ss(W11_NUM, W11_DEN), _tf_ss(W12_NUM, W12_DEN), *[_static([[1.0]]) for _ in range(4)])
     zbar = control.series(car, control.series(W1, _static(np.diag(SZ))))
-    return {"Tzw_2": h2_norm(zbar)}
+    # per disturbance input: the pitch torque (Sw3 = 1.5e4 N m) carries almost all of it
+    by_input = {k: h2_norm(zbar[:, j]) for j, k in enumerate(("x0f_dot", "x0r_dot", "tp"))}
+    return {"Tzw_2": h2_norm(zbar), "Tzw_2_by_input": by_input}
 
 
 def _row(r: SynthesisResult, relaxed, seed_key: str) -> dict[str, Any]:

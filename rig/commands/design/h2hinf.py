@@ -76,7 +76,9 @@ def run(args) -> int:
 def format_table(r: dict) -> str:
     lines = [f"Half car, mixed H2/H-inf by LMI: generalised plant order {r['plant_order']}, servo valve "
              f"{r['servo']['f_hz']:g} Hz / zeta {r['servo']['zeta']:g} / {r['servo']['gain_n_per_a']:g} N/A",
-             f"passive car: ||T zbar wbar||_2 = {r['passive']['Tzw_2']:.4f}",
+             f"passive car: ||T zbar wbar||_2 = {r['passive']['Tzw_2']:.4f}"
+             + ("" if "Tzw_2_by_input" not in r["passive"] else " (per input: " + ", ".join(
+                 f"{k} {v:.3f}" for k, v in r["passive"]["Tzw_2_by_input"].items()) + ")"),
              f"{'design':<18} {'||Tqp||_inf':>22} {'||Tzw||_2':>22} {'joint ||.||_inf':>16} "
              f"{'LMI bounds inf/2':>18} {'LMI margin':>11} {'CL margin':>10}"]
     for s, row in r["rows"].items():

@@ -7,8 +7,8 @@ converts at the boundary by the unit string of each signal in the DBC (``"mm"`` 
 
 Hot path. cantools' compiled bit layouts (``Message._codecs['formats']``, bitstruct) pack and
 unpack the payload; the scaling, clipping and unit conversion of every signal are generated
-once per message as plain float code with the DBC's constants (``_raw_function``,
-``_unpack_function``), so a frame costs one pack/unpack, one CRC-8 over <= 9 bytes and a few
+once per message as plain code with the DBC's constants (``_encode_function``,
+``_decode_function``), so a frame costs one pack/unpack, one CRC-8 over <= 9 bytes and a few
 multiplications. ``encoder(name, signals)`` takes the values as a sequence in a fixed signal
 order (a sender's per-cycle frames, no dict); ``encode`` is that encoder for the dict's keys. ``encode`` clips to the signal's DBC range (never wraps, never raises on a
 finite value); ``encode_strict``/``validate`` refuse out-of-range values with an error naming
@@ -32,7 +32,7 @@ import can
 import cantools
 
 from rig import CORNERS, DBC_PATH
-from rig.e2e import crc_byte_index, data_id_register, payload_crc
+from rig.e2e import CRC8_TABLE, XOR_OUT, crc_byte_index, data_id_register
 from rig.errors import CodecError
 
 COUNTER_SIGNAL = "COUNTER"
@@ -121,7 +121,7 @@ class _Spec:
     __slots__ = (
         "name", "frame_id", "length", "message", "is_fd", "crc_index", "crc_init",
         "be_fmt", "le_fmt", "dec_scaled", "enc", "choices", "names", "cycle_time",
-        "max_age", "si_units", "ranges_si", "unpack",
+        "max_age", "si_units", "ranges_si", "decode",
     )
 
 
@@ -138,50 +138,113 @@ def _raw_bounds(signal) -> tuple[int, int]:
     return max(lo, math.ceil(a - 1e-6)), min(hi, math.floor(b + 1e-6))
 
 
-def _raw_function(spec: "_Spec", signals: tuple[str, ...]):
-    """Generated ``raw(values) -> {signal: raw int}`` for the payload signals of ``spec``, the
-    values given in the order of ``signals`` (others 0): per signal
-    ``x = (v / unit factor - offset) / scale``, clipped to its raw range, rounded. Plain float
-    code with the DBC's constants baked in; raises TypeError/ValueError on a value that is not
-    a number (a choice name) or NaN, or on a wrong number of values."""
+def _encode_function(spec: "_Spec", signals: tuple[str, ...], tx_next: dict, slow_raw):
+    """Generated ``enc(values, counter=None) -> can.Message`` for ``spec``, the values given in
+    the order of ``signals`` (others 0), as plain code with the DBC's constants baked in:
+
+    - per signal ``x = (v / unit factor - offset) / scale``, clipped to its raw range, rounded
+      (a choice name, NaN or a wrong number of values go to ``slow_raw(values)``, which maps
+      choice names or raises CodecError naming the signal);
+    - COUNTER: ``counter % 16`` when given, else the message's rolling counter in ``tx_next``,
+      which continues after it either way; CRC 0 for packing;
+    - cantools' compiled layouts (bitstruct) pack the raw integers, then the CRC byte is the
+      E2E CRC-8 (rig.e2e) of the data ID and every other payload byte;
+    - the can.Message is built without ``__init__`` where ``_FAST_MESSAGE`` allows.
+    """
     pos = {sig: k for k, sig in enumerate(signals)}
     args = [f"a{pos[sig]}" if sig not in (COUNTER_SIGNAL, CRC_SIGNAL) else "_" for sig in signals]
-    lines = ["def raw(v):"]
-    if args:
-        lines.append(f"    {', '.join(args)}, = v")
-    else:
-        lines.append("    () = v")
+    L = ["def enc(v, counter=None):", "    try:"]
+    L.append(f"        {', '.join(args)}, = v" if args else "        () = v")
     items = []
     for j, (sig, inv_factor, offset, scale, lo, hi) in enumerate(spec.enc):
         if sig in pos:
-            lines.append(f"    x = (a{pos[sig]} * {inv_factor!r} - {offset!r}) / {scale!r}")
-            lines.append(f"    r{j} = {lo} if x < {lo} else {hi} if x > {hi} else round(x)")
+            L.append(f"        x = (a{pos[sig]} * {inv_factor!r} - {offset!r}) / {scale!r}")
+            L.append(f"        r{j} = {lo} if x < {lo} else {hi} if x > {hi} else round(x)  # round(NaN) raises")
             items.append(f"{sig!r}: r{j}")
         else:  # not given: the raw value of 0.0
             x = (0.0 * inv_factor - offset) / scale
             items.append(f"{sig!r}: {lo if x < lo else hi if x > hi else round(x)}")
-    lines.append("    return {" + ", ".join(items) + "}")
-    ns: dict = {}
-    exec("\n".join(lines), ns)  # noqa: S102 - generated from the DBC's constants
-    return ns["raw"]
-
-
-def _unpack_function(spec: "_Spec"):
-    """Generated ``unpack(data) -> {signal: value}`` of a payload: cantools' compiled layouts
-    (bitstruct) unpack the raw integers, then each physical signal becomes SI,
-    ``raw / divisor + offset`` (divisor and offset baked in); unitless ones stay raw ints."""
+    L.append("        raw = {" + ", ".join(items + [f"{COUNTER_SIGNAL!r}: 0", f"{CRC_SIGNAL!r}: 0"]) + "}")
+    L += ["    except (TypeError, ValueError):",
+          "        raw = slow_raw(v)",
+          "    if counter is None:",
+          f"        counter = tx_next[{spec.name!r}]",
+          "    else:",
+          "        counter &= 0xF",
+          f"    tx_next[{spec.name!r}] = (counter + 1) & 0xF",
+          f"    raw[{COUNTER_SIGNAL!r}] = counter"]
     if spec.be_fmt is None:
-        lines = ["def unpack(data):", "    d = le(data[::-1])"]
+        L.append("    data = bytearray(le(raw)[::-1])")
     elif spec.le_fmt is None:
-        lines = ["def unpack(data):", "    d = be(data)"]
+        L.append("    data = bytearray(be(raw))")
     else:
-        lines = ["def unpack(data):", "    d = {**be(data), **le(data[::-1])}"]
+        L.append(f"    data = bytearray((int.from_bytes(be(raw), 'big') | int.from_bytes(le(raw), 'little'))"
+                 f".to_bytes({spec.length}, 'big'))")
+    i, n = spec.crc_index, spec.length
+    L.append(f"    c = {spec.crc_init}")
+    if i > 0:
+        L += [f"    for b in data[:{i}]:", "        c = T[c ^ b]"]
+    if i + 1 < n:
+        L += [f"    for b in data[{i + 1}:]:", "        c = T[c ^ b]"]
+    L.append(f"    data[{i}] = c ^ {XOR_OUT}")
+    if _FAST_MESSAGE:  # what can.Message(...) builds, without its ~0.7 us of argument checks
+        L += ["    m = new(Message)", "    m.timestamp = 0.0", f"    m.arbitration_id = {spec.frame_id}",
+              "    m.is_extended_id = False", "    m.is_remote_frame = False", "    m.is_error_frame = False",
+              "    m.channel = None", f"    m.dlc = {spec.length}", "    m.data = data", f"    m.is_fd = {spec.is_fd}",
+              "    m.is_rx = True", "    m.bitrate_switch = False", "    m.error_state_indicator = False",
+              "    return m"]
+    else:
+        L.append(f"    return Message(arbitration_id={spec.frame_id}, data=data, is_extended_id=False, "
+                 f"is_fd={spec.is_fd}, dlc={spec.length})")
+    ns: dict = {"tx_next": tx_next, "slow_raw": slow_raw, "T": CRC8_TABLE, "new": _new_object,
+                "Message": can.Message, "be": spec.be_fmt.pack if spec.be_fmt else None,
+                "le": spec.le_fmt.pack if spec.le_fmt else None}
+    exec("\n".join(L), ns)  # noqa: S102 - generated from the DBC's constants
+    return ns["enc"]
+
+
+def _decode_function(spec: "_Spec", codec: "Codec"):
+    """Generated ``dec(msg, data, now) -> Frame | None``: the checks of ``Codec.decode`` after
+    the ID lookup, for ``spec``, as plain code with the DBC's constants baked in (length, E2E
+    CRC-8 of the data ID and every other byte, then the counter and stale checks on the raw
+    values that cantools' compiled layouts unpack); each physical signal becomes SI,
+    ``raw / divisor + offset``, unitless ones stay raw ints."""
+    i, n = spec.crc_index, spec.length
+    L = ["def dec(msg, data, now):",
+         f"    if len(data) != {n}:",
+         f"        return drop('wrong_length', {spec.name!r})",
+         f"    c = {spec.crc_init}"]
+    if i > 0:
+        L += [f"    for b in data[:{i}]:", "        c = T[c ^ b]"]
+    if i + 1 < n:
+        L += [f"    for b in data[{i + 1}:]:", "        c = T[c ^ b]"]
+    L += [f"    if c ^ {XOR_OUT} != data[{i}]:", f"        return drop('bad_crc', {spec.name!r})"]
+    if spec.be_fmt is None:
+        L.append("    d = le(data[::-1])")
+    elif spec.le_fmt is None:
+        L.append("    d = be(data)")
+    else:
+        L.append("    d = {**be(data), **le(data[::-1])}")
+    L += [f"    counter = d[{COUNTER_SIGNAL!r}]",
+          f"    last = rx_last.get({spec.frame_id})",
+          f"    rx_last[{spec.frame_id}] = counter",
+          "    timestamp = msg.timestamp",
+          "    if now is not None and now - timestamp > spec.max_age:",
+          f"        return drop('stale', {spec.name!r})",
+          "    if last is not None:",
+          "        delta = (counter - last) & 0xF",
+          "        if delta == 0:",
+          f"            return drop('counter_repeat', {spec.name!r})",
+          "        if delta > codec.max_counter_delta:",
+          f"            return drop('counter_skip', {spec.name!r})"]
     for sig, divisor, off in spec.dec_scaled:
-        lines.append(f"    d[{sig!r}] = d[{sig!r}] / {divisor!r} + {off!r}")
-    lines.append("    return d")
-    ns: dict = {"be": spec.be_fmt.unpack if spec.be_fmt else None, "le": spec.le_fmt.unpack if spec.le_fmt else None}
-    exec("\n".join(lines), ns)  # noqa: S102 - generated from the DBC's constants
-    return ns["unpack"]
+        L.append(f"    d[{sig!r}] = d[{sig!r}] / {divisor!r} + {off!r}")
+    L.append(f"    return Frame({spec.name!r}, d, counter, timestamp, {spec.frame_id})")
+    ns: dict = {"drop": codec._drop, "T": CRC8_TABLE, "rx_last": codec._rx_last, "spec": spec, "codec": codec,
+                "Frame": Frame, "be": spec.be_fmt.unpack if spec.be_fmt else None,
+                "le": spec.le_fmt.unpack if spec.le_fmt else None}
+    exec("\n".join(L), ns)  # noqa: S102 - generated from the DBC's constants
+    return ns["dec"]
 
 
 class Codec:
@@ -223,6 +286,8 @@ class Codec:
         self._tx_next: dict[str, int] = {name: 0 for name in self._by_name}
         self._encoders: dict[tuple[str, tuple[str, ...]], object] = {}
         self._rx_last: dict[int, int] = {}
+        for spec in self._by_name.values():
+            spec.decode = _decode_function(spec, self)
         self.drops: dict[str, int] = dict.fromkeys(DROP_REASONS, 0)
         self.drops_by_message: dict[str, dict[str, int]] = {}
         self.ignored = 0
@@ -277,7 +342,6 @@ class Codec:
                 # raw = (v_si / factor - offset) / scale, clipped to [lo, hi], rounded
                 enc.append((s.name, 1.0 / factor, float(conv.offset), float(conv.scale), lo, hi))
         spec.dec_scaled, spec.enc, spec.choices = tuple(dec_scaled), tuple(enc), choices
-        spec.unpack = _unpack_function(spec)
         spec.si_units, spec.ranges_si = si_units, ranges
         spec.names = frozenset(signals)
         spec.cycle_time = (message.cycle_time or 0) * 1e-3
@@ -378,25 +442,21 @@ class Codec:
             raise CodecError(f"{name}: no signal {unknown[0]!r} in this message")
         if len(set(signals)) != len(signals):
             raise CodecError(f"{name}: a signal is named twice in {signals}")
-        raw_fn = _raw_function(spec, signals)
-        finish, slow = self._finish, self._raw_values_slow
+        slow = self._raw_values_slow
 
-        def enc(values: Sequence, counter: int | None = None) -> can.Message:
-            try:
-                raw = raw_fn(values)
-            except (TypeError, ValueError):  # a choice name, NaN, not a number, wrong count
-                if len(values) != len(signals):
-                    raise CodecError(f"{name}: {len(values)} values for {len(signals)} signals") from None
-                raw = slow(spec, dict(zip(signals, values)))
-            return finish(spec, raw, counter)
+        def slow_raw(values: Sequence) -> dict[str, int]:
+            if len(values) != len(signals):
+                raise CodecError(f"{name}: {len(values)} values for {len(signals)} signals")
+            return {**slow(spec, dict(zip(signals, values))), COUNTER_SIGNAL: 0, CRC_SIGNAL: 0}
 
+        enc = _encode_function(spec, signals, self._tx_next, slow_raw)
         if len(self._encoders) < _MAX_ENCODERS:
             self._encoders[key] = enc
         return enc
 
     def _raw_values_slow(self, spec: _Spec, values: Mapping) -> dict[str, int]:
-        """The raw values of the generated encoder (`_raw_function`), with choice names and a
-        signal-naming error for bad values."""
+        """The raw values of the generated encoder (`_encode_function`), with choice names and
+        a signal-naming error for bad values."""
         raw = {}
         for sig, inv_factor, offset, scale, lo, hi in spec.enc:
             v = values.get(sig, 0.0)
@@ -411,42 +471,6 @@ class Codec:
                 raise CodecError(f"{spec.name}.{sig}: value is NaN")
             raw[sig] = lo if x < lo else hi if x > hi else round(x)
         return raw
-
-    def _finish(self, spec: _Spec, raw: dict, counter: int | None) -> can.Message:
-        if counter is None:
-            counter = self._tx_next[spec.name]
-        else:
-            counter &= 0xF
-        self._tx_next[spec.name] = (counter + 1) & 0xF
-        raw[COUNTER_SIGNAL] = counter
-        raw[CRC_SIGNAL] = 0
-        if spec.be_fmt is None:
-            data = bytearray(spec.le_fmt.pack(raw)[::-1])
-        elif spec.le_fmt is None:
-            data = bytearray(spec.be_fmt.pack(raw))
-        else:
-            packed = int.from_bytes(spec.be_fmt.pack(raw), "big") | int.from_bytes(spec.le_fmt.pack(raw), "little")
-            data = bytearray(packed.to_bytes(spec.length, "big"))
-        data[spec.crc_index] = payload_crc(spec.crc_init, data, spec.crc_index)
-        if _FAST_MESSAGE:  # what the call below builds, without its ~0.7 us of argument checks
-            msg = _new_object(can.Message)
-            msg.timestamp = 0.0
-            msg.arbitration_id = spec.frame_id
-            msg.is_extended_id = False
-            msg.is_remote_frame = False
-            msg.is_error_frame = False
-            msg.channel = None
-            msg.dlc = spec.length
-            msg.data = data
-            msg.is_fd = spec.is_fd
-            msg.is_rx = True
-            msg.bitrate_switch = False
-            msg.error_state_indicator = False
-            return msg
-        return can.Message(
-            arbitration_id=spec.frame_id, data=data, is_extended_id=False, is_fd=spec.is_fd,
-            dlc=spec.length,
-        )
 
     def validate(self, name: str, values: Mapping[str, float | str]) -> None:
         """Raise CodecError naming the signal and its SI range when any value would not encode
@@ -498,26 +522,7 @@ class Codec:
         spec = self._by_id.get(msg.arbitration_id)
         if spec is None or msg.is_extended_id:
             return self._drop("unknown_id", f"{msg.arbitration_id:#x}")
-        data = msg.data
-        if len(data) != spec.length:
-            return self._drop("wrong_length", spec.name)
-        if payload_crc(spec.crc_init, data, spec.crc_index) != data[spec.crc_index]:
-            return self._drop("bad_crc", spec.name)
-        values = spec.unpack(data)
-        counter = values[COUNTER_SIGNAL]
-        fid = spec.frame_id
-        last = self._rx_last.get(fid)
-        self._rx_last[fid] = counter
-        timestamp = msg.timestamp
-        if now is not None and now - timestamp > spec.max_age:
-            return self._drop("stale", spec.name)
-        if last is not None:
-            delta = (counter - last) & 0xF
-            if delta == 0:
-                return self._drop("counter_repeat", spec.name)
-            if delta > self.max_counter_delta:
-                return self._drop("counter_skip", spec.name)
-        return Frame(spec.name, values, counter, timestamp, fid)
+        return spec.decode(msg, msg.data, now)
 
     def _drop(self, reason: str, where: str) -> None:
         self.drops[reason] += 1

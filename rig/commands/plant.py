@@ -6,6 +6,8 @@ once it is on the bus, and its frame and drop counts on stderr when it ends.
 from __future__ import annotations
 
 import argparse
+import os
+import sys
 
 from rig.bus import DEFAULT_BUS
 from rig.plant.settings import MODELS
@@ -35,7 +37,40 @@ def register(subparsers) -> None:
     p.set_defaults(func=run)
 
 
+def one_blas_thread() -> None:
+    """One OpenBLAS thread in this process, unless OPENBLAS_NUM_THREADS says otherwise. The
+    plant's matrices are tiny (<= 30 x 34): BLAS worker threads only spin beside the one that
+    works (measured: 10 % of the plant's CPU in lockstep), taking a CPU from the controller on
+    a small machine. Before numpy loads the environment variable does it; after (the CLI loads
+    it for other commands), the loaded OpenBLAS libraries' own set_num_threads, as
+    threadpoolctl does. Anything unexpected leaves the threads as they are."""
+    if "OPENBLAS_NUM_THREADS" in os.environ:
+        return
+    os.environ["OPENBLAS_NUM_THREADS"] = "1"
+    if "numpy" not in sys.modules:
+        return
+    import ctypes
+
+    try:
+        with open("/proc/self/maps") as maps:
+            paths = {line.split()[-1] for line in maps if "openblas" in line and "/" in line}
+    except OSError:
+        return
+    for path in sorted(paths):
+        try:
+            lib = ctypes.CDLL(path)
+        except OSError:
+            continue
+        for symbol in ("scipy_openblas_set_num_threads64_", "scipy_openblas_set_num_threads",
+                       "openblas_set_num_threads64_", "openblas_set_num_threads"):
+            setter = getattr(lib, symbol, None)
+            if setter is not None:
+                setter(1)
+                break
+
+
 def run(args: argparse.Namespace) -> int:
+    one_blas_thread()
     from rig.plant.runner import serve
     from rig.plant.settings import load_settings
     from rig.plant.sim import Plant

@@ -200,10 +200,7 @@ class PlantRunner:
         # frames wake a blocking recv at once; only its timeout may round up to the kernel
         # tick, which lockstep's timeouts (0.5 s) do not mind: use the plain recv here
         plant, mono = self.plant, time.monotonic
-        bus_recv = self.bus.recv
-
-        def recv(timeout: float):
-            return bus_recv(timeout=timeout)
+        recv = self.bus.recv
 
         while not self.stopping and not self.seen_heartbeat:
             msg = recv(POLL_S)
@@ -218,7 +215,8 @@ class PlantRunner:
             answered = False
             stepped = False
             while not self.stopping:
-                msg = recv(min(POLL_S, max(0.0, deadline - mono())))
+                rem = deadline - mono()
+                msg = recv(POLL_S if rem > POLL_S else (rem if rem > 0.0 else 0.0))
                 if msg is not None:
                     got = handle(msg)
                     if got == ANSWER:

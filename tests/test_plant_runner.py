@@ -156,3 +156,37 @@ def test_encoded_sample_is_the_codec_encode_of_the_sample_dicts():
                    [(m.arbitration_id, bytes(m.data)) for m in want], (model, n)
             a.step()
             b.step()
+
+
+def test_rig_plant_keeps_openblas_to_one_thread():
+    """`rig plant` sets every loaded OpenBLAS to one thread (its idle workers spin beside the
+    plant), also when numpy and scipy were loaded before (the CLI loads them for other
+    commands). Checked in a fresh interpreter through OpenBLAS's own get_num_threads."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    code = """
+import ctypes, json, os
+import numpy, scipy.linalg
+from rig.commands.plant import one_blas_thread
+def counts():
+    paths = {l.split()[-1] for l in open('/proc/self/maps') if 'openblas' in l and '/' in l}
+    out = []
+    for path in sorted(paths):
+        lib = ctypes.CDLL(path)
+        for sym in ('scipy_openblas_get_num_threads64_', 'scipy_openblas_get_num_threads',
+                    'openblas_get_num_threads64_', 'openblas_get_num_threads'):
+            if hasattr(lib, sym):
+                out.append(getattr(lib, sym)())
+                break
+    return out
+one_blas_thread()
+print(json.dumps([counts(), os.environ['OPENBLAS_NUM_THREADS']]))
+"""
+    env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_NUM_THREADS"}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
+    counts, var = json.loads(out.stdout)
+    assert counts and all(c == 1 for c in counts), counts  # numpy's and scipy's OpenBLAS
+    assert var == "1"

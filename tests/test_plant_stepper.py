@@ -91,7 +91,7 @@ class ReferenceCar(CornerCar):
         self._limit_posts()
 
 
-def _drive(n, k, amp, p):
+def _drive(n, amp, p):
     """Post setpoints and Coulomb force magnitudes of sample n: a chirp up to the wheel hop,
     phase-shifted per corner, with force steps (stick-slip) and a large-amplitude part that
     lifts the tyres."""
@@ -118,7 +118,7 @@ def test_generated_stepper_matches_the_plain_formulation(model_cls, model):
     lifted = 0
     for n in range(2500):
         amp = 0.02 if n < 1500 else 0.06  # then far beyond the tyres' static deflection
-        sp, fa, fb = _drive(n, 0, amp, p)
+        sp, fa, fb = _drive(n, amp, p)
         for car in cars:
             car.step(sp, fa, fb)
         xr = ref.state

@@ -563,14 +563,3 @@ def test_spin_before_sleep_still_delivers_and_times_out(spec, buses, ring_path):
     for bad in (-1, 1.0, "fast", float("nan")):
         with pytest.raises(BusError, match="spin_s .* out of range"):
             open_bus(spec, spin_s=bad)
-
-
-def test_spin_default_comes_from_the_environment(spec, buses, monkeypatch):
-    if vbus._native is None:
-        pytest.skip("rig.bus._ring is not built")
-    assert buses(spec, native=True)._ring.spin_s == vbus.DEFAULT_SPIN_S
-    monkeypatch.setenv("RIGVBUS_SPIN_S", "0.0003")
-    assert buses(spec, native=True)._ring.spin_s == 0.0003
-    monkeypatch.setenv("RIGVBUS_SPIN_S", "soon")
-    with pytest.raises(BusError, match="spin_s soon out of range"):
-        open_bus(spec)

@@ -214,8 +214,8 @@ class VirtualRigBus(BusABC):
     only: every member sees classic and FD frames), ``nslots`` (ring size of a new channel),
     ``lock_timeout`` (s, the longest ``send`` waits for the channel lock), ``native`` (use the
     C fast path where built; default: unless ``RIGVBUS_NATIVE=0``), ``spin_s`` (native path
-    only: ``recv`` polls the ring this long before it sleeps on its doorbell; default
-    ``$RIGVBUS_SPIN_S``, else ``DEFAULT_SPIN_S``; 0 turns it off). Other python-can keyword arguments (``bitrate``,
+    only: ``recv`` polls the ring this long before it sleeps on its doorbell, default
+    ``DEFAULT_SPIN_S``; 0 turns it off). Other python-can keyword arguments (``bitrate``,
     ``single_handle``, ...) are accepted and ignored.
     """
 
@@ -237,9 +237,7 @@ class VirtualRigBus(BusABC):
                 f"rigvbus: bad channel name {name!r} (letters, digits, _ . -, at most 64)"
             )
         try:
-            if spin_s is None:
-                spin_s = os.environ.get("RIGVBUS_SPIN_S", DEFAULT_SPIN_S)
-            spin = float(spin_s)
+            spin = DEFAULT_SPIN_S if spin_s is None else float(spin_s)
         except ValueError:
             spin = -1.0
         if not 0.0 <= spin <= 0.1:

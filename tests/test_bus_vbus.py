@@ -24,7 +24,6 @@ from can.exceptions import CanInitializationError, CanOperationError
 from bus_params import bus_spec, fresh_channel, fresh_spec  # noqa: F401  (fixture)
 from rig.bus import open_bus, parse_spec
 from rig.bus import vbus
-from rig.errors import BusError
 
 PEER = Path(__file__).with_name("bus_peer.py")
 
@@ -543,23 +542,3 @@ def test_shutdown_wakes_a_thread_waiting_in_recv(spec, buses):
     t.join(10.0)
     assert not t.is_alive() and len(outcome) == 1
     assert isinstance(outcome[0], CanOperationError) or outcome[0] is None
-
-
-def test_spin_before_sleep_still_delivers_and_times_out(spec, buses, ring_path):
-    """With spin_s the native recv polls the ring before it sleeps: a frame sent during the
-    spin or after it arrives, a recv shorter than the spin still returns None, bad values
-    are refused at open."""
-    rx = buses(spec, spin_s=0.02)
-    tx = buses(spec)
-    if ring_path == "native":
-        assert rx._ring.spin_s == 0.02
-    assert rx.recv(0.005) is None  # the timeout bounds the spin
-    for delay in (0.002, 0.05):  # during the spin, then after it (on the doorbell)
-        timer = threading.Timer(delay, tx.send, args=(frame(0x7, b"\x07"),))
-        timer.start()
-        msg = rx.recv(5.0)
-        timer.join()
-        assert msg is not None and bytes(msg.data) == b"\x07"
-    for bad in (-1, 1.0, "fast", float("nan")):
-        with pytest.raises(BusError, match="spin_s .* out of range"):
-            open_bus(spec, spin_s=bad)

@@ -54,7 +54,6 @@ typedef struct {
     uint64_t overrun;
     int receive_own;
     int fast_message;
-    double spin_s; /* recv polls the ring head this long before it sleeps on the doorbell */
     PyObject *channel;
     PyObject *message_type;
     PyObject *filters; /* None or tuple of (can_id, mask, extended or None) */
@@ -263,39 +262,7 @@ static PyObject *Ring_recv(RingObject *self, PyObject *const *args, Py_ssize_t n
         drain_bells(self->rx_fd);
         return read_one(self);
     }
-    double start = mono_now();
-    double deadline = timeout < 0 ? 0 : start + timeout;
-    if (self->spin_s > 0) {
-        /* A frame expected within microseconds (a lockstep answer) costs a sleep and a
-         * wake-up, several times the frame's own cost on a VM; poll the head first. */
-        double spin_end = start + self->spin_s;
-        if (timeout >= 0 && deadline < spin_end) spin_end = deadline;
-        const uint64_t *headp = (const uint64_t *)(ring_base(self) + HEAD_OFF);
-        int arrived = 0;
-        self->busy++;
-        Py_BEGIN_ALLOW_THREADS
-        do {
-            for (int k = 0; k < 64; k++) {
-                if (__atomic_load_n(headp, __ATOMIC_ACQUIRE) > self->next) {
-                    arrived = 1;
-                    break;
-                }
-                __builtin_ia32_pause();
-            }
-        } while (!arrived && mono_now() < spin_end);
-        Py_END_ALLOW_THREADS
-        self->busy--;
-        if (self->closing) {
-            if (!self->busy) release_view(self);
-            PyErr_SetString(PyExc_ValueError, "rigvbus ring is closed");
-            return NULL;
-        }
-        if (arrived) {
-            msg = read_one(self);
-            if (msg != Py_None) return msg;
-            Py_DECREF(msg);
-        }
-    }
+    double deadline = timeout < 0 ? 0 : mono_now() + timeout;
     for (;;) {
         struct timespec ts, *tsp = NULL;
         if (timeout >= 0) {
@@ -561,7 +528,6 @@ static PyMemberDef Ring_members[] = {
     {"next", T_ULONGLONG, offsetof(RingObject, next), 0, "ring sequence of the next frame to read"},
     {"overrun", T_ULONGLONG, offsetof(RingObject, overrun), 0, "frames lost to being overtaken"},
     {"receive_own", T_INT, offsetof(RingObject, receive_own), 0, "deliver this member's frames"},
-    {"spin_s", T_DOUBLE, offsetof(RingObject, spin_s), 0, "poll before sleeping in recv [s]"},
     {NULL},
 };
 

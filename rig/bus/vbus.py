@@ -85,7 +85,6 @@ CHANNEL_RE = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.-]{0,63}$")
 DEFAULT_LOCK_TIMEOUT_S = 1.0
 CLOCK_STEP_S = 1.0  # a wall clock stepped back further than this is followed, not held
 LONG_WAIT_S = 0.1  # recv waits at least this long block in one recv(); shorter ones select()
-DEFAULT_SPIN_S = 0.0
 
 # hot-path bindings (module globals are one dict lookup each)
 _flock = fcntl.flock
@@ -213,10 +212,8 @@ class VirtualRigBus(BusABC):
     ``receive_own_messages`` (get the frames this instance sends), ``fd`` (reported protocol
     only: every member sees classic and FD frames), ``nslots`` (ring size of a new channel),
     ``lock_timeout`` (s, the longest ``send`` waits for the channel lock), ``native`` (use the
-    C fast path where built; default: unless ``RIGVBUS_NATIVE=0``), ``spin_s`` (native path
-    only: ``recv`` polls the ring this long before it sleeps on its doorbell, default
-    ``DEFAULT_SPIN_S``; 0 turns it off). Other python-can keyword arguments (``bitrate``,
-    ``single_handle``, ...) are accepted and ignored.
+    C fast path where built; default: unless ``RIGVBUS_NATIVE=0``). Other python-can keyword
+    arguments (``bitrate``, ``single_handle``, ...) are accepted and ignored.
     """
 
     def __init__(
@@ -228,7 +225,6 @@ class VirtualRigBus(BusABC):
         nslots: int = DEFAULT_NSLOTS,
         lock_timeout: float = DEFAULT_LOCK_TIMEOUT_S,
         native: bool | str | None = None,
-        spin_s: float | str | None = None,
         **kwargs: Any,
     ) -> None:
         name = "rig0" if channel is None else str(channel)
@@ -236,12 +232,6 @@ class VirtualRigBus(BusABC):
             raise CanInitializationError(
                 f"rigvbus: bad channel name {name!r} (letters, digits, _ . -, at most 64)"
             )
-        try:
-            spin = DEFAULT_SPIN_S if spin_s is None else float(spin_s)
-        except ValueError:
-            spin = -1.0
-        if not 0.0 <= spin <= 0.1:
-            raise CanInitializationError(f"rigvbus: spin_s {spin_s} out of range 0..0.1 s")
         if not 16 <= int(nslots) <= 1 << 22:
             raise CanInitializationError(f"rigvbus: nslots {nslots} out of range 16..4194304")
         self.channel = name
@@ -268,7 +258,6 @@ class VirtualRigBus(BusABC):
                     self._mm, self._fd, self._rx.fileno(), self._nslots, self._id, self._next,
                     name, self.receive_own_messages, Message, _FAST_MESSAGE,
                 )
-                self._ring.spin_s = spin
         except OSError as exc:
             self._close_fds()
             raise CanInitializationError(f"rigvbus: cannot join channel {name}: {exc}") from exc

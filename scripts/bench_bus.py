@@ -61,13 +61,19 @@ def echo(spec: str) -> int:
 class BusPinger:
     """Round trips over a python-can bus to an echo process (``--echo SPEC``)."""
 
-    def __init__(self, spec: str, name: str | None = None):
+    def __init__(self, spec: str, name: str | None = None, native: bool | None = None):
+        """``native``: rigvbus only, both ends on the C fast path (True) or the Python path."""
         self.name = name or spec
         self.lost = 0
         self._i = 0
-        self.bus = open_bus(spec)
+        env = dict(os.environ)
+        if native is None:
+            self.bus = open_bus(spec)
+        else:
+            self.bus = open_bus(spec, native=native)
+            env["RIGVBUS_NATIVE"] = "1" if native else "0"
         self.proc = subprocess.Popen(
-            [sys.executable, __file__, "--echo", spec], stdout=subprocess.PIPE, text=True
+            [sys.executable, __file__, "--echo", spec], stdout=subprocess.PIPE, text=True, env=env
         )
         if self.proc.stdout.readline().strip() != "ready":
             self.close()
@@ -223,6 +229,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--block", type=int, default=250, help="trips per turn of each bus")
     parser.add_argument("--bus", default=None, help="our bus spec (default rigvbus:<fresh>)")
     parser.add_argument("--no-bridge", action="store_true", help="skip python-can-remote")
+    parser.add_argument("--no-python-path", action="store_true",
+                        help="skip rigvbus's pure-Python path (the baseline of its C fast path)")
     parser.add_argument("--pacing", choices=("sleep", "spin"), default="sleep",
                         help="how the sender waits between round trips (spin keeps its CPU busy)")
     parser.add_argument("--json", action="store_true", help="print the results as JSON")
@@ -235,11 +243,24 @@ def main(argv: list[str] | None = None) -> int:
     spec = args.bus or f"rigvbus:bench-{uuid.uuid4().hex[:8]}"
     bridge, pingers, bridge_error = None, [], None
     try:
+        rigvbus = spec.startswith("rigvbus:")
         try:
-            pingers.append(BusPinger(spec))
+            if rigvbus:
+                first = BusPinger(spec, f"{spec} (native)", native=True)
+                pingers.append(first)
+                if not first.bus.native:
+                    print("bench_bus: rig.bus._ring is not built: 'native' is the Python path",
+                          file=sys.stderr)
+            else:
+                pingers.append(BusPinger(spec))
         except BusError as exc:
             print(f"bench_bus: error: {exc}", file=sys.stderr)
             return 1
+        python_path = None
+        if rigvbus and not args.no_python_path:
+            python_path = BusPinger(spec.replace("rigvbus:", "rigvbus:py", 1) if args.bus is None
+                                    else spec, f"{spec} (Python path)", native=False)
+            pingers.append(python_path)
         if not args.no_bridge:
             try:
                 bridge = Bridge()
@@ -256,11 +277,14 @@ def main(argv: list[str] | None = None) -> int:
         if bridge is not None:
             bridge.close()
     ours = rows[0]
-    bridge_row = rows[1] if len(rows) == 3 else None
+    by_name = dict(zip((p.name for p in pingers), rows))
+    bridge_row = by_name.get("python-can-remote bridge")
+    python_row = by_name.get(python_path.name) if python_path is not None else None
     floor_row = rows[-1]
     ratio = bridge_row["p50_us"] / ours["p50_us"] if bridge_row else None
     result = {
-        "ours": ours, "bridge": bridge_row, "bridge_error": bridge_error, "floor": floor_row,
+        "ours": ours, "python_path": python_row, "bridge": bridge_row,
+        "bridge_error": bridge_error, "floor": floor_row,
         "ratio_p50": ratio, "rate_hz": args.rate, "pacing": args.pacing,
         "load_avg_1min": os.getloadavg()[0], "cpus": os.cpu_count(),
         "targets": {
@@ -274,9 +298,9 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     print(f"round trip at {args.rate:g}/s, {args.count} trips per bus in blocks of "
           f"{args.block}, load average {result['load_avg_1min']:.2f} on {os.cpu_count()} CPUs")
-    print(f"{'bus':<34} {'p50 us':>8} {'p99 us':>8} {'max us':>9} {'lost':>5}")
+    print(f"{'bus':<44} {'p50 us':>8} {'p99 us':>8} {'max us':>9} {'lost':>5}")
     for row in rows:
-        print(f"{row['bus']:<34} {row['p50_us']:8.1f} {row['p99_us']:8.1f} "
+        print(f"{row['bus']:<44} {row['p50_us']:8.1f} {row['p99_us']:8.1f} "
               f"{row['max_us']:9.1f} {row['lost']:5d}")
     if bridge_error:
         print(f"bridge: not measured ({bridge_error})")

@@ -512,12 +512,13 @@ def test_native_and_python_members_share_a_channel(spec, buses):
     by_fast = {m.arbitration_id: m for m in drain(fast)}
     assert sorted(by_slow) == sorted([0x10, 0x20, 0x11, 0x30, 0x31, 0x32])
     assert sorted(by_fast) == sorted([0x12345, 0x21, 0x40, 0x41, 0x42])
-    for m in seen:
+    attrs = ("timestamp", "arbitration_id", "is_extended_id", "is_remote_frame", "is_error_frame",
+             "channel", "dlc", "is_fd", "is_rx", "bitrate_switch", "error_state_indicator")
+    for m in seen:  # the native reader's Messages (built slot by slot) against the Python one's
         other = by_slow.get(m.arbitration_id) or by_fast[m.arbitration_id]
-        assert other.timestamp == m.timestamp and bytes(other.data) == bytes(m.data)
-        assert (other.is_fd, other.bitrate_switch, other.is_remote_frame, other.dlc,
-                other.is_extended_id) == (m.is_fd, m.bitrate_switch, m.is_remote_frame, m.dlc,
-                                          m.is_extended_id)
+        assert [getattr(other, a) for a in attrs] == [getattr(m, a) for a in attrs]
+        assert type(m.data) is type(other.data) is bytearray and m.data == other.data
+        assert repr(m) == repr(other)
     assert by_slow[0x20].is_fd and by_slow[0x20].bitrate_switch and len(by_slow[0x20].data) == 12
     assert by_fast[0x21].is_remote_frame and by_fast[0x21].dlc == 3
     assert by_fast[0x12345].is_extended_id and not by_slow[0x10].is_extended_id

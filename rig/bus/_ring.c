@@ -29,6 +29,7 @@
 #define LAST_TS_OFF 24
 #define GEN_OFF 32
 #define CLOCK_STEP_S 1.0
+#define LONG_WAIT_S 0.1 /* recv waits at least this long block in recv(); shorter ones ppoll */
 
 /* publish() result codes (no side effect unless stated) */
 #define PUB_PYTHON -1   /* a frame needs the Python path (unusual flags, long, bad data) */
@@ -54,6 +55,8 @@ typedef struct {
     uint64_t overrun;
     int receive_own;
     int fast_message;
+    Py_ssize_t slot_off[12]; /* Message's slot offsets in MESSAGE_SLOTS order (0: use setattr) */
+    double rcvtimeo; /* SO_RCVTIMEO now set on rx_fd [s] (0: none, -1: unknown) */
     PyObject *channel;
     PyObject *message_type;
     PyObject *filters; /* None or tuple of (can_id, mask, extended or None) */
@@ -62,6 +65,10 @@ typedef struct {
 } RingObject;
 
 static PyObject *empty_tuple;
+/* the Message attributes build_message sets, in this order */
+static const char *MESSAGE_SLOTS[12] = {"timestamp", "arbitration_id", "is_extended_id",
+    "is_remote_frame", "is_error_frame", "channel", "dlc", "data", "is_fd", "is_rx",
+    "bitrate_switch", "error_state_indicator"};
 static PyObject *s_timestamp, *s_arbitration_id, *s_is_extended_id, *s_is_remote_frame,
     *s_is_error_frame, *s_channel, *s_dlc, *s_data, *s_is_fd, *s_is_rx, *s_bitrate_switch,
     *s_error_state_indicator;
@@ -112,6 +119,32 @@ static int Ring_init(RingObject *self, PyObject *args, PyObject *kwds) {
     self->next = next;
     self->receive_own = receive_own;
     self->fast_message = fast_message;
+    self->rcvtimeo = -1.0;
+    /* Where each __slots__ attribute lives in a Message: what its member descriptor would
+     * write, done directly. Any surprise (not a plain object slot) keeps setattr. */
+    memset(self->slot_off, 0, sizeof self->slot_off);
+    if (fast_message && PyType_Check(mtype)) {
+        Py_ssize_t off[12];
+        int ok = 1;
+        for (int k = 0; k < 12 && ok; k++) {
+            PyObject *d = PyObject_GetAttrString(mtype, MESSAGE_SLOTS[k]);
+            if (d == NULL) {
+                PyErr_Clear();
+                ok = 0;
+                break;
+            }
+            if (Py_IS_TYPE(d, &PyMemberDescr_Type)) {
+                PyMemberDef *m = ((PyMemberDescrObject *)d)->d_member;
+                ok = m->type == T_OBJECT_EX && !(m->flags & READONLY) && m->offset > 0 &&
+                     ((PyMemberDescrObject *)d)->d_common.d_type == (PyTypeObject *)mtype;
+                off[k] = m->offset;
+            } else {
+                ok = 0;
+            }
+            Py_DECREF(d);
+        }
+        if (ok) memcpy(self->slot_off, off, sizeof off);
+    }
     Py_INCREF(channel);
     Py_XSETREF(self->channel, channel);
     Py_INCREF(mtype);
@@ -166,6 +199,26 @@ static PyObject *build_message(RingObject *self, double ts, uint32_t arb, uint8_
     PyTypeObject *tp = (PyTypeObject *)self->message_type;
     PyObject *msg = tp->tp_new(tp, empty_tuple, NULL);
     if (msg == NULL) return NULL;
+    if (self->slot_off[0]) {
+        PyObject *v[12] = {PyFloat_FromDouble(ts), PyLong_FromUnsignedLong(arb), ext, rtr, err,
+                           Py_NewRef(self->channel), PyLong_FromLong(dlc),
+                           PyByteArray_FromStringAndSize((const char *)data, length), fd, rx,
+                           brs, esi};
+        int failed = 0;
+        for (int k = 0; k < 12; k++) {
+            if (v[k] == NULL) {
+                failed = 1;
+                continue;
+            }
+            PyObject **slot = (PyObject **)((char *)msg + self->slot_off[k]);
+            Py_XSETREF(*slot, v[k]);
+        }
+        if (failed) {
+            Py_DECREF(msg);
+            return NULL;
+        }
+        return msg;
+    }
     if (set_attr(msg, s_timestamp, PyFloat_FromDouble(ts)) < 0 ||
         set_attr(msg, s_arbitration_id, PyLong_FromUnsignedLong(arb)) < 0 ||
         set_attr(msg, s_is_extended_id, ext) < 0 ||
@@ -265,21 +318,47 @@ static PyObject *Ring_recv(RingObject *self, PyObject *const *args, Py_ssize_t n
     double deadline = timeout < 0 ? 0 : mono_now() + timeout;
     for (;;) {
         struct timespec ts, *tsp = NULL;
+        double remaining = -1.0;
         if (timeout >= 0) {
-            double remaining = deadline - mono_now();
+            remaining = deadline - mono_now();
             if (remaining <= 0) Py_RETURN_NONE;
             ts.tv_sec = (time_t)remaining;
             ts.tv_nsec = (long)((remaining - (double)ts.tv_sec) * 1e9);
             tsp = &ts;
         }
-        struct pollfd pfd = {self->rx_fd, POLLIN, 0};
         int rc, saved;
-        self->busy++;
-        Py_BEGIN_ALLOW_THREADS
-        rc = ppoll(&pfd, 1, tsp, NULL);
-        saved = errno;
-        Py_END_ALLOW_THREADS
-        self->busy--;
+        struct pollfd pfd = {self->rx_fd, POLLIN, 0};
+        if (remaining < 0 || remaining >= LONG_WAIT_S) {
+            /* Long or endless wait: one blocking recv on the doorbell (a wake-up from ppoll
+             * and then a recv costs more on a cold CPU). SO_RCVTIMEO runs on the timer wheel,
+             * late by up to 1/8 of it, so it covers 85 % (less 10 ms, in 10 ms steps) and the
+             * rest of the wait is done with ppoll, as in vbus.py. */
+            double bound = remaining < 0 ? 0.0 : (double)(long)(remaining * 85 - 1) / 100;
+            if (remaining >= 0 && bound < 1e-3) bound = 1e-3;
+            if (bound != self->rcvtimeo) {
+                struct timeval tv = {(time_t)bound, (long)((bound - (double)(time_t)bound) * 1e6)};
+                if (setsockopt(self->rx_fd, SOL_SOCKET, SO_RCVTIMEO, &tv, sizeof tv) < 0)
+                    return PyErr_SetFromErrno(PyExc_OSError);
+                self->rcvtimeo = bound;
+            }
+            char buf[16];
+            self->busy++;
+            Py_BEGIN_ALLOW_THREADS
+            rc = (int)recv(self->rx_fd, buf, sizeof buf, 0);
+            saved = errno;
+            Py_END_ALLOW_THREADS
+            self->busy--;
+            if (rc < 0 && (saved == EAGAIN || saved == EWOULDBLOCK)) rc = 0; /* bound ran out */
+            pfd.revents = 0;
+        } else {
+            self->busy++;
+            Py_BEGIN_ALLOW_THREADS
+            rc = ppoll(&pfd, 1, tsp, NULL);
+            saved = errno;
+            Py_END_ALLOW_THREADS
+            self->busy--;
+            if (rc > 0 && !(pfd.revents & (POLLERR | POLLNVAL))) drain_bells(self->rx_fd);
+        }
         if (self->closing) {
             if (!self->busy) release_view(self);
             PyErr_SetString(PyExc_ValueError, "rigvbus ring is closed");
@@ -291,12 +370,9 @@ static PyObject *Ring_recv(RingObject *self, PyObject *const *args, Py_ssize_t n
                 return PyErr_SetFromErrno(PyExc_OSError);
             }
             if (PyErr_CheckSignals() < 0) return NULL;
-        } else if (rc > 0) {
-            if (pfd.revents & (POLLERR | POLLNVAL)) {
-                errno = EBADF;
-                return PyErr_SetFromErrno(PyExc_OSError);
-            }
-            drain_bells(self->rx_fd);
+        } else if (pfd.revents & (POLLERR | POLLNVAL)) {
+            errno = EBADF;
+            return PyErr_SetFromErrno(PyExc_OSError);
         }
         msg = read_one(self);
         if (msg != Py_None) return msg;

@@ -312,7 +312,10 @@ class VirtualRigBus(BusABC):
         ):
             raise OSError(errno.EPROTO, f"{self._dir / 'ring'} is not a rigvbus v{VERSION} ring")
         self._nslots = ring_slots
-        mm = mmap.mmap(fd, HEADER_SIZE + ring_slots * SLOT_SIZE)
+        # MAP_POPULATE: fault every page in now (and allocate a new ring's), not one page per
+        # 42 frames in the first pass round the ring, in both sender and receiver
+        mm = mmap.mmap(fd, HEADER_SIZE + ring_slots * SLOT_SIZE,
+                       flags=mmap.MAP_SHARED | getattr(mmap, "MAP_POPULATE", 0))
         self._mm = mm
         self._id = U64.unpack_from(mm, NEXT_ID_OFF)[0]
         U64.pack_into(mm, NEXT_ID_OFF, self._id + 1)

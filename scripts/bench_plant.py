@@ -11,6 +11,7 @@ codec and no physics. Bursts go out with rigvbus's `send_many` where the bus has
 plant does the same). Prints the figures (targets: >= 50x quarter, >= 10x full). No assertions.
 
     .venv/bin/python scripts/bench_plant.py [--seconds 10] [--bus-interface rigvbus]
+    RIGVBUS_SPIN_S=0.001 .venv/bin/python scripts/bench_plant.py   # both ends spin 1 ms
 """
 from __future__ import annotations
 
@@ -202,6 +203,8 @@ def main() -> int:
     targets = {"quarter": 50.0, "full": 10.0}
     print(f"plant benchmark, default rate {build_settings().sample_rate_hz:g} Hz")
     print(f"  machine load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs (figures fall with load)")
+    print(f"  rigvbus spin before sleep (RIGVBUS_SPIN_S, both processes): "
+          f"{os.environ.get('RIGVBUS_SPIN_S', '0 (off)')} s")
     floor = bus_floor(args.bus_interface)
     dt_us = 1e6 / build_settings().sample_rate_hz
     print(f"  bus floor ({args.bus_interface}, 5 frames out + 3 back, no work): {floor:.0f} us per round "

@@ -24,6 +24,7 @@ from can.exceptions import CanInitializationError, CanOperationError
 from bus_params import bus_spec, fresh_channel, fresh_spec  # noqa: F401  (fixture)
 from rig.bus import open_bus, parse_spec
 from rig.bus import vbus
+from rig.errors import BusError
 
 PEER = Path(__file__).with_name("bus_peer.py")
 
@@ -543,3 +544,48 @@ def test_shutdown_wakes_a_thread_waiting_in_recv(spec, buses):
     t.join(10.0)
     assert not t.is_alive() and len(outcome) == 1
     assert isinstance(outcome[0], CanOperationError) or outcome[0] is None
+
+
+def test_spin_before_sleep_still_delivers_and_times_out(spec, buses, ring_path):
+    """With spin_s the native recv polls the ring before it sleeps: a frame sent during the
+    spin or after it arrives, a recv shorter than the spin still returns None, bad values
+    are refused at open."""
+    rx = buses(spec, spin_s=0.02)
+    tx = buses(spec)
+    if ring_path == "native":
+        assert rx._ring.spin_s == 0.02
+    assert rx.recv(0.005) is None  # the timeout bounds the spin
+    for delay in (0.002, 0.05):  # during the spin, then after it (on the doorbell)
+        timer = threading.Timer(delay, tx.send, args=(frame(0x7, b"\x07"),))
+        timer.start()
+        msg = rx.recv(5.0)
+        timer.join()
+        assert msg is not None and bytes(msg.data) == b"\x07"
+    for bad in (-1, 1.0, "fast", float("nan")):
+        with pytest.raises(BusError, match="spin_s .* out of range"):
+            open_bus(spec, spin_s=bad)
+
+
+def test_spin_default_comes_from_the_environment(spec, buses, monkeypatch):
+    if vbus._native is None:
+        pytest.skip("rig.bus._ring is not built")
+    assert buses(spec, native=True)._ring.spin_s == vbus.DEFAULT_SPIN_S
+    monkeypatch.setenv("RIGVBUS_SPIN_S", "0.0003")
+    assert buses(spec, native=True)._ring.spin_s == 0.0003
+    monkeypatch.setenv("RIGVBUS_SPIN_S", "soon")
+    with pytest.raises(BusError, match="spin_s soon out of range"):
+        open_bus(spec)
+
+
+def test_spins_that_keep_ending_empty_switch_spinning_off(spec, buses):
+    if vbus._native is None:
+        pytest.skip("rig.bus._ring is not built")
+    rx = buses(spec, native=True, spin_s=0.002)
+    tx = buses(spec)
+    for _ in range(4):  # nobody sends: every spin ends empty
+        assert rx.recv(0.005) is None
+    assert rx._ring.spin_skip > 0
+    skip = rx._ring.spin_skip
+    tx.send(frame(0x5, b"\x05"))
+    assert bytes(rx.recv(1.0).data) == b"\x05"  # still delivered, from the ring at once
+    assert rx.recv(0.003) is None and rx._ring.spin_skip == skip - 1  # counts down unspun

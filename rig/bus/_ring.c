@@ -16,6 +16,7 @@
 
 #include <errno.h>
 #include <poll.h>
+#include <sched.h>
 #include <stdint.h>
 #include <string.h>
 #include <sys/file.h>
@@ -29,6 +30,8 @@
 #define LAST_TS_OFF 24
 #define GEN_OFF 32
 #define CLOCK_STEP_S 1.0
+#define SPIN_FAILS_MAX 4
+#define SPIN_SKIP_WAITS 200
 #define LONG_WAIT_S 0.1 /* recv waits at least this long block in recv(); shorter ones ppoll */
 
 /* publish() result codes (no side effect unless stated) */
@@ -57,6 +60,9 @@ typedef struct {
     int fast_message;
     Py_ssize_t slot_off[12]; /* Message's slot offsets in MESSAGE_SLOTS order (0: use setattr) */
     double rcvtimeo; /* SO_RCVTIMEO now set on rx_fd [s] (0: none, -1: unknown) */
+    double spin_s; /* recv polls the ring head this long before it sleeps on the doorbell */
+    int spin_fails; /* spins in a row that ended without a frame */
+    int spin_skip;  /* waits left without spinning */
     PyObject *channel;
     PyObject *message_type;
     PyObject *filters; /* None or tuple of (can_id, mask, extended or None) */
@@ -315,7 +321,49 @@ static PyObject *Ring_recv(RingObject *self, PyObject *const *args, Py_ssize_t n
         drain_bells(self->rx_fd);
         return read_one(self);
     }
-    double deadline = timeout < 0 ? 0 : mono_now() + timeout;
+    double start = mono_now();
+    double deadline = timeout < 0 ? 0 : start + timeout;
+    if (self->spin_s > 0 && self->spin_skip > 0) {
+        self->spin_skip--;
+    } else if (self->spin_s > 0) {
+        /* A frame expected within microseconds (a lockstep answer) costs a sleep and a
+         * wake-up of an idle vCPU, several times the frame's own cost; poll the head first.
+         * Spins that keep ending empty (the peer is slow, or starved by our spinning on a
+         * busy machine) turn spinning off for SPIN_SKIP_WAITS waits. */
+        double spin_end = start + self->spin_s;
+        if (timeout >= 0 && deadline < spin_end) spin_end = deadline;
+        const uint64_t *headp = (const uint64_t *)(ring_base(self) + HEAD_OFF);
+        for (;;) {
+            int arrived = 0;
+            self->busy++;
+            Py_BEGIN_ALLOW_THREADS
+            do {
+                if (__atomic_load_n(headp, __ATOMIC_ACQUIRE) > self->next) {
+                    arrived = 1;
+                    break;
+                }
+                sched_yield(); /* not pause: on a busy CPU the peer may be queued right here */
+            } while (mono_now() < spin_end);
+            Py_END_ALLOW_THREADS
+            self->busy--;
+            if (self->closing) {
+                if (!self->busy) release_view(self);
+                PyErr_SetString(PyExc_ValueError, "rigvbus ring is closed");
+                return NULL;
+            }
+            if (!arrived) break;
+            msg = read_one(self);
+            if (msg != Py_None) {
+                self->spin_fails = 0;
+                return msg;
+            }
+            Py_DECREF(msg); /* only filtered frames: spin on */
+        }
+        if (++self->spin_fails >= SPIN_FAILS_MAX) {
+            self->spin_fails = 0;
+            self->spin_skip = SPIN_SKIP_WAITS;
+        }
+    }
     for (;;) {
         struct timespec ts, *tsp = NULL;
         double remaining = -1.0;
@@ -604,6 +652,9 @@ static PyMemberDef Ring_members[] = {
     {"next", T_ULONGLONG, offsetof(RingObject, next), 0, "ring sequence of the next frame to read"},
     {"overrun", T_ULONGLONG, offsetof(RingObject, overrun), 0, "frames lost to being overtaken"},
     {"receive_own", T_INT, offsetof(RingObject, receive_own), 0, "deliver this member's frames"},
+    {"spin_s", T_DOUBLE, offsetof(RingObject, spin_s), 0, "poll before sleeping in recv [s]"},
+    {"spin_skip", T_INT, offsetof(RingObject, spin_skip), READONLY,
+     "waits left without spinning (after SPIN_FAILS_MAX empty spins in a row)"},
     {NULL},
 };
 

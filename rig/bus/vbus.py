@@ -35,7 +35,12 @@ by ``pip install``), ``send``/``send_many``/``recv`` of the common frames (class
 without the GIL; anything unusual (FD, remote, error, 29-bit frames, a busy lock, a changed
 member list) takes the Python path below. Both paths share one channel unchanged.
 ``native=False`` (or ``RIGVBUS_NATIVE=0`` in the environment) forces the Python path;
-``bus.native`` says which one a bus uses.
+``bus.native`` says which one a bus uses. Opt-in ``spin_s`` (or ``RIGVBUS_SPIN_S``): the
+native ``recv`` polls the ring that long (yielding the CPU) before it sleeps, for lockstep
+pairs whose answer comes within microseconds: an idle vCPU wakes slowly and runs cold. On an
+idle machine it made lockstep 2-4x faster; on one whose CPUs are taken by other work it
+made it slower, so it is off by default (README "Virtual bus"). Spins that keep ending
+empty switch it off for a while.
 """
 from __future__ import annotations
 
@@ -85,6 +90,7 @@ CHANNEL_RE = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.-]{0,63}$")
 DEFAULT_LOCK_TIMEOUT_S = 1.0
 CLOCK_STEP_S = 1.0  # a wall clock stepped back further than this is followed, not held
 LONG_WAIT_S = 0.1  # recv waits at least this long block in one recv(); shorter ones select()
+DEFAULT_SPIN_S = 0.0
 
 # hot-path bindings (module globals are one dict lookup each)
 _flock = fcntl.flock
@@ -212,8 +218,10 @@ class VirtualRigBus(BusABC):
     ``receive_own_messages`` (get the frames this instance sends), ``fd`` (reported protocol
     only: every member sees classic and FD frames), ``nslots`` (ring size of a new channel),
     ``lock_timeout`` (s, the longest ``send`` waits for the channel lock), ``native`` (use the
-    C fast path where built; default: unless ``RIGVBUS_NATIVE=0``). Other python-can keyword
-    arguments (``bitrate``, ``single_handle``, ...) are accepted and ignored.
+    C fast path where built; default: unless ``RIGVBUS_NATIVE=0``), ``spin_s`` (native path
+    only: ``recv`` polls the ring this long before it sleeps on its doorbell; default
+    ``$RIGVBUS_SPIN_S``, else ``DEFAULT_SPIN_S``; 0 turns it off). Other python-can keyword arguments (``bitrate``,
+    ``single_handle``, ...) are accepted and ignored.
     """
 
     def __init__(
@@ -225,6 +233,7 @@ class VirtualRigBus(BusABC):
         nslots: int = DEFAULT_NSLOTS,
         lock_timeout: float = DEFAULT_LOCK_TIMEOUT_S,
         native: bool | str | None = None,
+        spin_s: float | str | None = None,
         **kwargs: Any,
     ) -> None:
         name = "rig0" if channel is None else str(channel)
@@ -232,6 +241,14 @@ class VirtualRigBus(BusABC):
             raise CanInitializationError(
                 f"rigvbus: bad channel name {name!r} (letters, digits, _ . -, at most 64)"
             )
+        try:
+            if spin_s is None:
+                spin_s = os.environ.get("RIGVBUS_SPIN_S", DEFAULT_SPIN_S)
+            spin = float(spin_s)
+        except ValueError:
+            spin = -1.0
+        if not 0.0 <= spin <= 0.1:
+            raise CanInitializationError(f"rigvbus: spin_s {spin_s} out of range 0..0.1 s")
         if not 16 <= int(nslots) <= 1 << 22:
             raise CanInitializationError(f"rigvbus: nslots {nslots} out of range 16..4194304")
         self.channel = name
@@ -258,6 +275,7 @@ class VirtualRigBus(BusABC):
                     self._mm, self._fd, self._rx.fileno(), self._nslots, self._id, self._next,
                     name, self.receive_own_messages, Message, _FAST_MESSAGE,
                 )
+                self._ring.spin_s = spin
         except OSError as exc:
             self._close_fds()
             raise CanInitializationError(f"rigvbus: cannot join channel {name}: {exc}") from exc

@@ -589,3 +589,24 @@ def test_spins_that_keep_ending_empty_switch_spinning_off(spec, buses):
     tx.send(frame(0x5, b"\x05"))
     assert bytes(rx.recv(1.0).data) == b"\x05"  # still delivered, from the ring at once
     assert rx.recv(0.003) is None and rx._ring.spin_skip == skip - 1  # counts down unspun
+
+
+def test_spin_stops_at_once_when_another_task_wants_the_cpu(spec, buses):
+    """A busy loop on the receiver's CPU: the spin's sched_yield runs it for a time slice,
+    so one empty spin switches spinning off (idle, it would take SPIN_FAILS_MAX = 4)."""
+    if vbus._native is None:
+        pytest.skip("rig.bus._ring is not built")
+    cpu = min(os.sched_getaffinity(0))
+    mask = os.sched_getaffinity(0)
+    burner = subprocess.Popen([sys.executable, "-c", "while True: pass"],
+                              preexec_fn=lambda: os.sched_setaffinity(0, {cpu}))
+    try:
+        os.sched_setaffinity(0, {cpu})
+        time.sleep(0.05)
+        rx = buses(spec, native=True, spin_s=0.02)
+        assert rx.recv(0.05) is None
+        assert rx._ring.spin_skip > 0
+    finally:
+        os.sched_setaffinity(0, mask)
+        burner.kill()
+        burner.wait()

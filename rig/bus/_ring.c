@@ -32,6 +32,7 @@
 #define CLOCK_STEP_S 1.0
 #define SPIN_FAILS_MAX 4
 #define SPIN_SKIP_WAITS 200
+#define SPIN_CONTENDED_S 200e-6 /* a sched_yield this long ran another task (a CFS slice) */
 #define LONG_WAIT_S 0.1 /* recv waits at least this long block in recv(); shorter ones ppoll */
 
 /* publish() result codes (no side effect unless stated) */
@@ -333,17 +334,25 @@ static PyObject *Ring_recv(RingObject *self, PyObject *const *args, Py_ssize_t n
         double spin_end = start + self->spin_s;
         if (timeout >= 0 && deadline < spin_end) spin_end = deadline;
         const uint64_t *headp = (const uint64_t *)(ring_base(self) + HEAD_OFF);
+        int contended = 0;
         for (;;) {
             int arrived = 0;
             self->busy++;
             Py_BEGIN_ALLOW_THREADS
+            double before = mono_now(), after;
             do {
                 if (__atomic_load_n(headp, __ATOMIC_ACQUIRE) > self->next) {
                     arrived = 1;
                     break;
                 }
                 sched_yield(); /* not pause: on a busy CPU the peer may be queued right here */
-            } while (mono_now() < spin_end);
+                after = mono_now();
+                if (after - before > SPIN_CONTENDED_S) {
+                    contended = 1; /* the yield ran someone else: this CPU is wanted */
+                    break;
+                }
+                before = after;
+            } while (after < spin_end);
             Py_END_ALLOW_THREADS
             self->busy--;
             if (self->closing) {
@@ -359,7 +368,7 @@ static PyObject *Ring_recv(RingObject *self, PyObject *const *args, Py_ssize_t n
             }
             Py_DECREF(msg); /* only filtered frames: spin on */
         }
-        if (++self->spin_fails >= SPIN_FAILS_MAX) {
+        if (contended || ++self->spin_fails >= SPIN_FAILS_MAX) {
             self->spin_fails = 0;
             self->spin_skip = SPIN_SKIP_WAITS;
         }

@@ -40,7 +40,7 @@ native ``recv`` polls the ring that long (yielding the CPU) before it sleeps, fo
 pairs whose answer comes within microseconds: an idle vCPU wakes slowly and runs cold. On an
 idle machine it made lockstep 2-4x faster; on one whose CPUs are taken by other work it
 made it slower, so it is off by default (README "Virtual bus"). Spins that keep ending
-empty switch it off for a while.
+empty, or a yield that ran another task for a time slice, switch it off for 200 waits.
 """
 from __future__ import annotations
 

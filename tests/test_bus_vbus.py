@@ -569,6 +569,7 @@ def test_spin_before_sleep_still_delivers_and_times_out(spec, buses, ring_path):
 def test_spin_default_comes_from_the_environment(spec, buses, monkeypatch):
     if vbus._native is None:
         pytest.skip("rig.bus._ring is not built")
+    monkeypatch.delenv("RIGVBUS_SPIN_S", raising=False)
     assert buses(spec, native=True)._ring.spin_s == vbus.DEFAULT_SPIN_S
     monkeypatch.setenv("RIGVBUS_SPIN_S", "0.0003")
     assert buses(spec, native=True)._ring.spin_s == 0.0003

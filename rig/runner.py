@@ -134,7 +134,7 @@ def execute(cfg: RunConfig, progress: Callable[[str], None] | None = None,
     Raises RigError (one line) for anything refused before the run starts: bad controller,
     over-limit profile, plant that will not start, bus that will not open.
     """
-    from rig.bus import open_bus
+    from rig.bus import open_bus, tune_for_lockstep
     from rig.codec import Codec
     from rig.control import fingerprint
     from rig.loop import LoopOptions, RigLoop, SignalStop
@@ -167,6 +167,8 @@ def execute(cfg: RunConfig, progress: Callable[[str], None] | None = None,
         else:
             bus_spec = cfg.bus
         bus = open_bus(bus_spec)
+        if cfg.clock == "lockstep":
+            tune_for_lockstep(bus)
         if cfg.inject:
             from rig.faults import FaultyBus
             bus = FaultyBus(bus, cfg.inject, rate=cfg.rate)

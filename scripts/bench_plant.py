@@ -11,7 +11,7 @@ codec and no physics. Bursts go out with rigvbus's `send_many` where the bus has
 plant does the same). Prints the figures (targets: >= 50x quarter, >= 10x full). No assertions.
 
     .venv/bin/python scripts/bench_plant.py [--seconds 10] [--bus-interface rigvbus]
-    RIGVBUS_SPIN_S=0.001 .venv/bin/python scripts/bench_plant.py   # both ends spin 1 ms
+    RIGVBUS_SPIN_S=0 .venv/bin/python scripts/bench_plant.py   # lockstep pair without spin
 """
 from __future__ import annotations
 
@@ -24,7 +24,7 @@ import subprocess
 import sys
 import time
 
-from rig.bus import open_bus
+from rig.bus import LOCKSTEP_SPIN_S, open_bus, tune_for_lockstep
 from rig.codec import Codec
 from rig.plant.runner import PlantRunner
 from rig.plant.settings import build_settings
@@ -83,6 +83,7 @@ def lockstep(model: str, seconds: float, interface: str, config: str | None = No
             raise SystemExit(f"plant did not start: {proc.stderr.read().strip().splitlines()[-1:]}")
         codec = Codec()
         bus = open_bus(spec)
+        tune_for_lockstep(bus)  # as rig run's loop does in lockstep
         try:
             rate = build_settings(model=model).sample_rate_hz
             samples = int(seconds * rate)
@@ -203,8 +204,8 @@ def main() -> int:
     targets = {"quarter": 50.0, "full": 10.0}
     print(f"plant benchmark, default rate {build_settings().sample_rate_hz:g} Hz")
     print(f"  machine load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs (figures fall with load)")
-    print(f"  rigvbus spin before sleep (RIGVBUS_SPIN_S, both processes): "
-          f"{os.environ.get('RIGVBUS_SPIN_S', '0 (off)')} s")
+    print(f"  rigvbus spin before sleep in both lockstep processes: "
+          f"{os.environ.get('RIGVBUS_SPIN_S', LOCKSTEP_SPIN_S)} s (RIGVBUS_SPIN_S=0 turns it off)")
     floor = bus_floor(args.bus_interface)
     dt_us = 1e6 / build_settings().sample_rate_hz
     print(f"  bus floor ({args.bus_interface}, 5 frames out + 3 back, no work): {floor:.0f} us per round "

@@ -611,3 +611,24 @@ def test_spin_stops_at_once_when_another_task_wants_the_cpu(spec, buses):
         os.sched_setaffinity(0, mask)
         burner.kill()
         burner.wait()
+
+
+def test_tune_for_lockstep_sets_spin_on_rigvbus_only(spec, buses, monkeypatch):
+    from rig.bus import LOCKSTEP_SPIN_S, tune_for_lockstep
+
+    monkeypatch.delenv("RIGVBUS_SPIN_S", raising=False)
+    bus = buses(spec)
+    tune_for_lockstep(bus)
+    assert bus.spin_s == (LOCKSTEP_SPIN_S if bus.native else 0.0)
+    monkeypatch.setenv("RIGVBUS_SPIN_S", "0")
+    other = buses(spec)
+    tune_for_lockstep(other)  # an explicit setting wins
+    assert other.spin_s == 0.0
+    with pytest.raises(ValueError, match="spin_s"):
+        other.spin_s = 0.5
+    plain = can.Bus(interface="virtual", channel=f"plain-{os.getpid()}")
+    try:
+        tune_for_lockstep(plain)  # not rigvbus: left alone
+        assert not hasattr(plain, "spin_s")
+    finally:
+        plain.shutdown()

@@ -13,6 +13,7 @@ import can
 from rig.errors import BusError
 
 DEFAULT_BUS = "rigvbus:rig0"
+LOCKSTEP_SPIN_S = 0.001  # rigvbus spin before sleep for lockstep peers [s]
 
 
 def parse_spec(spec: str | None) -> tuple[str, str]:
@@ -39,6 +40,15 @@ def open_bus(spec: str | None = None, **kwargs: Any) -> can.BusABC:
         raise BusError(f"cannot open bus {interface}:{channel}: {detail}") from exc
 
 
+def tune_for_lockstep(bus: can.BusABC) -> None:
+    """A lockstep peer answers within tens of microseconds: let a rigvbus bus poll for it
+    (``LOCKSTEP_SPIN_S``) before sleeping, which on an idle VM makes lockstep runs 3-4x
+    faster (README "Virtual bus"). An explicit ``RIGVBUS_SPIN_S`` wins; other buses are left
+    as they are."""
+    if "RIGVBUS_SPIN_S" not in os.environ and hasattr(bus, "spin_s"):
+        bus.spin_s = LOCKSTEP_SPIN_S
+
+
 def socketcan_available(channel: str = "vcan0") -> tuple[bool, str]:
     """Whether SocketCAN ``channel`` can be used here, and why not if it cannot."""
     family = getattr(socket, "AF_CAN", None)
@@ -60,4 +70,5 @@ def socketcan_available(channel: str = "vcan0") -> tuple[bool, str]:
     return True, ""
 
 
-__all__ = ["DEFAULT_BUS", "open_bus", "parse_spec", "socketcan_available"]
+__all__ = ["DEFAULT_BUS", "LOCKSTEP_SPIN_S", "open_bus", "parse_spec", "socketcan_available",
+           "tune_for_lockstep"]

@@ -39,7 +39,8 @@ member list) takes the Python path below. Both paths share one channel unchanged
 native ``recv`` polls the ring that long (yielding the CPU) before it sleeps, for lockstep
 pairs whose answer comes within microseconds: an idle vCPU wakes slowly and runs cold. On an
 idle machine it made lockstep 2-4x faster; on one whose CPUs are taken by other work it
-made it slower, so it is off by default (README "Virtual bus"). Spins that keep ending
+made it slower before the rule below and is a wash with it, so it is off by default but for
+lockstep peers (``rig.bus.tune_for_lockstep``; README "Virtual bus"). Spins that keep ending
 empty, or a yield that ran another task for a time slice, switch it off for 200 waits.
 """
 from __future__ import annotations
@@ -752,6 +753,19 @@ class VirtualRigBus(BusABC):
     def fileno(self) -> int:
         """The doorbell socket: readable when frames may be waiting (for select/Notifier)."""
         return self._rx.fileno()
+
+    @property
+    def spin_s(self) -> float:
+        """How long the native ``recv`` polls before it sleeps [s] (0: never; the Python
+        path never spins)."""
+        return self._ring.spin_s if self._ring is not None else 0.0
+
+    @spin_s.setter
+    def spin_s(self, seconds: float) -> None:
+        if not 0.0 <= seconds <= 0.1:
+            raise ValueError(f"spin_s {seconds} out of range 0..0.1 s")
+        if self._ring is not None:
+            self._ring.spin_s = float(seconds)
 
     @property
     def native(self) -> bool:

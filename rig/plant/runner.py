@@ -256,10 +256,12 @@ def serve(plant: Plant, bus_spec: str | None, clock: str, *, lockstep_timeout_s:
           codec: Codec | None = None, early_steps: bool = True) -> int:
     """Open the bus, print ``ready``, run until SIGTERM/SIGINT (or max_samples), close the bus,
     print the counts on `err`. Returns the exit code (0)."""
-    from rig.bus import open_bus
+    from rig.bus import open_bus, tune_for_lockstep
 
     codec = codec or Codec()
     bus = open_bus(bus_spec)
+    if clock == "lockstep":
+        tune_for_lockstep(bus)
     runner = PlantRunner(plant, bus, codec, clock, lockstep_timeout_s=lockstep_timeout_s, spin_s=spin_s,
                          max_samples=max_samples, early_steps=early_steps)
     old = {s: signal.signal(s, runner.stop) for s in (signal.SIGTERM, signal.SIGINT)}

@@ -284,6 +284,47 @@ def hinf_norm(sys: control.StateSpace) -> float:
     return _linf(sys)
 
 
+def _channels(plant: Plant, scheme: str, rho_u: float) -> dict[str, tuple]:
+    """The channels a scheme bounds, name -> (B1, C1, D11, D12, D21) of the generalized plant:
+    'hinf_all' the joint [p; w_bar] -> [q; z_bar] (hinf), 'hinf_qp' p -> q (schemes I, II),
+    'h2' w_bar -> z_bar, with rho_u u appended to z for 'h2' alone (see `synthesize`)."""
+    A, B, C, D, ip, iw, iu, oq, oz, oy = _blocks(plant)
+    n, nu = A.shape[0], B[:, iu].shape[1]
+    B_p, B_w = B[:, ip], B[:, iw]
+    C_q, C_z = C[oq], C[oz]
+    out: dict[str, tuple] = {}
+    if scheme == "hinf":
+        # the joint channel in physical current units (the current scaling of the plant
+        # leaves only the separate channels unchanged)
+        cs = plant.current_scale
+        out["hinf_all"] = (np.hstack([B_p / cs, B_w]), np.vstack([C_q * cs, C_z]),
+                           np.block([[D[oq, ip], cs * D[oq, iw]], [D[oz, ip] / cs, D[oz, iw]]]),
+                           np.vstack([cs * D[oq, iu], D[oz, iu]]), np.hstack([D[oy, ip] / cs, D[oy, iw]]))
+    if scheme in ("scheme1", "scheme2"):
+        out["hinf_qp"] = (B_p, C_q, D[oq, ip], D[oq, iu], D[oy, ip])
+    if scheme in ("h2", "scheme1", "scheme2"):
+        C1, D12 = C_z, D[oz, iu]
+        if scheme == "h2":
+            C1 = np.vstack([C_z, np.zeros((nu, n))])
+            D12 = np.vstack([D12, rho_u * np.eye(nu)])
+        D11 = np.vstack([D[oz, iw], np.zeros((C1.shape[0] - plant.n_z, plant.n_w))])
+        out["h2"] = (B_w, C1, D11, D12, D[oy, iw])
+    return out
+
+
+def _scheme_goal(scheme: str, mu, nu2, gamma0: float, m1: float, n1: float | None, a: float, b: float):
+    """(objective, bound constraints) of a scheme on mu = ||.||_inf^2 and nu2 = ||.||_2^2."""
+    objective = {"hinf": mu, "h2": nu2, "scheme1": nu2}.get(scheme, a * mu + b * nu2)
+    bounds = []
+    if scheme == "scheme1":
+        bounds.append(mu <= gamma0**2)
+    if scheme == "scheme2":
+        bounds.append(mu <= m1**2)
+        if n1 is not None:
+            bounds.append(nu2 <= n1**2)
+    return objective, bounds
+
+
 def synthesize(plant: Plant, scheme: str, *, gamma0: float = 0.7, m1: float = 1.0, n1: float | None = 1.0,
                a: float = 0.5, b: float = 0.5, rho_u: float = 0.01, eps: float = 1e-6,
                backoff: float | None = None) -> SynthesisResult:
@@ -355,42 +396,16 @@ def synthesize(plant: Plant, scheme: str, *, gamma0: float = 0.7, m1: float = 1.
     lmis: dict[str, Any] = {}
     mu = cp.Variable(nonneg=True)     # ||.||_inf^2 bound
     nu2 = cp.Variable(nonneg=True)    # ||.||_2^2 bound
-    objective = None
-    B_p, B_w = B[:, ip], B[:, iw]
-    C_q, C_z = C[oq], C[oz]
-    if scheme == "hinf":
-        # the joint channel [p; w_bar] -> [q; z_bar] in physical current units (the
-        # current scaling of the plant leaves only the separate channels unchanged)
-        cs = plant.current_scale
-        B1 = np.hstack([B_p / cs, B_w])
-        C1 = np.vstack([C_q * cs, C_z])
-        D11 = np.block([[D[oq, ip], cs * D[oq, iw]], [D[oz, ip] / cs, D[oz, iw]]])
-        D12 = np.vstack([cs * D[oq, iu], D[oz, iu]])
-        D21 = np.hstack([D[oy, ip] / cs, D[oy, iw]])
-        lmis["hinf_all"] = hinf_lmi(B1, C1, D11, D12, D21, mu)
-        objective = mu
-    if scheme in ("scheme1", "scheme2"):
-        lmis["hinf_qp"] = hinf_lmi(B_p, C_q, D[oq, ip], D[oq, iu], D[oy, ip], mu)
-    if scheme in ("h2", "scheme1", "scheme2"):
-        C1 = C_z
-        D12 = D[oz, iu]
-        if scheme == "h2":
-            C1 = np.vstack([C_z, np.zeros((nu, n))])
-            D12 = np.vstack([D12, rho_u * np.eye(nu)])
-        D11 = np.vstack([D[oz, iw], np.zeros((C1.shape[0] - plant.n_z, plant.n_w))])
-        D21 = D[oy, iw]
+    for name, (B1, C1, D11, D12, D21) in _channels(plant, scheme, rho_u).items():
+        if name != "h2":
+            lmis[name] = hinf_lmi(B1, C1, D11, D12, D21, mu)
+            continue
         Qv = cp.Variable((C1.shape[0], C1.shape[0]), symmetric=True)
-        L1, L2 = h2_lmis(B_w, C1, D12, D21, Qv)
-        lmis["h2_a"], lmis["h2_b"] = L1, L2
+        lmis["h2_a"], lmis["h2_b"] = h2_lmis(B1, C1, D12, D21, Qv)
         cons.append(cp.trace(Qv) <= nu2)
         cons.append(D11 + D12 @ Dh @ D21 == 0)
-        objective = nu2 if scheme in ("h2", "scheme1") else a * mu + b * nu2
-    if scheme == "scheme1":
-        cons.append(mu <= gamma0**2)
-    if scheme == "scheme2":
-        cons.append(mu <= m1**2)
-        if n1 is not None:
-            cons.append(nu2 <= n1**2)
+    objective, bounds = _scheme_goal(scheme, mu, nu2, gamma0, m1, n1, a, b)
+    cons += bounds
     for name, L in lmis.items():
         k = L.shape[0]
         if name == "h2_b":
@@ -593,47 +608,21 @@ def synthesize_dilated(plant: Plant, scheme: str, *, eps: float, gamma0: float =
     Pts: dict[str, Any] = {}
     mu = cp.Variable(nonneg=True)
     nu2 = cp.Variable(nonneg=True)
-    B_p, B_w = B[:, ip], B[:, iw]
-    C_q, C_z = C[oq], C[oz]
-    objective = None
-    if scheme == "hinf":
-        cs = plant.current_scale
-        B1 = np.hstack([B_p / cs, B_w])
-        C1 = np.vstack([C_q * cs, C_z])
-        D11 = np.block([[D[oq, ip], cs * D[oq, iw]], [D[oz, ip] / cs, D[oz, iw]]])
-        D12 = np.vstack([cs * D[oq, iu], D[oz, iu]])
-        D21 = np.hstack([D[oy, ip] / cs, D[oy, iw]])
-        Pts["hinf_all"] = cp.Variable((2 * n, 2 * n), symmetric=True)
-        lmis["hinf_all"] = (_dilated_lmi(A2, *chan(B1, C1, D11, D12, D21), Sv, Pts["hinf_all"], eps, mu), -1)
-        objective = mu
-    if scheme in ("scheme1", "scheme2"):
-        Pts["hinf_qp"] = cp.Variable((2 * n, 2 * n), symmetric=True)
-        lmis["hinf_qp"] = (_dilated_lmi(A2, *chan(B_p, C_q, D[oq, ip], D[oq, iu], D[oy, ip]), Sv,
-                                        Pts["hinf_qp"], eps, mu), -1)
-    if scheme in ("h2", "scheme1", "scheme2"):
-        C1 = C_z
-        D12 = D[oz, iu]
-        if scheme == "h2":
-            C1 = np.vstack([C_z, np.zeros((nu, n))])
-            D12 = np.vstack([D12, rho_u * np.eye(nu)])
-        D11 = np.vstack([D[oz, iw], np.zeros((C1.shape[0] - plant.n_z, plant.n_w))])
-        D21 = D[oy, iw]
-        Pt = Pts["h2"] = cp.Variable((2 * n, 2 * n), symmetric=True)
-        B2c, C2c, _ = chan(B_w, C1, None, D12, D21)
+    for name, (B1, C1, D11, D12, D21) in _channels(plant, scheme, rho_u).items():
+        Pt = Pts[name] = cp.Variable((2 * n, 2 * n), symmetric=True)
+        if name != "h2":
+            lmis[name] = (_dilated_lmi(A2, *chan(B1, C1, D11, D12, D21), Sv, Pt, eps, mu), -1)
+            continue
+        B2c, C2c, _ = chan(B1, C1, None, D12, D21)
         lmis["h2_a"] = (_dilated_lmi(A2, B2c, None, None, Sv, Pt, eps, None), -1)
         Qv = cp.Variable((C1.shape[0], C1.shape[0]), symmetric=True)
         lmis["h2_b"] = (cp.bmat([[Pt, C2c.T], [C2c, Qv]]), +1)
         cons.append(cp.trace(Qv) <= nu2)
         cons.append(D11 + D12 @ Dh @ D21 == 0)
-        objective = nu2 if scheme in ("h2", "scheme1") else a * mu + b * nu2
     for name, Pt in Pts.items():
         lmis["P_" + name] = (Pt, +1)
-    if scheme == "scheme1":
-        cons.append(mu <= gamma0**2)
-    if scheme == "scheme2":
-        cons.append(mu <= m1**2)
-        if n1 is not None:
-            cons.append(nu2 <= n1**2)
+    objective, bounds = _scheme_goal(scheme, mu, nu2, gamma0, m1, n1, a, b)
+    cons += bounds
     for name, (L, sign) in lmis.items():
         k = L.shape[0]
         cons.append(sym(L) >> margin * np.eye(k) if sign > 0 else sym(L) << -margin * np.eye(k))

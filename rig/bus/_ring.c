@@ -298,6 +298,64 @@ static double mono_now(void) {
     return (double)t.tv_sec + (double)t.tv_nsec * 1e-9;
 }
 
+/* After a wait without the GIL: 1 (error set) if close() came meanwhile; the mapping is
+ * released by the last waiter out. */
+static int closed_after_wait(RingObject *self) {
+    if (!self->closing) return 0;
+    if (!self->busy) release_view(self);
+    PyErr_SetString(PyExc_ValueError, "rigvbus ring is closed");
+    return 1;
+}
+
+/* Poll the head until spin_end (monotonic s) for a frame: a frame expected within
+ * microseconds (a lockstep answer) otherwise costs a sleep and a wake-up of an idle vCPU,
+ * several times the frame's own cost. Returns the frame, None, or NULL (closed). Spins that
+ * keep ending empty (the peer is slow), or a yield that ran another task for a time slice
+ * (spinning would starve the peer on a busy machine), turn spinning off for SPIN_SKIP_WAITS
+ * waits. */
+static PyObject *spin_for_frame(RingObject *self, double spin_end) {
+    if (self->spin_skip > 0) {
+        self->spin_skip--;
+        Py_RETURN_NONE;
+    }
+    const uint64_t *headp = (const uint64_t *)(ring_base(self) + HEAD_OFF);
+    int contended = 0;
+    for (;;) {
+        int arrived = 0;
+        self->busy++;
+        Py_BEGIN_ALLOW_THREADS
+        double before = mono_now(), after;
+        do {
+            if (__atomic_load_n(headp, __ATOMIC_ACQUIRE) > self->next) {
+                arrived = 1;
+                break;
+            }
+            sched_yield(); /* not pause: on a busy CPU the peer may be queued right here */
+            after = mono_now();
+            if (after - before > SPIN_CONTENDED_S) {
+                contended = 1; /* the yield ran someone else: this CPU is wanted */
+                break;
+            }
+            before = after;
+        } while (after < spin_end);
+        Py_END_ALLOW_THREADS
+        self->busy--;
+        if (closed_after_wait(self)) return NULL;
+        if (!arrived) break;
+        PyObject *msg = read_one(self);
+        if (msg != Py_None) {
+            self->spin_fails = 0;
+            return msg;
+        }
+        Py_DECREF(msg); /* only filtered frames: spin on */
+    }
+    if (contended || ++self->spin_fails >= SPIN_FAILS_MAX) {
+        self->spin_fails = 0;
+        self->spin_skip = SPIN_SKIP_WAITS;
+    }
+    Py_RETURN_NONE;
+}
+
 /* recv(timeout=None): next frame, or None after timeout seconds (None: wait forever). */
 static PyObject *Ring_recv(RingObject *self, PyObject *const *args, Py_ssize_t nargs) {
     if (nargs > 1) {
@@ -324,54 +382,12 @@ static PyObject *Ring_recv(RingObject *self, PyObject *const *args, Py_ssize_t n
     }
     double start = mono_now();
     double deadline = timeout < 0 ? 0 : start + timeout;
-    if (self->spin_s > 0 && self->spin_skip > 0) {
-        self->spin_skip--;
-    } else if (self->spin_s > 0) {
-        /* A frame expected within microseconds (a lockstep answer) costs a sleep and a
-         * wake-up of an idle vCPU, several times the frame's own cost; poll the head first.
-         * Spins that keep ending empty (the peer is slow, or starved by our spinning on a
-         * busy machine) turn spinning off for SPIN_SKIP_WAITS waits. */
+    if (self->spin_s > 0) {
         double spin_end = start + self->spin_s;
         if (timeout >= 0 && deadline < spin_end) spin_end = deadline;
-        const uint64_t *headp = (const uint64_t *)(ring_base(self) + HEAD_OFF);
-        int contended = 0;
-        for (;;) {
-            int arrived = 0;
-            self->busy++;
-            Py_BEGIN_ALLOW_THREADS
-            double before = mono_now(), after;
-            do {
-                if (__atomic_load_n(headp, __ATOMIC_ACQUIRE) > self->next) {
-                    arrived = 1;
-                    break;
-                }
-                sched_yield(); /* not pause: on a busy CPU the peer may be queued right here */
-                after = mono_now();
-                if (after - before > SPIN_CONTENDED_S) {
-                    contended = 1; /* the yield ran someone else: this CPU is wanted */
-                    break;
-                }
-                before = after;
-            } while (after < spin_end);
-            Py_END_ALLOW_THREADS
-            self->busy--;
-            if (self->closing) {
-                if (!self->busy) release_view(self);
-                PyErr_SetString(PyExc_ValueError, "rigvbus ring is closed");
-                return NULL;
-            }
-            if (!arrived) break;
-            msg = read_one(self);
-            if (msg != Py_None) {
-                self->spin_fails = 0;
-                return msg;
-            }
-            Py_DECREF(msg); /* only filtered frames: spin on */
-        }
-        if (contended || ++self->spin_fails >= SPIN_FAILS_MAX) {
-            self->spin_fails = 0;
-            self->spin_skip = SPIN_SKIP_WAITS;
-        }
+        msg = spin_for_frame(self, spin_end);
+        if (msg != Py_None) return msg; /* a frame, or NULL: closed meanwhile */
+        Py_DECREF(msg);
     }
     for (;;) {
         struct timespec ts, *tsp = NULL;
@@ -416,11 +432,7 @@ static PyObject *Ring_recv(RingObject *self, PyObject *const *args, Py_ssize_t n
             self->busy--;
             if (rc > 0 && !(pfd.revents & (POLLERR | POLLNVAL))) drain_bells(self->rx_fd);
         }
-        if (self->closing) {
-            if (!self->busy) release_view(self);
-            PyErr_SetString(PyExc_ValueError, "rigvbus ring is closed");
-            return NULL;
-        }
+        if (closed_after_wait(self)) return NULL;
         if (rc < 0) {
             if (saved != EINTR) {
                 errno = saved;

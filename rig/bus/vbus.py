@@ -31,16 +31,14 @@ ahead and drops the copy. This relies on x86-64 store/load ordering (TSO).
 
 Native fast path: where the optional C extension ``rig.bus._ring`` is built (``setup.py``,
 by ``pip install``), ``send``/``send_many``/``recv`` of the common frames (classic, data,
-11-bit) run in C on the same ring with the same lock and doorbells, waiting in ``ppoll``
-without the GIL; anything unusual (FD, remote, error, 29-bit frames, a busy lock, a changed
+11-bit) run in C on the same ring with the same lock and doorbells, waiting without the
+GIL; anything unusual (FD, remote, error, 29-bit frames, a busy lock, a changed
 member list) takes the Python path below. Both paths share one channel unchanged.
 ``native=False`` (or ``RIGVBUS_NATIVE=0`` in the environment) forces the Python path;
-``bus.native`` says which one a bus uses. Opt-in ``spin_s`` (or ``RIGVBUS_SPIN_S``): the
-native ``recv`` polls the ring that long (yielding the CPU) before it sleeps, for lockstep
-pairs whose answer comes within microseconds: an idle vCPU wakes slowly and runs cold. On an
-idle machine it made lockstep 2-4x faster; on one whose CPUs are taken by other work it
-made it slower before the rule below and is a wash with it, so it is off by default but for
-lockstep peers (``rig.bus.tune_for_lockstep``; README "Virtual bus"). Spins that keep ending
+``bus.native`` says which one a bus uses. ``spin_s`` (or ``RIGVBUS_SPIN_S``; off by default,
+1 ms for lockstep peers through ``rig.bus.tune_for_lockstep``): the native ``recv`` polls the
+ring that long, yielding the CPU, before it sleeps, since an idle vCPU wakes slowly and runs
+cold (lockstep 3-4x faster on an idle machine; README "Virtual bus"). Spins that keep ending
 empty, or a yield that ran another task for a time slice, switch it off for 200 waits.
 """
 from __future__ import annotations
@@ -197,6 +195,18 @@ def sweep_dead_channels(base: Path, keep: str = "", min_age_s: float = 10.0) -> 
     return removed
 
 
+def _spin_value(spin_s: float | str) -> float:
+    """``spin_s`` as seconds in 0..0.1 (python-can passes config values as strings);
+    ValueError naming it otherwise."""
+    try:
+        spin = float(spin_s)
+    except (TypeError, ValueError):
+        spin = -1.0
+    if not 0.0 <= spin <= 0.1:  # NaN too
+        raise ValueError(f"spin_s {spin_s} out of range 0..0.1 s")
+    return spin
+
+
 def _use_native(native: bool | str | None) -> bool:
     """Whether a new bus takes the C fast path: asked (``native``; python-can passes config
     values as strings) or by default, unless ``RIGVBUS_NATIVE=0``; never if it is not built."""
@@ -221,8 +231,8 @@ class VirtualRigBus(BusABC):
     ``lock_timeout`` (s, the longest ``send`` waits for the channel lock), ``native`` (use the
     C fast path where built; default: unless ``RIGVBUS_NATIVE=0``), ``spin_s`` (native path
     only: ``recv`` polls the ring this long before it sleeps on its doorbell; default
-    ``$RIGVBUS_SPIN_S``, else ``DEFAULT_SPIN_S``; 0 turns it off). Other python-can keyword arguments (``bitrate``,
-    ``single_handle``, ...) are accepted and ignored.
+    ``$RIGVBUS_SPIN_S``, else ``DEFAULT_SPIN_S``; 0 turns it off). Other python-can keyword
+    arguments (``bitrate``, ``single_handle``, ...) are accepted and ignored.
     """
 
     def __init__(
@@ -245,11 +255,9 @@ class VirtualRigBus(BusABC):
         try:
             if spin_s is None:
                 spin_s = os.environ.get("RIGVBUS_SPIN_S", DEFAULT_SPIN_S)
-            spin = float(spin_s)
-        except ValueError:
-            spin = -1.0
-        if not 0.0 <= spin <= 0.1:
-            raise CanInitializationError(f"rigvbus: spin_s {spin_s} out of range 0..0.1 s")
+            spin = _spin_value(spin_s)
+        except ValueError as exc:
+            raise CanInitializationError(f"rigvbus: {exc}") from None
         if not 16 <= int(nslots) <= 1 << 22:
             raise CanInitializationError(f"rigvbus: nslots {nslots} out of range 16..4194304")
         self.channel = name
@@ -510,14 +518,7 @@ class VirtualRigBus(BusABC):
         Raises ``ValueError`` for a frame that cannot exist (length, id range) and
         ``CanOperationError`` when the bus is closed or the channel lock stays taken.
         """
-        ring = self._ring
-        if ring is not None and not self._closed and _getpid() == self._pid:
-            with self._send_lock:
-                done = ring.publish((msg,), self._bell_fds, self._gen, self._own_fd())
-            if done is None or self._published(done):
-                return
-        self._usable()
-        self._publish([self._fields(msg)], timeout)
+        self._send_frames((msg,), timeout)
 
     def send_many(self, msgs: list[Message], timeout: float | None = None) -> None:
         """Put several frames on the bus back to back (rigvbus extension, not python-can API).
@@ -525,19 +526,21 @@ class VirtualRigBus(BusABC):
         Same result as ``send`` for each in turn, but one lock and one doorbell per member
         for all of them, no other member's frame in between, and one timestamp for all.
         """
+        self._send_frames(msgs, timeout)
+
+    def _send_frames(self, msgs, timeout: float | None) -> None:
+        """``send``/``send_many``: the native path where it takes the frames, else Python."""
         ring = self._ring
         if ring is not None and not self._closed and _getpid() == self._pid:
+            own_fd = self._own_bell.fileno() if self.receive_own_messages else -1
             with self._send_lock:
-                done = ring.publish(msgs, self._bell_fds, self._gen, self._own_fd())
+                done = ring.publish(msgs, self._bell_fds, self._gen, own_fd)
             if done is None or self._published(done):
                 return
         self._usable()
         fields = [self._fields(msg) for msg in msgs]
         if fields:
             self._publish(fields, timeout)
-
-    def _own_fd(self) -> int:
-        return self._own_bell.fileno() if self.receive_own_messages else -1
 
     def _published(self, done: int | tuple[int, list[int]]) -> bool:
         """Book a native publish: True if the frames went out, False if the Python path
@@ -549,12 +552,7 @@ class VirtualRigBus(BusABC):
         self._stats["bell_full"] += bell_full
         if stale:
             with self._send_lock:
-                for name in [self._bell_names[k] for k in stale]:
-                    sock = self._bells.pop(name, None)
-                    if sock is not None:
-                        sock.close()
-                        self._remove_stale(name)
-                self._bells_changed()
+                self._drop_dead([self._bell_names[k] for k in stale])
         return True
 
     @staticmethod
@@ -609,10 +607,16 @@ class VirtualRigBus(BusABC):
             except BlockingIOError:
                 pass
         if stale:
-            for name in stale:
-                self._bells.pop(name).close()
+            self._drop_dead(stale)
+
+    def _drop_dead(self, names: list[str]) -> None:
+        """Forget members whose doorbell refused a ring (died or left); send lock held."""
+        for name in names:
+            sock = self._bells.pop(name, None)
+            if sock is not None:
+                sock.close()
                 self._remove_stale(name)
-            self._bells_changed()
+        self._bells_changed()
 
     # -------------------------------------------------------------------- receiving
     def _read_ring(self) -> Message | None:
@@ -762,10 +766,9 @@ class VirtualRigBus(BusABC):
 
     @spin_s.setter
     def spin_s(self, seconds: float) -> None:
-        if not 0.0 <= seconds <= 0.1:
-            raise ValueError(f"spin_s {seconds} out of range 0..0.1 s")
+        spin = _spin_value(seconds)
         if self._ring is not None:
-            self._ring.spin_s = float(seconds)
+            self._ring.spin_s = spin
 
     @property
     def native(self) -> bool:

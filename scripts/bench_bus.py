@@ -258,8 +258,8 @@ def main(argv: list[str] | None = None) -> int:
             return 1
         python_path = None
         if rigvbus and not args.no_python_path:
-            python_path = BusPinger(spec.replace("rigvbus:", "rigvbus:py", 1) if args.bus is None
-                                    else spec, f"{spec} (Python path)", native=False)
+            # its own channel: two echo processes on one channel would both answer every ping
+            python_path = BusPinger(f"{spec}-py", f"{spec}-py (Python path)", native=False)
             pingers.append(python_path)
         if not args.no_bridge:
             try:

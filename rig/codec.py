@@ -138,6 +138,18 @@ def _raw_bounds(signal) -> tuple[int, int]:
     return max(lo, math.ceil(a - 1e-6)), min(hi, math.floor(b + 1e-6))
 
 
+def _crc_lines(spec: "_Spec") -> list[str]:
+    """Generated lines leaving in ``c`` the E2E CRC-8 register (rig.e2e, before XOR_OUT) over
+    the data ID and every payload byte of ``data`` but the CRC byte."""
+    i, n = spec.crc_index, spec.length
+    lines = [f"    c = {spec.crc_init}"]
+    if i > 0:
+        lines += [f"    for b in data[:{i}]:", "        c = T[c ^ b]"]
+    if i + 1 < n:
+        lines += [f"    for b in data[{i + 1}:]:", "        c = T[c ^ b]"]
+    return lines
+
+
 def _encode_function(spec: "_Spec", signals: tuple[str, ...], tx_next: dict, slow_raw):
     """Generated ``enc(values, counter=None) -> can.Message`` for ``spec``, the values given in
     the order of ``signals`` (others 0), as plain code with the DBC's constants baked in:
@@ -180,13 +192,8 @@ def _encode_function(spec: "_Spec", signals: tuple[str, ...], tx_next: dict, slo
     else:
         L.append(f"    data = bytearray((int.from_bytes(be(raw), 'big') | int.from_bytes(le(raw), 'little'))"
                  f".to_bytes({spec.length}, 'big'))")
-    i, n = spec.crc_index, spec.length
-    L.append(f"    c = {spec.crc_init}")
-    if i > 0:
-        L += [f"    for b in data[:{i}]:", "        c = T[c ^ b]"]
-    if i + 1 < n:
-        L += [f"    for b in data[{i + 1}:]:", "        c = T[c ^ b]"]
-    L.append(f"    data[{i}] = c ^ {XOR_OUT}")
+    L += _crc_lines(spec)
+    L.append(f"    data[{spec.crc_index}] = c ^ {XOR_OUT}")
     if _FAST_MESSAGE:  # what can.Message(...) builds, without its ~0.7 us of argument checks
         L += ["    m = new(Message)", "    m.timestamp = 0.0", f"    m.arbitration_id = {spec.frame_id}",
               "    m.is_extended_id = False", "    m.is_remote_frame = False", "    m.is_error_frame = False",
@@ -209,16 +216,11 @@ def _decode_function(spec: "_Spec", codec: "Codec"):
     CRC-8 of the data ID and every other byte, then the counter and stale checks on the raw
     values that cantools' compiled layouts unpack); each physical signal becomes SI,
     ``raw / divisor + offset``, unitless ones stay raw ints."""
-    i, n = spec.crc_index, spec.length
     L = ["def dec(msg, data, now):",
-         f"    if len(data) != {n}:",
-         f"        return drop('wrong_length', {spec.name!r})",
-         f"    c = {spec.crc_init}"]
-    if i > 0:
-        L += [f"    for b in data[:{i}]:", "        c = T[c ^ b]"]
-    if i + 1 < n:
-        L += [f"    for b in data[{i + 1}:]:", "        c = T[c ^ b]"]
-    L += [f"    if c ^ {XOR_OUT} != data[{i}]:", f"        return drop('bad_crc', {spec.name!r})"]
+         f"    if len(data) != {spec.length}:",
+         f"        return drop('wrong_length', {spec.name!r})"]
+    L += _crc_lines(spec)
+    L += [f"    if c ^ {XOR_OUT} != data[{spec.crc_index}]:", f"        return drop('bad_crc', {spec.name!r})"]
     if spec.be_fmt is None:
         L.append("    d = le(data[::-1])")
     elif spec.le_fmt is None:

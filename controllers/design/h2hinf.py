@@ -92,7 +92,7 @@ def half_car_active(params: HalfCarParams | None = None, servo: ServoValve = Ser
     Returns A, Bu (currents), Bw (w = [x0f', x0r', w_t] with tp = w_t / (tau s + 1)),
     Cz, Dzw, Cy and the passive-car matrices A0, Bw0 (no actuator: forces removed)."""
     p = params or HalfCarParams()
-    m2, ip, a, b = p.m2, p.i_pitch, p.a, p.b
+    m2, ip = p.m2, p.i_pitch
     T = np.array([[1.0, -p.a], [1.0, p.b]])      # corner body points: x2f = x2 - a theta
     ks, cs, kt, m1 = np.array([p.ksf, p.ksr]), np.array([p.csf, p.csr]), np.array([p.ktf, p.ktr]), np.array([p.m1f, p.m1r])
     n = 13
@@ -381,7 +381,7 @@ def synthesize(plant: Plant, scheme: str, *, gamma0: float = 0.7, m1: float = 1.
         return L
 
     def h2_lmis(B1, C1, D12, D21, Qv):
-        nw, nz = B1.shape[1], C1.shape[0]
+        nw = B1.shape[1]
         AA = A @ X + B2 @ Ch
         M21 = Ah + (A + B2 @ Dh @ C2).T
         YY = Y @ A + Bh @ C2
@@ -497,7 +497,7 @@ def closed_loop_lmi_margins(plant: Plant, K: control.StateSpace, res: SynthesisR
     P = 0.5 * (P + P.T)
     CL = closed_loop(plant, K)
     Acl, Bcl, Ccl, Dcl = (np.asarray(M, float) for M in (CL.A, CL.B, CL.C, CL.D))
-    nq, nz, npp, nw = plant.n_q, plant.n_z, plant.n_p, plant.n_w
+    nq, npp, nw = plant.n_q, plant.n_p, plant.n_w
     out: dict[str, float] = {}
 
     def rel(L, sign=-1.0):

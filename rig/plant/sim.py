@@ -14,6 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from rig import CORNERS
+from rig.codec import corner_signals
 from rig.plant.lag import CoilLag
 from rig.plant.models import make_model
 from rig.plant.nodes import Driver, Shaker
@@ -28,8 +29,7 @@ NOISE_KEYS = {
 }
 _BLOCK = 512
 STATUS_SIGNALS = {
-    "DRV_STATUS": ("COIL_CURRENT_FL", "COIL_CURRENT_FR", "COIL_CURRENT_RL", "COIL_CURRENT_RR", "WATCHDOG", "FAULT",
-                   "FAILSAFE"),
+    "DRV_STATUS": (*corner_signals("COIL_CURRENT"), "WATCHDOG", "FAULT", "FAILSAFE"),
     "SHAKER_STATUS": ("STATE", "CAUSE"),
 }
 
@@ -70,7 +70,6 @@ class Plant:
         self.rng = np.random.default_rng(settings.seed)
         self._noise: list[list[float]] = []
         self._cnoise: list[list[float]] = []
-        self.frames_layout = model.sample_frames
         self.sample_signals: dict[str, tuple[str, ...]] = {**dict(model.sample_frames), **STATUS_SIGNALS}
         """Signal names of every frame the plant sends, in the order of `sample_values`."""
         self._frame_slices = []
@@ -164,7 +163,7 @@ class Plant:
 
     # ---------------------------------------------------------------- outputs
     def truth(self) -> list[float]:
-        """True values of the sample signals now (flattened in `frames_layout` order)."""
+        """True values of the sample signals now (flattened in `model.sample_frames` order)."""
         return self.model.measure([coil.i for coil in self.coils])
 
     def _noise_row(self) -> list[float]:

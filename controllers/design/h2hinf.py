@@ -44,6 +44,7 @@ Lyapunov matrix, and the recovered controller's closed-loop norms are computed d
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import partial
 from typing import Any
 
 import control
@@ -784,6 +785,20 @@ def _row(r: SynthesisResult, relaxed, seed_key: str) -> dict[str, Any]:
             "seed": SEED_NORMS.get(seed_key)}
 
 
+def _solve_relaxing_n1(solve, scheme: str, kw: dict, label: str, progress):
+    """``solve(**kw)``; for scheme II, whose seed bound n1 = 1 may be infeasible, say so and
+    solve again without n1. Returns (result, the relaxation note or None)."""
+    try:
+        return solve(**kw), None
+    except ValueError as exc:
+        if scheme != "scheme2":
+            raise
+        relaxed = f"infeasible with m1 = 1, n1 = 1 ({exc}); solved without the n1 bound"
+        if progress:
+            progress(f"{label}: {relaxed}")
+        return solve(**{**kw, "n1": None}), relaxed
+
+
 def study(params: HalfCarParams | None = None, servo: ServoValve = ServoValve(),
           schemes=("hinf", "h2", "scheme1", "scheme2"), progress=None, dilated_eps: float | None = None,
           **kw) -> dict[str, Any]:
@@ -797,17 +812,7 @@ def study(params: HalfCarParams | None = None, servo: ServoValve = ServoValve(),
     for s in schemes:
         if progress:
             progress(f"solving {s} LMIs ({plant.sys.nstates} plant states)")
-        relaxed = None
-        try:
-            r = synthesize(plant, s, **kw)
-        except ValueError as exc:
-            if s != "scheme2":
-                raise
-            # the seed's n1 = 1 may be infeasible with one common (X, Y): say so, drop n1
-            relaxed = f"infeasible with m1 = 1, n1 = 1 ({exc}); solved without the n1 bound"
-            if progress:
-                progress(f"scheme2: {relaxed}")
-            r = synthesize(plant, s, **{**kw, "n1": None})
+        r, relaxed = _solve_relaxing_n1(partial(synthesize, plant, s), s, kw, "scheme2", progress)
         results[s] = r
         rows[s] = _row(r, relaxed, s)
         if progress:
@@ -819,16 +824,8 @@ def study(params: HalfCarParams | None = None, servo: ServoValve = ServoValve(),
                 continue
             if progress:
                 progress(f"solving {s} by the dilated multi-Lyapunov LMIs (eps {dilated_eps:g}; minutes)")
-            relaxed = None
-            try:
-                r = synthesize_dilated(plant, s, eps=dilated_eps, **dkw)
-            except ValueError as exc:
-                if s != "scheme2":
-                    raise
-                relaxed = f"infeasible with m1 = 1, n1 = 1 ({exc}); solved without the n1 bound"
-                if progress:
-                    progress(f"scheme2 (dilated): {relaxed}")
-                r = synthesize_dilated(plant, s, eps=dilated_eps, **{**dkw, "n1": None})
+            r, relaxed = _solve_relaxing_n1(partial(synthesize_dilated, plant, s, eps=dilated_eps), s, dkw,
+                                            "scheme2 (dilated)", progress)
             results[s + "_dil"] = r
             rows[s + "_dil"] = _row(r, relaxed, s)
             if progress:

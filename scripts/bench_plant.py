@@ -47,6 +47,15 @@ class _NoBus:
         return None
 
 
+def send_burst(bus, msgs) -> None:
+    """One burst where the bus offers it (rigvbus's ``send_many``), else frame by frame."""
+    if hasattr(bus, "send_many"):
+        bus.send_many(msgs)
+    else:
+        for m in msgs:
+            bus.send(m)
+
+
 def in_process(model: str, samples: int) -> tuple[float, float]:
     """(wall, CPU) simulated seconds per second of the plant alone (step + sample + encode, as
     the plant process does them: `PlantRunner.encode_sample`)."""
@@ -94,13 +103,6 @@ def lockstep(model: str, seconds: float, interface: str, config: str | None = No
             damper = {f"COIL_CURRENT_{c}": 0.5 for c in ("FL", "FR", "RL", "RR")}
             bus.send(codec.encode("RIG_HEARTBEAT", hb))
 
-            def send_many(msgs):  # one burst where the bus offers it (rigvbus extension)
-                if hasattr(bus, "send_many"):
-                    bus.send_many(msgs)
-                else:
-                    for m in msgs:
-                        bus.send(m)
-
             done = 0
             t0 = c0 = p0 = None
             while done < samples:
@@ -115,7 +117,7 @@ def lockstep(model: str, seconds: float, interface: str, config: str | None = No
                     v = 0.01 * math.sin(2 * math.pi * 1.5 * done / rate)
                     for k in drive:
                         drive[k] = v
-                    send_many([codec.encode("RIG_HEARTBEAT", hb), codec.encode("RIG_DRIVE_CMD", drive)])
+                    send_burst(bus, [codec.encode("RIG_HEARTBEAT", hb), codec.encode("RIG_DRIVE_CMD", drive)])
                 elif aid == last_id:  # sample complete: answer it
                     if t0 is None:
                         t0, c0, p0 = time.perf_counter(), time.process_time(), proc_cpu_s(proc.pid)
@@ -150,11 +152,7 @@ def _echo(spec: str) -> None:
             if msg is None:
                 return
             if msg.arbitration_id == 0x204:
-                if hasattr(bus, "send_many"):
-                    bus.send_many(back)
-                else:
-                    for m in back:
-                        bus.send(m)
+                send_burst(bus, back)
     finally:
         bus.shutdown()
 
@@ -173,11 +171,7 @@ def bus_floor(interface: str, rounds: int = 3000) -> float:
             out = [can.Message(arbitration_id=0x200 + i, data=bytes(8), is_extended_id=False) for i in range(5)]
             t0 = time.perf_counter()
             for _ in range(rounds):
-                if hasattr(bus, "send_many"):
-                    bus.send_many(out)
-                else:
-                    for m in out:
-                        bus.send(m)
+                send_burst(bus, out)
                 got = 0
                 while got < 3:
                     msg = bus.recv(2.0)

@@ -204,6 +204,7 @@ def main() -> int:
     dt_us = 1e6 / build_settings().sample_rate_hz
     print(f"  bus floor ({args.bus_interface}, 5 frames out + 3 back, no work): {floor:.0f} us per round "
           f"-> at most {dt_us / floor:.0f}x real time for any lockstep pair", flush=True)
+    spinning = float(os.environ.get("RIGVBUS_SPIN_S", LOCKSTEP_SPIN_S)) > 0
     for model, target in targets.items():
         speed, speed_cpu = in_process(model, 5000)
         print(f"  {model:8s} in-process step+sample+encode: {speed:8.1f}x real time "
@@ -213,8 +214,8 @@ def main() -> int:
         bound = 1e6 / build_settings(model=model).sample_rate_hz / (plant_cpu + ctl_cpu)
         print(f"  {model:8s} lockstep over {args.bus_interface}: {factor:8.1f}x real time "
               f"({args.seconds:g} s simulated in {wall:.2f} s wall; target >= {target:g}x: {ok}); CPU per sample: "
-              f"plant {plant_cpu:.0f} us, controller {ctl_cpu:.0f} us -> {bound:.1f}x if never descheduled",
-              flush=True)
+              f"plant {plant_cpu:.0f} us, controller {ctl_cpu:.0f} us -> {bound:.1f}x if never descheduled"
+              f"{' (spinning counts as CPU)' if spinning else ''}", flush=True)
     return 0
 
 

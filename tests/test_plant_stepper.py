@@ -128,3 +128,63 @@ def test_generated_stepper_matches_the_plain_formulation(model_cls, model):
             assert np.allclose(car.outputs(), ref.outputs(), rtol=1e-9, atol=1e-9 * 1e4), (model, n)
         lifted += any(ref.l)
     assert lifted > 50  # the lift-off branch was exercised
+
+
+# ------------------------------------------------------------------ C substeps (rig/plant/_corner.c)
+def test_corner_extension_is_built():
+    """setup.py builds rig.plant._corner on install; the machines have gcc and Python headers."""
+    from rig.plant import linear
+
+    assert linear._native is not None
+    assert QuarterModel(build_settings({"plant": {"model": "quarter"}})).car.native
+
+
+@pytest.mark.parametrize("liftoff", [True, False])
+def test_c_substeps_are_bit_identical_to_the_generated_python(liftoff):
+    """The C Stepper does the generated code's float operations in the same order: every
+    state, force, tyre compression and output must be equal, not merely close, through
+    stick-slip, sign changes, tyre lift-off and the post velocity limit."""
+    from rig.plant import linear
+
+    if linear._native is None:
+        pytest.skip("rig.plant._corner is not built (test_corner_extension_is_built fails)")
+    settings = build_settings({"plant": {"model": "quarter"}})
+    mats = QuarterModel(settings).mats
+    posts = settings.section("posts")
+    kw = dict(v_max=posts["velocity_limit_mps"], end_stop=posts["end_stop_m"], liftoff=liftoff)
+    c_car = linear.ScalarCornerCar(mats, settings.dt, settings.substeps, native=True, **kw)
+    py_car = linear.ScalarCornerCar(mats, settings.dt, settings.substeps, native=False, **kw)
+    assert c_car.native and not py_car.native
+    lifted = limited = 0
+    for n in range(3000):
+        amp = 0.02 if n < 1500 else (0.06 if n < 2500 else 0.2)  # lift-off, then the velocity limit
+        sp, fa, fb = _drive(n, amp, 1)
+        for car in (c_car, py_car):
+            car.step(sp, fa, fb)
+        assert c_car.xl == py_car.xl, n
+        assert (c_car.f0, c_car.tc0, c_car.l0) == (py_car.f0, py_car.tc0, py_car.l0), n
+        assert c_car.outputs() == py_car.outputs(), n
+        lifted += py_car.l0 != 0.0
+        limited += abs(py_car.xl[py_car._pv0]) >= py_car.v_max
+    assert (lifted > 50) == liftoff  # the lift-off branch was exercised (or is off)
+    assert limited > 0
+
+
+def test_plant_native_env_switch(monkeypatch):
+    """RIG_PLANT_NATIVE=0 runs the generated Python substeps (the reference)."""
+    monkeypatch.setenv("RIG_PLANT_NATIVE", "0")
+    assert not QuarterModel(build_settings({"plant": {"model": "quarter"}})).car.native
+
+
+def test_c_stepper_refuses_bad_shapes():
+    from rig.plant import linear
+
+    if linear._native is None:
+        pytest.skip("rig.plant._corner is not built")
+    with pytest.raises(ValueError, match="M has 2 rows"):
+        linear._native.Stepper([[0.0] * 3] * 2, [1.0], 0.0, 1.0, True, 0.0, 1.0, 0.01, [[0.0] * 4])
+    with pytest.raises(ValueError, match="row: 2 values"):
+        linear._native.Stepper([[0.0] * 2] * 3, [1.0], 0.0, 1.0, True, 0.0, 1.0, 0.01, [[0.0] * 4])
+    st = linear._native.Stepper([[0.0] * 3] * 3, [1.0], 0.0, 1.0, True, 0.0, 1.0, 0.01, [[0.0] * 4])
+    with pytest.raises(ValueError, match="x: 2 values"):
+        st.step([0.0, 0.0], 0.0, 1.0, 1.0, 4, 0.0, 0.0)

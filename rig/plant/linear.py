@@ -34,10 +34,16 @@ hop with tyre lift-off (first order at the contact and sign switches; < 1 % at 1
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.linalg import expm
+
+try:  # the one-corner substeps in C (rig/plant/_corner.c, built by setup.py; optional)
+    from rig.plant import _corner as _native
+except ImportError:  # not built: the generated Python code runs (same results)
+    _native = None
 
 
 @dataclass
@@ -345,12 +351,25 @@ def _lin(row, names) -> str:
     return " + ".join(terms) if terms else "0.0"
 
 
+def native_stepper_wanted(native: bool | None = None) -> bool:
+    """Whether a ScalarCornerCar runs its substeps in C: ``native`` if given, else unless
+    ``RIG_PLANT_NATIVE=0``; never when rig.plant._corner is not built."""
+    if native is None:
+        native = os.environ.get("RIG_PLANT_NATIVE", "1") != "0"
+    return bool(native) and _native is not None
+
+
 class ScalarCornerCar(CornerCar):
     """CornerCar for one corner (p = 1) with the per-substep arithmetic generated as plain
-    Python float code (same matrices, same algorithm; ~4x faster than numpy for 6 states)."""
+    Python float code (same matrices, same algorithm; ~4x faster than numpy for 6 states).
+
+    Where rig.plant._corner is built, its C `Stepper` runs that arithmetic instead (about
+    5 us less per sample at 4 substeps): the same operations in the same order, so the
+    results are bit-identical; ``native=False`` or ``RIG_PLANT_NATIVE=0`` keeps the generated
+    Python code, the reference. `native` says which one runs."""
 
     def __init__(self, mats: CarMatrices, dt: float, substeps: int, v_max: float = math.inf,
-                 end_stop: float = math.inf, liftoff: bool = True):
+                 end_stop: float = math.inf, liftoff: bool = True, native: bool | None = None):
         super().__init__(mats, dt, substeps, v_max=v_max, end_stop=end_stop, liftoff=liftoff)
         if self.p != 1:
             raise ValueError("ScalarCornerCar is for one corner")
@@ -393,6 +412,11 @@ class ScalarCornerCar(CornerCar):
         ns: dict = {}
         exec("\n".join(L), ns)  # noqa: S102 - generated from our own matrices
         self._step, self._out = ns["_step"], ns["_out"]
+        self.native = native_stepper_wanted(native)
+        if self.native:
+            c = _native.Stepper(M, gf, tgf, self.Ginv_diag[0], liftoff, -mats.static_load[0], mats.kt[0],
+                                self.lift_gap[0], [Cy[r] + Dy[r] for r in range(5)])
+            self._step, self._out = c.step, c.out
         self.xl = [0.0] * n
         self.s = 0.0
         self.l0 = 0.0

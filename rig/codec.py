@@ -161,65 +161,131 @@ def _crc_lines(spec: "_Spec") -> list[str]:
     return [f"    {', '.join(f'b{k}' for k in range(n))}, = data", f"    c = {expr}"]
 
 
-def _encode_function(spec: "_Spec", signals: tuple[str, ...], tx_next: dict, slow_raw):
-    """Generated ``enc(values, counter=None) -> can.Message`` for ``spec``, the values given in
-    the order of ``signals`` (others 0), as plain code with the DBC's constants baked in:
-
-    - per signal ``x = (v / unit factor - offset) / scale``, clipped to its raw range, rounded
-      (a choice name, NaN or a wrong number of values go to ``slow_raw(values)``, which maps
-      choice names or raises CodecError naming the signal);
-    - COUNTER: ``counter % 16`` when given, else the message's rolling counter in ``tx_next``,
-      which continues after it either way; CRC 0 for packing;
-    - cantools' compiled layouts (bitstruct) pack the raw integers, then the CRC byte is the
-      E2E CRC-8 (rig.e2e) of the data ID and every other payload byte;
-    - the can.Message is built without ``__init__`` where ``_FAST_MESSAGE`` allows.
-    """
-    pos = {sig: k for k, sig in enumerate(signals)}
-    args = [f"a{pos[sig]}" if sig not in (COUNTER_SIGNAL, CRC_SIGNAL) else "_" for sig in signals]
-    L = ["def enc(v, counter=None):", "    try:"]
-    L.append(f"        {', '.join(args)}, = v" if args else "        () = v")
-    items = []
+def _raw_lines(spec: "_Spec", args: dict[str, str], tag: str) -> tuple[list[str], str]:
+    """Generated lines (indented for a ``try:``) computing the raw integers of `spec`'s
+    signals from the value variables ``args[signal]`` (signals not in `args` are 0): per
+    signal ``x = (v / unit factor - offset) / scale``, clipped to its raw range, rounded
+    (round(NaN) raises ValueError). Returns the lines and the expression of the raw dict
+    (COUNTER and CRC 0). `tag` keeps the names of several frames apart."""
+    lines, items = [], []
     for j, (sig, inv_factor, offset, scale, lo, hi) in enumerate(spec.enc):
-        if sig in pos:
-            x = f"a{pos[sig]}" if inv_factor == 1.0 else f"a{pos[sig]} * {inv_factor!r}"  # exact: v * 1.0 == v
+        if sig in args:
+            x = args[sig] if inv_factor == 1.0 else f"{args[sig]} * {inv_factor!r}"  # exact: v * 1.0 == v
             if offset != 0.0:  # v - 0.0 == v, -0.0 included
                 x = f"({x} - {offset!r})"
-            L.append(f"        x = {x} / {scale!r}")
-            L.append(f"        r{j} = {lo} if x < {lo} else {hi} if x > {hi} else round(x)  # round(NaN) raises")
-            items.append(f"{sig!r}: r{j}")
+            lines.append(f"        x = {x} / {scale!r}")
+            lines.append(f"        r{tag}_{j} = {lo} if x < {lo} else {hi} if x > {hi} else round(x)")
+            items.append(f"{sig!r}: r{tag}_{j}")
         else:  # not given: the raw value of 0.0
             x = (0.0 * inv_factor - offset) / scale
             items.append(f"{sig!r}: {lo if x < lo else hi if x > hi else round(x)}")
-    L.append("        raw = {" + ", ".join(items + [f"{COUNTER_SIGNAL!r}: 0", f"{CRC_SIGNAL!r}: 0"]) + "}")
-    L += ["    except (TypeError, ValueError):",
-          "        raw = slow_raw(v)",
-          "    if counter is None:",
-          f"        counter = tx_next[{spec.name!r}]",
-          "    else:",
-          "        counter &= 0xF",
-          f"    tx_next[{spec.name!r}] = (counter + 1) & 0xF",
-          f"    raw[{COUNTER_SIGNAL!r}] = counter"]
+    return lines, "{" + ", ".join(items + [f"{COUNTER_SIGNAL!r}: 0", f"{CRC_SIGNAL!r}: 0"]) + "}"
+
+
+def _frame_lines(spec: "_Spec", raw: str, tag: str, out: str) -> list[str]:
+    """Generated lines that finish frame `spec` from its raw dict ``raw`` into the
+    can.Message ``out``: COUNTER (``counter % 16`` when given, else the message's rolling
+    counter in ``tx_next``, which continues after it either way), cantools' compiled layouts
+    (bitstruct) pack, then the CRC byte, the E2E CRC-8 (rig.e2e) of the data ID and every
+    other payload byte; the Message built without ``__init__`` where ``_FAST_MESSAGE``
+    allows. Names the frame's pack functions ``be{tag}``/``le{tag}``."""
+    L = ["    if counter is None:",
+         f"        k = tx_next[{spec.name!r}]",
+         "    else:",
+         "        k = counter & 0xF",
+         f"    tx_next[{spec.name!r}] = (k + 1) & 0xF",
+         f"    {raw}[{COUNTER_SIGNAL!r}] = k"]
+    be, le = f"be{tag}", f"le{tag}"
     if spec.be_fmt is None:
-        L.append("    data = bytearray(le(raw)[::-1])")
+        L.append(f"    data = bytearray({le}({raw})[::-1])")
     elif spec.le_fmt is None:
-        L.append("    data = bytearray(be(raw))")
+        L.append(f"    data = bytearray({be}({raw}))")
     else:
-        L.append(f"    data = bytearray((int.from_bytes(be(raw), 'big') | int.from_bytes(le(raw), 'little'))"
+        L.append(f"    data = bytearray((int.from_bytes({be}({raw}), 'big') | int.from_bytes({le}({raw}), 'little'))"
                  f".to_bytes({spec.length}, 'big'))")
     L += _crc_lines(spec)
     L.append(f"    data[{spec.crc_index}] = c ^ {XOR_OUT}")
     if _FAST_MESSAGE:  # what can.Message(...) builds, without its ~0.7 us of argument checks
-        L += ["    m = new(Message)", "    m.timestamp = 0.0", f"    m.arbitration_id = {spec.frame_id}",
+        L += [f"    {out} = m = new(Message)", "    m.timestamp = 0.0", f"    m.arbitration_id = {spec.frame_id}",
               "    m.is_extended_id = False", "    m.is_remote_frame = False", "    m.is_error_frame = False",
               "    m.channel = None", f"    m.dlc = {spec.length}", "    m.data = data", f"    m.is_fd = {spec.is_fd}",
-              "    m.is_rx = True", "    m.bitrate_switch = False", "    m.error_state_indicator = False",
-              "    return m"]
+              "    m.is_rx = True", "    m.bitrate_switch = False", "    m.error_state_indicator = False"]
     else:
-        L.append(f"    return Message(arbitration_id={spec.frame_id}, data=data, is_extended_id=False, "
+        L.append(f"    {out} = Message(arbitration_id={spec.frame_id}, data=data, is_extended_id=False, "
                  f"is_fd={spec.is_fd}, dlc={spec.length})")
+    return L
+
+
+def _pack_names(spec: "_Spec", tag: str) -> dict:
+    return {f"be{tag}": spec.be_fmt.pack if spec.be_fmt else None, f"le{tag}": spec.le_fmt.pack if spec.le_fmt else None}
+
+
+def _value_args(signals: Sequence[str], first: int = 0) -> tuple[list[str], dict[str, str]]:
+    """Unpacking targets for values given in the order of `signals` (COUNTER and CRC are
+    ignored: ``_``), and signal -> variable name."""
+    targets, args = [], {}
+    for k, sig in enumerate(signals):
+        if sig in (COUNTER_SIGNAL, CRC_SIGNAL):
+            targets.append("_")
+        else:
+            targets.append(f"a{first + k}")
+            args[sig] = f"a{first + k}"
+    return targets, args
+
+
+def _encode_function(spec: "_Spec", signals: tuple[str, ...], tx_next: dict, slow_raw):
+    """Generated ``enc(values, counter=None) -> can.Message`` for ``spec``, the values given in
+    the order of ``signals`` (others 0), as plain code with the DBC's constants baked in
+    (`_raw_lines`, `_frame_lines`). A choice name, NaN or a wrong number of values go to
+    ``slow_raw(values)``, which maps choice names or raises CodecError naming the signal."""
+    targets, args = _value_args(signals)
+    L = ["def enc(v, counter=None):", "    try:"]
+    L.append(f"        {', '.join(targets)}, = v" if targets else "        () = v")
+    lines, raw = _raw_lines(spec, args, "")
+    L += lines
+    L += [f"        raw = {raw}", "    except (TypeError, ValueError):", "        raw = slow_raw(v)"]
+    L += _frame_lines(spec, "raw", "", "m")
+    L.append("    return m")
     ns: dict = {"tx_next": tx_next, "slow_raw": slow_raw, "T": CRC8_TABLE, "new": _new_object,
-                "Message": can.Message, "be": spec.be_fmt.pack if spec.be_fmt else None,
-                "le": spec.le_fmt.pack if spec.le_fmt else None}
+                "Message": can.Message, **_pack_names(spec, "")}
+    exec("\n".join(L), ns)  # noqa: S102 - generated from the DBC's constants
+    return ns["enc"]
+
+
+def _group_encode_function(specs: Sequence["_Spec"], signals: Sequence[tuple[str, ...]], tx_next: dict,
+                           single: Sequence):
+    """Generated ``enc(values, counter=None) -> list[can.Message]``: the frames of `specs`,
+    each as its `_encode_function` would build it, from one flat sequence of values (each
+    frame's in the order of its `signals`, frame after frame), all with the same counter
+    when given. One call instead of one per frame, and no slicing. When a value needs the
+    slow path (choice name, NaN, wrong count), the frames are built by their own encoders
+    ``single[k]`` instead (which raise CodecError naming the signal), after a check of the
+    number of values."""
+    bounds, first = [], 0
+    for sigs in signals:
+        bounds.append((first, first + len(sigs)))
+        first += len(sigs)
+    targets, lines, raws = [], [], []
+    for k, (spec, sigs) in enumerate(zip(specs, signals)):
+        t, args = _value_args(sigs, bounds[k][0])
+        targets += t
+        body, raw = _raw_lines(spec, args, str(k))
+        lines += body + [f"        raw{k} = {raw}"]
+    names = "+".join(spec.name for spec in specs)
+
+    def slow(v, counter):
+        if len(v) != first:
+            raise CodecError(f"{names}: {len(v)} values for {first} signals")
+        return [enc(v[a:b], counter) for enc, (a, b) in zip(single, bounds)]
+
+    L = ["def enc(v, counter=None):", "    try:", f"        {', '.join(targets)}, = v" if targets else "        () = v"]
+    L += lines
+    L += ["    except (TypeError, ValueError):", "        return slow(v, counter)"]
+    ns: dict = {"tx_next": tx_next, "slow": slow, "T": CRC8_TABLE, "new": _new_object, "Message": can.Message}
+    for k, spec in enumerate(specs):
+        L += _frame_lines(spec, f"raw{k}", str(k), f"m{k}")
+        ns.update(_pack_names(spec, str(k)))
+    L.append(f"    return [{', '.join(f'm{k}' for k in range(len(specs)))}]")
     exec("\n".join(L), ns)  # noqa: S102 - generated from the DBC's constants
     return ns["enc"]
 
@@ -467,6 +533,28 @@ class Codec:
             return {**slow(spec, dict(zip(signals, values))), COUNTER_SIGNAL: 0, CRC_SIGNAL: 0}
 
         enc = _encode_function(spec, signals, self._tx_next, slow_raw)
+        if len(self._encoders) < _MAX_ENCODERS:
+            self._encoders[key] = enc
+        return enc
+
+    def group_encoder(self, frames: Sequence[tuple[str, Sequence[str]]]):
+        """``enc(values, counter=None) -> list[can.Message]``: the frames named in `frames`
+        ((name, signals) each), as their `encoder`s would build them, from one flat sequence
+        of values (frame after frame, each in the order of its signals). For a sender of
+        frames that go out together with one counter (the DAQ frames of a sample): one call
+        and no slicing per frame. Cached per `frames`."""
+        frames = tuple((name, tuple(signals)) for name, signals in frames)
+        if not frames:
+            raise CodecError("a frame group needs at least one frame")
+        if len({name for name, _ in frames}) != len(frames):
+            raise CodecError(f"a frame is named twice in {[name for name, _ in frames]}")
+        key = ("group", frames)
+        enc = self._encoders.get(key)
+        if enc is not None:
+            return enc
+        single = [self.encoder(name, signals) for name, signals in frames]
+        enc = _group_encode_function([self._by_name[name] for name, _ in frames], [sig for _, sig in frames],
+                                     self._tx_next, single)
         if len(self._encoders) < _MAX_ENCODERS:
             self._encoders[key] = enc
         return enc

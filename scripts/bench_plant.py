@@ -5,7 +5,9 @@ For each model (quarter, full) at the default sample rate:
   - in-process: Plant.step() + sample() + codec encode, no bus (the plant's own cost);
   - lockstep over the bus: a `rig plant --clock lockstep` subprocess answered by a minimal
     controller in this process (decodes every frame, sends heartbeat, drive and damper
-    command for each sample), for --seconds of simulated time.
+    command for each sample), for --seconds of simulated time; with the drive sent one sample
+    ahead (default: the plant's step then runs beside the controller's work) and, for
+    comparison, on the sample's first frame (see `lockstep`).
 Also measures the bus floor: a lockstep-shaped round trip (5 frames out, 3 back) with no
 codec and no physics. Bursts go out with rigvbus's `send_many` where the bus has it (the
 plant does the same). Prints the figures (targets: >= 50x quarter, >= 10x full). No assertions.
@@ -77,9 +79,19 @@ def in_process(model: str, samples: int) -> tuple[float, float]:
     return samples * plant.dt / wall, samples * plant.dt / cpu
 
 
-def lockstep(model: str, seconds: float, interface: str, config: str | None = None) -> tuple[float, float, float, float]:
+def lockstep(model: str, seconds: float, interface: str, config: str | None = None,
+             drive_ahead: bool = True) -> tuple[float, float, float, float]:
     """(speed factor, wall s, plant CPU us/sample, controller CPU us/sample) of a lockstep run
-    over the bus with a minimal controller."""
+    over the bus with a minimal controller: it decodes every frame and answers each sample
+    with its RIG_DAMPER_CMD. The heartbeat and the drive need no sensor data, so:
+
+    - ``drive_ahead`` (default): they go out with the damper command, for the next sample
+      (the drive is a profile, known ahead). The plant finds them queued when it has sent
+      a sample, takes its early step at once, and the controller's work on that sample runs
+      beside the plant's step instead of before it;
+    - else: they go out when the sample's first frame (DAQ_POST) arrives, so the plant
+      waits for that reply before it steps (the pattern of the earlier figures).
+    """
     channel = f"benchplant-{os.getpid()}-{secrets.token_hex(3)}"
     spec = f"{interface}:{channel}"
     cmd = [sys.executable, "-m", "rig.cli", "plant", "--model", model, "--clock", "lockstep", "--bus", spec]
@@ -101,8 +113,16 @@ def lockstep(model: str, seconds: float, interface: str, config: str | None = No
             hb = {"MODE": 2}
             drive = {f"POST_SETPOINT_{c}": 0.0 for c in ("FL", "FR", "RL", "RR")}
             damper = {f"COIL_CURRENT_{c}": 0.5 for c in ("FL", "FR", "RL", "RR")}
-            bus.send(codec.encode("RIG_HEARTBEAT", hb))
 
+            def tick_frames(sample: int) -> list:
+                """Heartbeat and drive of `sample` (a 1.5 Hz, 10 mm sine on every post)."""
+                v = 0.01 * math.sin(2 * math.pi * 1.5 * sample / rate)
+                for k in drive:
+                    drive[k] = v
+                return [codec.encode("RIG_HEARTBEAT", hb), codec.encode("RIG_DRIVE_CMD", drive)]
+
+            # the plant starts on a heartbeat; ahead, sample 0's drive comes with it
+            send_burst(bus, tick_frames(0) if drive_ahead else [codec.encode("RIG_HEARTBEAT", hb)])
             done = 0
             t0 = c0 = p0 = None
             while done < samples:
@@ -113,17 +133,15 @@ def lockstep(model: str, seconds: float, interface: str, config: str | None = No
                 if fr is None:
                     continue
                 aid = msg.arbitration_id
-                if aid == first_id:  # sample starts: heartbeat and drive need no sensor data
-                    v = 0.01 * math.sin(2 * math.pi * 1.5 * done / rate)
-                    for k in drive:
-                        drive[k] = v
-                    send_burst(bus, [codec.encode("RIG_HEARTBEAT", hb), codec.encode("RIG_DRIVE_CMD", drive)])
+                if aid == first_id and not drive_ahead:
+                    send_burst(bus, tick_frames(done))
                 elif aid == last_id:  # sample complete: answer it
                     if t0 is None:
                         t0, c0, p0 = time.perf_counter(), time.process_time(), proc_cpu_s(proc.pid)
                     damper["SAMPLE_ECHO"] = fr.counter
-                    bus.send(codec.encode("RIG_DAMPER_CMD", damper))
+                    answer = [codec.encode("RIG_DAMPER_CMD", damper)]
                     done += 1
+                    send_burst(bus, answer + tick_frames(done) if drive_ahead else answer)
             wall = time.perf_counter() - t0
             ctl_cpu = (time.process_time() - c0) / samples * 1e6
             plant_cpu = (proc_cpu_s(proc.pid) - p0) / samples * 1e6
@@ -209,13 +227,15 @@ def main() -> int:
         speed, speed_cpu = in_process(model, 5000)
         print(f"  {model:8s} in-process step+sample+encode: {speed:8.1f}x real time "
               f"(CPU-time basis {speed_cpu:.1f}x)", flush=True)
-        factor, wall, plant_cpu, ctl_cpu = lockstep(model, args.seconds, args.bus_interface, args.config)
-        ok = "meets" if factor >= target else "MISSES"
-        bound = 1e6 / build_settings(model=model).sample_rate_hz / (plant_cpu + ctl_cpu)
-        print(f"  {model:8s} lockstep over {args.bus_interface}: {factor:8.1f}x real time "
-              f"({args.seconds:g} s simulated in {wall:.2f} s wall; target >= {target:g}x: {ok}); CPU per sample: "
-              f"plant {plant_cpu:.0f} us, controller {ctl_cpu:.0f} us -> {bound:.1f}x if never descheduled"
-              f"{' (spinning counts as CPU)' if spinning else ''}", flush=True)
+        for ahead in (True, False):
+            factor, wall, plant_cpu, ctl_cpu = lockstep(model, args.seconds, args.bus_interface, args.config,
+                                                        drive_ahead=ahead)
+            ok = "meets" if factor >= target else "MISSES"
+            how = "drive ahead" if ahead else "drive on the first frame"
+            print(f"  {model:8s} lockstep over {args.bus_interface}, {how:24s}: {factor:6.1f}x real time "
+                  f"({args.seconds:g} s simulated in {wall:.2f} s wall; target >= {target:g}x: {ok}); "
+                  f"CPU per sample: plant {plant_cpu:.0f} us, controller {ctl_cpu:.0f} us"
+                  f"{' (spinning counts as CPU)' if spinning else ''}", flush=True)
     return 0
 
 

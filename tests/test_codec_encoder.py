@@ -87,3 +87,72 @@ def test_message_without_init_equals_the_constructed_one(name, monkeypatch):
     for field in MESSAGE_FIELDS:
         assert getattr(fast, field) == getattr(slow, field), field
     assert type(fast.data) is type(slow.data)
+
+
+# ------------------------------------------------------------------ group encoder
+@st.composite
+def groups(draw):
+    """2-4 distinct messages, each with a signal subset as in `subset_values`, values
+    concatenated; one counter for the group (or None: each frame's rolling counter)."""
+    names = draw(st.lists(st.sampled_from(NAMES), min_size=2, max_size=4, unique=True))
+    frames, flat = [], []
+    for name in names:
+        sigs, values = _draw_for(draw, name)
+        frames.append((name, sigs))
+        flat += values
+    return frames, flat, draw(st.none() | st.integers(0, 40))
+
+
+def _draw_for(draw, name):
+    """A random subset of `name`'s signals in a random order, and values for them."""
+    sigs = draw(st.permutations([s for s in CODEC.message(name).signals]))
+    sigs = sigs[:draw(st.integers(0, len(sigs)))]
+    values = []
+    for s in sigs:
+        lo, hi = CODEC.signal_range(name, s.name)
+        if s.name in (COUNTER_SIGNAL, CRC_SIGNAL):
+            values.append(draw(st.integers(0, 15)))
+        elif s.unit:
+            span = hi - lo
+            values.append(draw(st.floats(lo - span, hi + span, allow_nan=False)))
+        else:
+            values.append(draw(st.integers(int(lo), int(hi))))
+    return tuple(s.name for s in sigs), values
+
+
+@PROPS
+@given(groups())
+def test_group_encoder_is_the_frames_encoders(case):
+    """Frame for frame the bytes, IDs and Message fields of the single encoders, with the
+    counters of both rolling on alike (the group is called twice)."""
+    frames, flat, counter = case
+    a, b = Codec(), Codec()
+    group = a.group_encoder(frames)
+    singles = [b.encoder(name, sigs) for name, sigs in frames]
+    for _ in range(2):
+        got = group(flat, counter)
+        want, k = [], 0
+        for enc, (_, sigs) in zip(singles, frames):
+            want.append(enc(flat[k:k + len(sigs)], counter))
+            k += len(sigs)
+        assert len(got) == len(want)
+        for g, w in zip(got, want):
+            assert [getattr(g, f) for f in MESSAGE_FIELDS] == [getattr(w, f) for f in MESSAGE_FIELDS]
+
+
+def test_group_encoder_errors_name_the_problem():
+    codec = Codec()
+    frames = [("DAQ_POST", ("POST_DISP_FL", "POST_DISP_FR")), ("RIG_HEARTBEAT", ("MODE",))]
+    group = codec.group_encoder(frames)
+    assert codec.group_encoder([(n, list(s)) for n, s in frames]) is group  # cached
+    with pytest.raises(CodecError, match=r"DAQ_POST\+RIG_HEARTBEAT: 4 values for 3 signals"):
+        group([0.0, 0.0, 1, 2])
+    with pytest.raises(CodecError, match=r"DAQ_POST.POST_DISP_FR: value is NaN"):
+        group([0.0, math.nan, 1])
+    assert [m.data[0] for m in group([0.0, 0.0, "RUN"])][1] == Codec().encode("RIG_HEARTBEAT", {"MODE": "RUN"}).data[0]
+    with pytest.raises(CodecError, match="at least one frame"):
+        codec.group_encoder([])
+    with pytest.raises(CodecError, match="named twice"):
+        codec.group_encoder([("DAQ_POST", ()), ("DAQ_POST", ())])
+    with pytest.raises(CodecError, match="no message 'NOPE'"):
+        codec.group_encoder([("NOPE", ())])

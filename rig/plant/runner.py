@@ -69,8 +69,11 @@ class PlantRunner:
         self._drv_id = codec.frame_id("RIG_DRIVE_CMD")
         self._ignore = frozenset(codec.frame_id(n) for n in PLANT_SENT if n in codec.names)
         self._frames: list[can.Message] = []
-        self._encoders = {name: (codec.encoder(name, sigs), name.startswith("DAQ_") or name == "BENCH_FORCE")
-                          for name, sigs in plant.sample_signals.items()}
+        # the model's frames (DAQ or bench) in one call with the sample counter; the status
+        # frames each with its own rolling counter
+        self._sample_encoder = codec.group_encoder(plant.model.sample_frames)
+        self._status_encoders = {name: codec.encoder(name, plant.sample_signals[name])
+                                 for name in plant.sample_signals if name not in dict(plant.model.sample_frames)}
         # Stale-age check on wall time in real time only. In lockstep the plant's time is
         # simulated: a command that answers the current sample is current however late it
         # comes on a loaded machine (the echo, not the age, says it is fresh).
@@ -121,12 +124,10 @@ class PlantRunner:
     def encode_sample(self) -> None:
         """Encode the frames of the plant's current sample (sent by `send_sample`). DAQ (and
         bench) frames carry the sample counter, the status frames their own rolling one."""
-        counter = self.plant.n % 16
-        enc = self._encoders
-        frames = []
-        for name, values in self.plant.sample_values():
-            encode, daq = enc[name]
-            frames.append(encode(values, counter if daq else None))
+        plant = self.plant
+        frames = self._sample_encoder(plant.sample_flat(), plant.n % 16)
+        for name, values in plant.status_values():
+            frames.append(self._status_encoders[name](values))
         self._frames = frames
 
     def send_sample(self) -> None:

@@ -66,6 +66,9 @@ class Plant:
                 on = (k in active) if per_corner else True
                 std.append(sens[NOISE_KEYS[next(kinds)]] if on else 0.0)
         self.std = np.array(std)
+        # signals with noise; the others (corners the model lacks) keep their exact 0
+        self._noisy = [k for k, v in enumerate(std) if v > 0.0]
+        self._all_noisy = len(self._noisy) == len(std)
         self.cur_std = np.array([sens["current_std_a"] if c in active else 0.0 for c in range(len(CORNERS))])
         self.rng = np.random.default_rng(settings.seed)
         self._noise: list[list[float]] = []
@@ -167,8 +170,12 @@ class Plant:
         return self.model.measure([coil.i for coil in self.coils])
 
     def _noise_row(self) -> list[float]:
+        """Noise of the next sample for the `_noisy` signals (drawn for all of them, so the
+        stream does not depend on which ones are kept)."""
         if not self._noise:
             block = self.rng.standard_normal((_BLOCK, len(self.std))) * self.std
+            if not self._all_noisy:
+                block = block[:, self._noisy]
             self._noise = block.tolist()
             self._noise.reverse()
         return self._noise.pop()
@@ -180,20 +187,36 @@ class Plant:
             self._cnoise.reverse()
         return self._cnoise.pop()
 
-    def sample_values(self) -> list[tuple[str, list]]:
-        """Frames of sample n in send order, each as (message, values in the order of
-        `sample_signals[message]`): the DAQ (or bench) frames, then DRV_STATUS and
-        SHAKER_STATUS when due (every drv_every / shaker_every samples). Values SI."""
+    def sample_flat(self) -> list[float]:
+        """The values of sample n's model frames (`model.sample_frames`: DAQ or bench),
+        flattened in their order, with sensor noise. SI."""
         vals = self.truth()
         if self.noise_on:
-            vals = [v + e for v, e in zip(vals, self._noise_row())]
-        out = [(name, vals[a:b]) for name, a, b in self._frame_slices]
+            if self._all_noisy:
+                vals = [v + e for v, e in zip(vals, self._noise_row())]
+            else:  # v + (noise * 0 std) == v for the others: skip them
+                for k, e in zip(self._noisy, self._noise_row()):
+                    vals[k] += e
+        return vals
+
+    def status_values(self) -> list[tuple[str, list]]:
+        """The node status frames due at sample n, as (message, values in the order of
+        `sample_signals[message]`): DRV_STATUS every drv_every samples, SHAKER_STATUS every
+        shaker_every."""
+        out = []
         n = self.n
         if n % self.drv_every == 0:
             out.append(("DRV_STATUS", self.drv_status_values()))
         if n % self.shaker_every == 0:
             out.append(("SHAKER_STATUS", [self.shaker.state, self.shaker.cause]))
         return out
+
+    def sample_values(self) -> list[tuple[str, list]]:
+        """Frames of sample n in send order, each as (message, values in the order of
+        `sample_signals[message]`): the DAQ (or bench) frames (`sample_flat`), then the
+        status frames due (`status_values`). Values SI."""
+        vals = self.sample_flat()
+        return [(name, vals[a:b]) for name, a, b in self._frame_slices] + self.status_values()
 
     def sample(self) -> list[tuple[str, dict]]:
         """`sample_values` with each frame's values as a {signal: value} dict."""

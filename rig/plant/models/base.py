@@ -42,8 +42,9 @@ class PlantModel(ABC):
 
     @abstractmethod
     def measure(self, currents: Sequence[float]) -> list[float]:
-        """True values of every signal of `sample_frames` at the current time (flattened);
-        `currents` are the coil currents [A] now, per active corner."""
+        """True values of every signal of `sample_frames` at the current time (flattened),
+        as a new list (the plant adds the sensor noise to it in place); `currents` are the
+        coil currents [A] now, per active corner."""
 
     @abstractmethod
     def post_state(self) -> tuple[list[float], list[float]]:

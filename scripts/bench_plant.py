@@ -12,7 +12,7 @@ Also measures the bus floor: a lockstep-shaped round trip (5 frames out, 3 back)
 codec and no physics. Bursts go out with rigvbus's `send_many` where the bus has it (the
 plant does the same). Prints the figures (targets: >= 50x quarter, >= 10x full). No assertions.
 
-    .venv/bin/python scripts/bench_plant.py [--seconds 10] [--bus-interface rigvbus]
+    .venv/bin/python scripts/bench_plant.py [--seconds 30] [--bus-interface rigvbus] [--no-pin]
     RIGVBUS_SPIN_S=0 .venv/bin/python scripts/bench_plant.py   # lockstep pair without spin
 """
 from __future__ import annotations
@@ -26,8 +26,10 @@ import subprocess
 import sys
 import time
 
+from rig import rt
 from rig.bus import LOCKSTEP_SPIN_S, open_bus, tune_for_lockstep
 from rig.codec import Codec
+from rig.commands.plant import one_blas_thread
 from rig.plant.runner import PlantRunner
 from rig.plant.settings import build_settings
 from rig.plant.sim import Plant
@@ -80,7 +82,7 @@ def in_process(model: str, samples: int) -> tuple[float, float]:
 
 
 def lockstep(model: str, seconds: float, interface: str, config: str | None = None,
-             drive_ahead: bool = True) -> tuple[float, float, float, float]:
+             drive_ahead: bool = True, pin: bool = True) -> tuple[float, float, float, float]:
     """(speed factor, wall s, plant CPU us/sample, controller CPU us/sample) of a lockstep run
     over the bus with a minimal controller: it decodes every frame and answers each sample
     with its RIG_DAMPER_CMD. The heartbeat and the drive need no sensor data, so:
@@ -91,6 +93,10 @@ def lockstep(model: str, seconds: float, interface: str, config: str | None = No
       beside the plant's step instead of before it;
     - else: they go out when the sample's first frame (DAQ_POST) arrives, so the plant
       waits for that reply before it steps (the pattern of the earlier figures).
+
+    ``pin`` (where there are 2 CPUs or more): the plant on the first CPU this process may use,
+    the controller on the last, as `rig run`'s real-time benchmark pins its plant and loop
+    (rig.rt); the scheduler then cannot move either, which costs them their caches.
     """
     channel = f"benchplant-{os.getpid()}-{secrets.token_hex(3)}"
     spec = f"{interface}:{channel}"
@@ -98,7 +104,13 @@ def lockstep(model: str, seconds: float, interface: str, config: str | None = No
     if config:
         cmd += ["--config", config]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    own_cpus = os.sched_getaffinity(0)
     try:
+        cpus = sorted(own_cpus)
+        if pin and len(cpus) > 1:
+            for notice in rt.setup_process(proc.pid, cpus[0], None).notices:
+                print(f"  notice: {notice}", flush=True)
+            os.sched_setaffinity(0, {cpus[-1]})
         line = proc.stdout.readline()
         if line.strip() != "ready":
             raise SystemExit(f"plant did not start: {proc.stderr.read().strip().splitlines()[-1:]}")
@@ -148,6 +160,7 @@ def lockstep(model: str, seconds: float, interface: str, config: str | None = No
         finally:
             bus.shutdown()
     finally:
+        os.sched_setaffinity(0, own_cpus)
         proc.send_signal(signal.SIGTERM)
         try:
             proc.wait(10)
@@ -162,6 +175,7 @@ def _echo(spec: str) -> None:
     import can
 
     bus = open_bus(spec)
+    tune_for_lockstep(bus)
     print("ready", flush=True)
     back = [can.Message(arbitration_id=0x100 + i, data=bytes(8), is_extended_id=False) for i in range(3)]
     try:
@@ -177,7 +191,8 @@ def _echo(spec: str) -> None:
 
 def bus_floor(interface: str, rounds: int = 3000) -> float:
     """Wall us per lockstep-shaped round trip with no work: 5 frames out, 3 back (the floor
-    any plant + controller pair on this bus pays per sample)."""
+    any plant + controller pair on this bus pays per sample), both ends spinning as lockstep
+    peers do."""
     import can
 
     spec = f"{interface}:benchfloor-{os.getpid()}-{secrets.token_hex(3)}"
@@ -185,6 +200,7 @@ def bus_floor(interface: str, rounds: int = 3000) -> float:
     try:
         child.stdout.readline()
         bus = open_bus(spec)
+        tune_for_lockstep(bus)  # both ends as in lockstep
         try:
             out = [can.Message(arbitration_id=0x200 + i, data=bytes(8), is_extended_id=False) for i in range(5)]
             t0 = time.perf_counter()
@@ -205,19 +221,26 @@ def bus_floor(interface: str, rounds: int = 3000) -> float:
 
 
 def main() -> int:
+    one_blas_thread()  # as rig plant: idle OpenBLAS workers would spin beside the controller
     if len(sys.argv) == 3 and sys.argv[1] == "--echo":
         _echo(sys.argv[2])
         return 0
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[1])
-    ap.add_argument("--seconds", type=float, default=10.0, help="simulated seconds per lockstep run (default 10)")
+    ap.add_argument("--seconds", type=float, default=30.0, help="simulated seconds per lockstep run (default 30)")
     ap.add_argument("--bus-interface", default="rigvbus", help="python-can interface for the lockstep run")
     ap.add_argument("--config", default=None, help="plant TOML config for the lockstep runs")
+    ap.add_argument("--no-pin", dest="pin", action="store_false",
+                    help="leave the plant and the controller to the scheduler (default: pinned to two CPUs)")
     args = ap.parse_args()
     targets = {"quarter": 50.0, "full": 10.0}
     print(f"plant benchmark, default rate {build_settings().sample_rate_hz:g} Hz")
     print(f"  machine load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs (figures fall with load)")
     print(f"  rigvbus spin before sleep in both lockstep processes: "
           f"{os.environ.get('RIGVBUS_SPIN_S', LOCKSTEP_SPIN_S)} s (RIGVBUS_SPIN_S=0 turns it off)")
+    cpus = sorted(os.sched_getaffinity(0))
+    pinned = args.pin and len(cpus) > 1
+    print(f"  lockstep pair: {f'plant on CPU {cpus[0]}, controller on CPU {cpus[-1]}' if pinned else 'not pinned'}"
+          f"{' (--no-pin to leave them to the scheduler)' if pinned else ''}")
     floor = bus_floor(args.bus_interface)
     dt_us = 1e6 / build_settings().sample_rate_hz
     print(f"  bus floor ({args.bus_interface}, 5 frames out + 3 back, no work): {floor:.0f} us per round "
@@ -229,7 +252,7 @@ def main() -> int:
               f"(CPU-time basis {speed_cpu:.1f}x)", flush=True)
         for ahead in (True, False):
             factor, wall, plant_cpu, ctl_cpu = lockstep(model, args.seconds, args.bus_interface, args.config,
-                                                        drive_ahead=ahead)
+                                                        drive_ahead=ahead, pin=args.pin)
             ok = "meets" if factor >= target else "MISSES"
             how = "drive ahead" if ahead else "drive on the first frame"
             print(f"  {model:8s} lockstep over {args.bus_interface}, {how:24s}: {factor:6.1f}x real time "

@@ -135,11 +135,13 @@ def test_early_step_gives_exactly_the_normal_lockstep_frames():
 
 def test_encoded_sample_is_the_codec_encode_of_the_sample_dicts():
     """The runner's positional encoders give byte for byte what Codec.encode gives for the
-    plant's sample as {signal: value} dicts (DAQ frames with the sample counter)."""
+    plant's sample as {signal: value} dicts (DAQ frames with the sample counter); also with a
+    sensor whose noise is off (its signals stay exact, the others keep their noise stream)."""
     import math
 
-    for model in ("quarter", "full", "bench"):
-        settings = build_settings({"plant": {"model": model}})
+    for model, sensors in (("quarter", {}), ("full", {}), ("bench", {}), ("quarter", {"accel_std_mps2": 0.0}),
+                           ("full", {"disp_std_m": 0.0}), ("bench", {"force_std_n": 0.0})):
+        settings = build_settings({"plant": {"model": model}, "sensors": sensors})
         a, b = Plant(settings), Plant(settings)
         r = PlantRunner(a, StubBus(), Codec(), "lockstep")
         ref = Codec()
@@ -153,7 +155,7 @@ def test_encoded_sample_is_the_codec_encode_of_the_sample_dicts():
             want = [ref.encode(name, values, b.n % 16 if name.startswith(("DAQ_", "BENCH_")) else None)
                     for name, values in b.sample()]
             assert [(m.arbitration_id, bytes(m.data)) for m in r._frames] == \
-                   [(m.arbitration_id, bytes(m.data)) for m in want], (model, n)
+                   [(m.arbitration_id, bytes(m.data)) for m in want], (model, sensors, n)
             a.step()
             b.step()
 

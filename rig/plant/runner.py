@@ -69,9 +69,9 @@ class PlantRunner:
         self._drv_id = codec.frame_id("RIG_DRIVE_CMD")
         self._ignore = frozenset(codec.frame_id(n) for n in PLANT_SENT if n in codec.names)
         self._frames: list[can.Message] = []
-        # the model's frames (DAQ or bench) in one call with the sample counter; the status
-        # frames each with its own rolling counter
-        self._sample_encoder = codec.group_encoder(plant.model.sample_frames)
+        # the model's frames (DAQ or bench) in one call with the sample counter, from their
+        # live signals (the others encode as 0); the status frames each with its own counter
+        self._sample_encoder = codec.group_encoder(plant.live_frames)
         self._status_encoders = {name: codec.encoder(name, plant.sample_signals[name])
                                  for name in plant.sample_signals if name not in dict(plant.model.sample_frames)}
         # Stale-age check on wall time in real time only. In lockstep the plant's time is
@@ -125,7 +125,7 @@ class PlantRunner:
         """Encode the frames of the plant's current sample (sent by `send_sample`). DAQ (and
         bench) frames carry the sample counter, the status frames their own rolling one."""
         plant = self.plant
-        frames = self._sample_encoder(plant.sample_flat(), plant.n % 16)
+        frames = self._sample_encoder(plant.sample_live(), plant.n % 16)
         for name, values in plant.status_values():
             frames.append(self._status_encoders[name](values))
         self._frames = frames

@@ -57,18 +57,29 @@ class Plant:
         # sensors
         sens = settings.section("sensors")
         self.noise_on = bool(sens["noise"])
-        std = []
+        std, live = [], []
         active = set(model.corners)
         kinds = iter(model.noise_kinds)
-        for _name, sigs in model.sample_frames:
+        live_frames = []
+        for name, sigs in model.sample_frames:
             per_corner = len(sigs) == len(CORNERS)  # car frames: one signal per corner
+            live_sigs = []
             for k in range(len(sigs)):
                 on = (k in active) if per_corner else True
+                if on:
+                    live.append(len(std))
+                    live_sigs.append(sigs[k])
                 std.append(sens[NOISE_KEYS[next(kinds)]] if on else 0.0)
+            live_frames.append((name, tuple(live_sigs)))
         self.std = np.array(std)
-        # signals with noise; the others (corners the model lacks) keep their exact 0
-        self._noisy = [k for k, v in enumerate(std) if v > 0.0]
-        self._all_noisy = len(self._noisy) == len(std)
+        self.live = live
+        """Indices (into `truth`) of the signals of corners the model has; the others are 0."""
+        self.live_frames = tuple(live_frames)
+        """(message, its live signals) of `model.sample_frames`: what `sample_live` fills."""
+        # the live signals with noise (indices into `sample_live`)
+        self._noisy = [i for i, k in enumerate(live) if std[k] > 0.0]
+        self._noise_cols = [live[i] for i in self._noisy]
+        self._all_noisy = len(self._noisy) == len(live)
         self.cur_std = np.array([sens["current_std_a"] if c in active else 0.0 for c in range(len(CORNERS))])
         self.rng = np.random.default_rng(settings.seed)
         self._noise: list[list[float]] = []
@@ -170,12 +181,12 @@ class Plant:
         return self.model.measure([coil.i for coil in self.coils])
 
     def _noise_row(self) -> list[float]:
-        """Noise of the next sample for the `_noisy` signals (drawn for all of them, so the
+        """Noise of the next sample for the `_noisy` signals (drawn for all signals, so the
         stream does not depend on which ones are kept)."""
         if not self._noise:
             block = self.rng.standard_normal((_BLOCK, len(self.std))) * self.std
-            if not self._all_noisy:
-                block = block[:, self._noisy]
+            if len(self._noise_cols) != len(self.std):
+                block = block[:, self._noise_cols]
             self._noise = block.tolist()
             self._noise.reverse()
         return self._noise.pop()
@@ -187,17 +198,29 @@ class Plant:
             self._cnoise.reverse()
         return self._cnoise.pop()
 
-    def sample_flat(self) -> list[float]:
-        """The values of sample n's model frames (`model.sample_frames`: DAQ or bench),
-        flattened in their order, with sensor noise. SI."""
-        vals = self.truth()
+    def sample_live(self) -> list[float]:
+        """The live signals of sample n's model frames (`live_frames`, flattened), with
+        sensor noise. SI."""
+        vals = self.model.measure_live([coil.i for coil in self.coils], self.live)
         if self.noise_on:
             if self._all_noisy:
                 vals = [v + e for v, e in zip(vals, self._noise_row())]
-            else:  # v + (noise * 0 std) == v for the others: skip them
+            else:  # a sensor std of 0: that signal stays exact
                 for k, e in zip(self._noisy, self._noise_row()):
                     vals[k] += e
         return vals
+
+    def sample_flat(self) -> list[float]:
+        """Every signal of sample n's model frames (`model.sample_frames`: DAQ or bench),
+        flattened in their order, with sensor noise: `sample_live`, and 0 for the corners the
+        model does not have. SI."""
+        vals = self.sample_live()
+        if len(vals) == len(self.std):
+            return vals
+        flat = [0.0] * len(self.std)
+        for k, v in zip(self.live, vals):
+            flat[k] = v
+        return flat
 
     def status_values(self) -> list[tuple[str, list]]:
         """The node status frames due at sample n, as (message, values in the order of

@@ -46,6 +46,12 @@ class PlantModel(ABC):
         as a new list (the plant adds the sensor noise to it in place); `currents` are the
         coil currents [A] now, per active corner."""
 
+    def measure_live(self, currents: Sequence[float], live: Sequence[int]) -> list[float]:
+        """`measure` of the signals at indices `live` only (a new list; models override it
+        where they can skip the others)."""
+        vals = self.measure(currents)
+        return [vals[k] for k in live]
+
     @abstractmethod
     def post_state(self) -> tuple[list[float], list[float]]:
         """Post (or bench rod) displacement [m] and velocity [m/s] per active corner."""

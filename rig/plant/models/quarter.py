@@ -32,6 +32,8 @@ class QuarterModel(PlantModel):
                              end_stop=posts["end_stop_m"], liftoff=settings.section("quarter")["tyre_liftoff"])
         self.sample_frames = car_sample_frames()
         self.noise_kinds = car_noise_kinds()
+        # where `measure` puts the outputs [x0, d, wheel accel, tyre load, body accel]
+        self._corner_signals = [k * len(sigs) for k, (_, sigs) in enumerate(self.sample_frames)]
 
     def step(self, setpoints: Sequence[float], fmr_start: Sequence[float], fmr_end: Sequence[float]) -> None:
         self.car.step(setpoints, fmr_start, fmr_end)
@@ -40,6 +42,11 @@ class QuarterModel(PlantModel):
         x0, d, wa, tl, ba = self.car.outputs()
         z = 0.0
         return [x0, z, z, z, d, z, z, z, wa, z, z, z, tl, z, z, z, ba, z, z, z]
+
+    def measure_live(self, currents: Sequence[float], live: Sequence[int]) -> list[float]:
+        if live == self._corner_signals:  # the one corner of each car frame: the outputs as they are
+            return self.car.outputs()
+        return super().measure_live(currents, live)
 
     def post_state(self) -> tuple[list[float], list[float]]:
         return self.car.post_state()

@@ -192,3 +192,60 @@ print(json.dumps([counts(), os.environ['OPENBLAS_NUM_THREADS']]))
     counts, var = json.loads(out.stdout)
     assert counts and all(c == 1 for c in counts), counts  # numpy's and scipy's OpenBLAS
     assert var == "1"
+
+
+def _tick_frames(codec, n):
+    """Heartbeat and drive of tick n (an e-stop and re-arm at 300-309)."""
+    import math
+
+    mode = "ESTOP" if 300 <= n < 305 else ("IDLE" if 305 <= n < 310 else "RUN")
+    return [codec.encode("RIG_HEARTBEAT", {"MODE": mode}),
+            codec.encode("RIG_DRIVE_CMD", {f"POST_SETPOINT_{c}": 0.01 * math.sin(0.03 * n + k)
+                                           for k, c in enumerate(("FL", "FR", "RL", "RR"))})]
+
+
+def _damper_frame(codec, n, echo):
+    import math
+
+    currents = {f"COIL_CURRENT_{c}": 1.0 + math.sin(0.05 * n + k) for k, c in enumerate(("FL", "FR", "RL", "RR"))}
+    currents["SAMPLE_ECHO"] = echo
+    return codec.encode("RIG_DAMPER_CMD", currents)
+
+
+class AheadBus(ScriptedBus):
+    """The controller of scripts/bench_plant.py: tick 0's heartbeat and drive before the
+    first sample, then after each sample its damper command followed by the next tick's
+    heartbeat and drive (the drive is a profile, known ahead)."""
+
+    def __init__(self, last_name):
+        super().__init__(None, last_name)
+        self.queue = _tick_frames(self.codec, 0)
+
+    def send(self, msg):
+        self.sent.append((msg.arbitration_id, bytes(msg.data)))
+        if msg.arbitration_id == self.last_id:
+            echo = self.codec.decode(msg).counter
+            self.queue += [_damper_frame(self.codec, self.n, echo), *_tick_frames(self.codec, self.n + 1)]
+            self.n += 1
+
+
+def test_drive_sent_ahead_gives_exactly_the_normal_lockstep_frames():
+    """bench_plant's controller sends each tick's heartbeat and drive with the previous
+    tick's damper command. The plant stops reading at that damper command (its go signal),
+    so the next tick's frames wait in the queue until it has sent the next sample: the
+    frames it sends are bit for bit those of the normal order (heartbeat, drive, damper
+    command after each sample), through changing currents and an e-stop and re-arm."""
+    def normal(codec, n, echo):
+        return [*_tick_frames(codec, n), _damper_frame(codec, n, echo)]
+
+    for model in ("quarter", "full"):
+        out = []
+        normal_bus = ScriptedBus(normal, "DAQ_ACCEL_BODY")
+        normal_bus.queue = _tick_frames(normal_bus.codec, 0)[:1]  # the heartbeat that starts the plant
+        for bus in (normal_bus, AheadBus("DAQ_ACCEL_BODY")):
+            r = PlantRunner(Plant(build_settings({"plant": {"model": model}})), bus, Codec(), "lockstep",
+                            lockstep_timeout_s=1e-4, max_samples=400)
+            r.run()
+            out.append((bus.sent, r.lockstep_timeouts, r.early_count, r.plant.shaker.trips))
+        assert out[0] == out[1], model
+        assert out[0][1] == 0 and out[0][2] >= 390 and out[0][3].get("ESTOP") == 1, (model, out[0][1:])

@@ -131,10 +131,12 @@ def test_generated_stepper_matches_the_plain_formulation(model_cls, model):
 
 
 # ------------------------------------------------------------------ C substeps (rig/plant/_corner.c)
-def test_corner_extension_is_built():
-    """setup.py builds rig.plant._corner on install; the machines have gcc and Python headers."""
+def test_corner_extension_is_built(monkeypatch):
+    """setup.py builds rig.plant._corner on install; the machines have gcc and Python headers.
+    The quarter model then runs it (unless RIG_PLANT_NATIVE=0, unset here)."""
     from rig.plant import linear
 
+    monkeypatch.delenv("RIG_PLANT_NATIVE", raising=False)
     assert linear._native is not None
     assert QuarterModel(build_settings({"plant": {"model": "quarter"}})).car.native
 

@@ -187,6 +187,10 @@ def test_c_stepper_refuses_bad_shapes():
         linear._native.Stepper([[0.0] * 3] * 2, [1.0], 0.0, 1.0, True, 0.0, 1.0, 0.01, [[0.0] * 4])
     with pytest.raises(ValueError, match="row: 2 values"):
         linear._native.Stepper([[0.0] * 2] * 3, [1.0], 0.0, 1.0, True, 0.0, 1.0, 0.01, [[0.0] * 4])
+    with pytest.raises(ValueError, match="65 output rows"):
+        linear._native.Stepper([[0.0] * 3] * 3, [1.0], 0.0, 1.0, True, 0.0, 1.0, 0.01, [[0.0] * 4] * 65)
     st = linear._native.Stepper([[0.0] * 3] * 3, [1.0], 0.0, 1.0, True, 0.0, 1.0, 0.01, [[0.0] * 4])
+    with pytest.raises(TypeError, match=r"out\(x, s, f, l\)"):
+        st.out([0.0], 0.0, 0.0)
     with pytest.raises(ValueError, match="x: 2 values"):
         st.step([0.0, 0.0], 0.0, 1.0, 1.0, 4, 0.0, 0.0)

@@ -159,7 +159,12 @@ static int Stepper_init(Stepper *self, PyObject *args, PyObject *kwds) {
         return -1;
     }
     self->c = sparse_rows(c_rows, (int)n + 3, &self->n_out, NULL, 0);
-    if (!self->c) {
+    if (!self->c || self->n_out > MAX_COLS) {
+        if (self->c) {
+            free_rows(self->c, self->n_out);
+            self->c = NULL;
+            PyErr_Format(PyExc_ValueError, "Stepper: %d output rows (at most %d)", self->n_out, MAX_COLS);
+        }
         free_rows(self->m, (int)n + 2);
         self->m = NULL;
         return -1;
@@ -181,16 +186,22 @@ static PyObject *list_of(const double *v, int n) {
     return out;
 }
 
-/* step(x, s, Fa, Fb, N, tc, l): N substeps, the loop of ScalarCornerCar's generated _step */
-static PyObject *Stepper_step(Stepper *self, PyObject *const *args, Py_ssize_t nargs) {
+/* 0 if `self` is initialised and called with `want` arguments, else -1 with an error set */
+static int check_call(Stepper *self, Py_ssize_t nargs, Py_ssize_t want, const char *usage) {
     if (!self->m) {
         PyErr_SetString(PyExc_RuntimeError, "Stepper is not initialised");
-        return NULL;
+        return -1;
     }
-    if (nargs != 7) {
-        PyErr_SetString(PyExc_TypeError, "step(x, s, Fa, Fb, N, tc, l)");
-        return NULL;
+    if (nargs != want) {
+        PyErr_SetString(PyExc_TypeError, usage);
+        return -1;
     }
+    return 0;
+}
+
+/* step(x, s, Fa, Fb, N, tc, l): N substeps, the loop of ScalarCornerCar's generated _step */
+static PyObject *Stepper_step(Stepper *self, PyObject *const *args, Py_ssize_t nargs) {
+    if (check_call(self, nargs, 7, "step(x, s, Fa, Fb, N, tc, l)") < 0) return NULL;
     const int n = self->n;
     double v[MAX_COLS], y[MAX_COLS];
     if (floats(args[0], v, n, "x") < 0) return NULL;
@@ -228,22 +239,14 @@ static PyObject *Stepper_step(Stepper *self, PyObject *const *args, Py_ssize_t n
 
 /* out(x, s, f, l): the output rows over [x; s; f; l], as the generated _out */
 static PyObject *Stepper_out(Stepper *self, PyObject *const *args, Py_ssize_t nargs) {
-    if (!self->c) {
-        PyErr_SetString(PyExc_RuntimeError, "Stepper is not initialised");
-        return NULL;
-    }
-    if (nargs != 4) {
-        PyErr_SetString(PyExc_TypeError, "out(x, s, f, l)");
-        return NULL;
-    }
+    if (check_call(self, nargs, 4, "out(x, s, f, l)") < 0) return NULL;
     const int n = self->n;
     double v[MAX_COLS], y[MAX_COLS];
     if (floats(args[0], v, n, "x") < 0) return NULL;
     for (int k = 1; k < 4; k++) v[n + k - 1] = PyFloat_AsDouble(args[k]);
     if (PyErr_Occurred()) return NULL;
-    int rows = self->n_out < MAX_COLS ? self->n_out : MAX_COLS;
-    for (int r = 0; r < rows; r++) y[r] = lin(&self->c[r], v);
-    return list_of(y, rows);
+    for (int r = 0; r < self->n_out; r++) y[r] = lin(&self->c[r], v);
+    return list_of(y, self->n_out);
 }
 
 static PyMethodDef Stepper_methods[] = {

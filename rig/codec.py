@@ -320,8 +320,10 @@ def _decode_function(spec: "_Spec", codec: "Codec"):
           "        if delta > codec.max_counter_delta:",
           f"            return drop('counter_skip', {spec.name!r})"]
     for sig, divisor, off in spec.dec_scaled:
-        # raw is an int, so raw / divisor is never -0.0 and "+ 0.0" changes nothing
-        L.append(f"    d[{sig!r}] = d[{sig!r}] / {divisor!r}" + (f" + {off!r}" if off != 0.0 else ""))
+        # raw is an int, so raw / divisor is -0.0 only for raw 0 and a negative divisor: there
+        # the "+ 0.0" makes it 0.0 (as cantools gives); elsewhere it changes nothing
+        keep = off != 0.0 or divisor < 0
+        L.append(f"    d[{sig!r}] = d[{sig!r}] / {divisor!r}" + (f" + {off!r}" if keep else ""))
     L.append(f"    return Frame({spec.name!r}, d, counter, timestamp, {spec.frame_id})")
     ns: dict = {"drop": codec._drop, "T": CRC8_TABLE, "rx_last": codec._rx_last, "spec": spec, "codec": codec,
                 "Frame": Frame, "be": spec.be_fmt.unpack if spec.be_fmt else None,

@@ -6,13 +6,16 @@ For each model (quarter, full) at the default sample rate:
   - lockstep over the bus: a `rig plant --clock lockstep` subprocess answered by a minimal
     controller in this process (decodes every frame, sends heartbeat, drive and damper
     command for each sample), for --seconds of simulated time; with the drive sent one sample
-    ahead (default: the plant's step then runs beside the controller's work) and, for
-    comparison, on the sample's first frame (see `lockstep`).
+    ahead (the plant's own speed: its step then runs beside the controller's work; the
+    target applies to this row), on the sample's first frame, and after the sample as
+    `rig run`'s loop sends them (see `lockstep`). Plant and controller are pinned to two CPUs
+    (the floor and the in-process run alike) unless --no-pin; each lockstep row is the median
+    of --repeat runs, with their range (runs on this VM vary by +-15 %).
 Also measures the bus floor: a lockstep-shaped round trip (5 frames out, 3 back) with no
 codec and no physics. Bursts go out with rigvbus's `send_many` where the bus has it (the
 plant does the same). Prints the figures (targets: >= 50x quarter, >= 10x full). No assertions.
 
-    .venv/bin/python scripts/bench_plant.py [--seconds 30] [--bus-interface rigvbus] [--no-pin]
+    .venv/bin/python scripts/bench_plant.py [--seconds 30] [--repeat 3] [--bus-interface rigvbus] [--no-pin]
     RIGVBUS_SPIN_S=0 .venv/bin/python scripts/bench_plant.py   # lockstep pair without spin
 """
 from __future__ import annotations
@@ -22,6 +25,7 @@ import math
 import os
 import secrets
 import signal
+import statistics
 import subprocess
 import sys
 import time
@@ -60,9 +64,21 @@ def send_burst(bus, msgs) -> None:
             bus.send(m)
 
 
-def in_process(model: str, samples: int) -> tuple[float, float]:
+def in_process(model: str, samples: int, pin: bool = True) -> tuple[float, float]:
     """(wall, CPU) simulated seconds per second of the plant alone (step + sample + encode, as
-    the plant process does them: `PlantRunner.encode_sample`)."""
+    the plant process does them: `PlantRunner.encode_sample`), on the plant's CPU when
+    pinning."""
+    own_cpus = os.sched_getaffinity(0)
+    cpus = pinned_cpus(pin)
+    if cpus is not None:
+        os.sched_setaffinity(0, {cpus[0]})
+    try:
+        return _in_process(model, samples)
+    finally:
+        os.sched_setaffinity(0, own_cpus)
+
+
+def _in_process(model: str, samples: int) -> tuple[float, float]:
     settings = build_settings(model=model)
     codec = Codec()
     plant = Plant(settings, drv_period_s=codec.cycle_time("DRV_STATUS"),
@@ -81,23 +97,38 @@ def in_process(model: str, samples: int) -> tuple[float, float]:
     return samples * plant.dt / wall, samples * plant.dt / cpu
 
 
+PATTERNS = ("ahead", "first-frame", "after-sample")
+
+
+def pinned_cpus(pin: bool) -> tuple[int, int] | None:
+    """(plant CPU, controller CPU) when pinning: the first and the last CPU this process may
+    use, as `rig run`'s real-time benchmark pins its plant and loop (rig.rt); None on one CPU
+    or without ``pin``."""
+    cpus = sorted(os.sched_getaffinity(0))
+    return (cpus[0], cpus[-1]) if pin and len(cpus) > 1 else None
+
+
 def lockstep(model: str, seconds: float, interface: str, config: str | None = None,
-             drive_ahead: bool = True, pin: bool = True) -> tuple[float, float, float, float]:
+             pattern: str = "ahead", pin: bool = True) -> tuple[float, float, float, float]:
     """(speed factor, wall s, plant CPU us/sample, controller CPU us/sample) of a lockstep run
     over the bus with a minimal controller: it decodes every frame and answers each sample
-    with its RIG_DAMPER_CMD. The heartbeat and the drive need no sensor data, so:
+    with its RIG_DAMPER_CMD. The heartbeat and the drive need no sensor data; `pattern` says
+    when they go out:
 
-    - ``drive_ahead`` (default): they go out with the damper command, for the next sample
-      (the drive is a profile, known ahead). The plant finds them queued when it has sent
-      a sample, takes its early step at once, and the controller's work on that sample runs
-      beside the plant's step instead of before it;
-    - else: they go out when the sample's first frame (DAQ_POST) arrives, so the plant
-      waits for that reply before it steps (the pattern of the earlier figures).
+    - ``ahead``: with the damper command, for the next sample (the drive is a profile, known
+      ahead). The plant finds them queued when it has sent a sample, takes its early step at
+      once, and the controller's work on that sample runs beside the plant's step: the
+      plant's own lockstep speed, with a controller that does not hold it up;
+    - ``first-frame``: when the sample's first frame (DAQ_POST) arrives, so the plant waits
+      for that reply before it steps;
+    - ``after-sample``: all three after the sample's last frame, the order of `rig run`'s
+      loop (which also runs an estimator and a law there: slower still).
 
-    ``pin`` (where there are 2 CPUs or more): the plant on the first CPU this process may use,
-    the controller on the last, as `rig run`'s real-time benchmark pins its plant and loop
-    (rig.rt); the scheduler then cannot move either, which costs them their caches.
+    ``pin``: plant and controller on two CPUs (`pinned_cpus`); the scheduler then cannot
+    move either, which costs them their caches.
     """
+    if pattern not in PATTERNS:
+        raise ValueError(f"pattern must be one of {PATTERNS}")
     channel = f"benchplant-{os.getpid()}-{secrets.token_hex(3)}"
     spec = f"{interface}:{channel}"
     cmd = [sys.executable, "-m", "rig.cli", "plant", "--model", model, "--clock", "lockstep", "--bus", spec]
@@ -106,11 +137,11 @@ def lockstep(model: str, seconds: float, interface: str, config: str | None = No
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     own_cpus = os.sched_getaffinity(0)
     try:
-        cpus = sorted(own_cpus)
-        if pin and len(cpus) > 1:
+        cpus = pinned_cpus(pin)
+        if cpus is not None:
             for notice in rt.setup_process(proc.pid, cpus[0], None).notices:
                 print(f"  notice: {notice}", flush=True)
-            os.sched_setaffinity(0, {cpus[-1]})
+            os.sched_setaffinity(0, {cpus[1]})
         line = proc.stdout.readline()
         if line.strip() != "ready":
             raise SystemExit(f"plant did not start: {proc.stderr.read().strip().splitlines()[-1:]}")
@@ -134,7 +165,7 @@ def lockstep(model: str, seconds: float, interface: str, config: str | None = No
                 return [codec.encode("RIG_HEARTBEAT", hb), codec.encode("RIG_DRIVE_CMD", drive)]
 
             # the plant starts on a heartbeat; ahead, sample 0's drive comes with it
-            send_burst(bus, tick_frames(0) if drive_ahead else [codec.encode("RIG_HEARTBEAT", hb)])
+            send_burst(bus, tick_frames(0) if pattern == "ahead" else [codec.encode("RIG_HEARTBEAT", hb)])
             done = 0
             t0 = c0 = p0 = None
             while done < samples:
@@ -145,18 +176,22 @@ def lockstep(model: str, seconds: float, interface: str, config: str | None = No
                 if fr is None:
                     continue
                 aid = msg.arbitration_id
-                if aid == first_id and not drive_ahead:
+                if aid == first_id and pattern == "first-frame":
                     send_burst(bus, tick_frames(done))
                 elif aid == last_id:  # sample complete: answer it
                     if t0 is None:
                         t0, c0, p0 = time.perf_counter(), time.process_time(), proc_cpu_s(proc.pid)
                     damper["SAMPLE_ECHO"] = fr.counter
                     answer = [codec.encode("RIG_DAMPER_CMD", damper)]
+                    if pattern == "after-sample":
+                        answer = tick_frames(done) + answer
                     done += 1
-                    send_burst(bus, answer + tick_frames(done) if drive_ahead else answer)
+                    send_burst(bus, answer + tick_frames(done) if pattern == "ahead" else answer)
+            # from the answer to sample 0 to the answer to the last: samples - 1 periods
             wall = time.perf_counter() - t0
-            ctl_cpu = (time.process_time() - c0) / samples * 1e6
-            plant_cpu = (proc_cpu_s(proc.pid) - p0) / samples * 1e6
+            periods = samples - 1
+            ctl_cpu = (time.process_time() - c0) / periods * 1e6
+            plant_cpu = (proc_cpu_s(proc.pid) - p0) / periods * 1e6
         finally:
             bus.shutdown()
     finally:
@@ -167,7 +202,7 @@ def lockstep(model: str, seconds: float, interface: str, config: str | None = No
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.wait()
-    return seconds / wall, wall, plant_cpu, ctl_cpu
+    return periods / rate / wall, wall, plant_cpu, ctl_cpu
 
 
 def _echo(spec: str) -> None:
@@ -189,7 +224,7 @@ def _echo(spec: str) -> None:
         bus.shutdown()
 
 
-def bus_floor(interface: str, rounds: int = 3000) -> float:
+def bus_floor(interface: str, rounds: int = 3000, pin: bool = True) -> float:
     """Wall us per lockstep-shaped round trip with no work: 5 frames out, 3 back (the floor
     any plant + controller pair on this bus pays per sample), both ends spinning as lockstep
     peers do."""
@@ -197,7 +232,12 @@ def bus_floor(interface: str, rounds: int = 3000) -> float:
 
     spec = f"{interface}:benchfloor-{os.getpid()}-{secrets.token_hex(3)}"
     child = subprocess.Popen([sys.executable, __file__, "--echo", spec], stdout=subprocess.PIPE, text=True)
+    own_cpus = os.sched_getaffinity(0)
     try:
+        cpus = pinned_cpus(pin)  # as the lockstep pair: echo where the plant runs
+        if cpus is not None:
+            rt.setup_process(child.pid, cpus[0], None)
+            os.sched_setaffinity(0, {cpus[1]})
         child.stdout.readline()
         bus = open_bus(spec)
         tune_for_lockstep(bus)  # both ends as in lockstep
@@ -217,6 +257,7 @@ def bus_floor(interface: str, rounds: int = 3000) -> float:
         finally:
             bus.shutdown()
     finally:
+        os.sched_setaffinity(0, own_cpus)
         child.wait(10)
 
 
@@ -229,36 +270,43 @@ def main() -> int:
     ap.add_argument("--seconds", type=float, default=30.0, help="simulated seconds per lockstep run (default 30)")
     ap.add_argument("--bus-interface", default="rigvbus", help="python-can interface for the lockstep run")
     ap.add_argument("--config", default=None, help="plant TOML config for the lockstep runs")
+    ap.add_argument("--repeat", type=int, default=3, help="lockstep runs per row; the median is printed (default 3)")
     ap.add_argument("--no-pin", dest="pin", action="store_false",
                     help="leave the plant and the controller to the scheduler (default: pinned to two CPUs)")
     args = ap.parse_args()
+    if args.repeat < 1 or args.seconds <= 0:
+        ap.error("--repeat must be >= 1 and --seconds > 0")
     targets = {"quarter": 50.0, "full": 10.0}
     print(f"plant benchmark, default rate {build_settings().sample_rate_hz:g} Hz")
     print(f"  machine load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs (figures fall with load)")
     print(f"  rigvbus spin before sleep in both lockstep processes: "
           f"{os.environ.get('RIGVBUS_SPIN_S', LOCKSTEP_SPIN_S)} s (RIGVBUS_SPIN_S=0 turns it off)")
-    cpus = sorted(os.sched_getaffinity(0))
-    pinned = args.pin and len(cpus) > 1
-    print(f"  lockstep pair: {f'plant on CPU {cpus[0]}, controller on CPU {cpus[-1]}' if pinned else 'not pinned'}"
-          f"{' (--no-pin to leave them to the scheduler)' if pinned else ''}")
-    floor = bus_floor(args.bus_interface)
+    cpus = pinned_cpus(args.pin)
+    print(f"  {f'plant on CPU {cpus[0]}, controller on CPU {cpus[1]} (--no-pin: not pinned)' if cpus else 'not pinned'}")
+    floor = bus_floor(args.bus_interface, pin=args.pin)
     dt_us = 1e6 / build_settings().sample_rate_hz
     print(f"  bus floor ({args.bus_interface}, 5 frames out + 3 back, no work): {floor:.0f} us per round "
           f"-> at most {dt_us / floor:.0f}x real time for any lockstep pair", flush=True)
     spinning = float(os.environ.get("RIGVBUS_SPIN_S", LOCKSTEP_SPIN_S)) > 0
+    how = {"ahead": "drive ahead (plant's own speed)", "first-frame": "drive on the first frame",
+           "after-sample": "all after the sample (rig run's order)"}
     for model, target in targets.items():
-        speed, speed_cpu = in_process(model, 5000)
+        speed, speed_cpu = in_process(model, 5000, pin=args.pin)
         print(f"  {model:8s} in-process step+sample+encode: {speed:8.1f}x real time "
               f"(CPU-time basis {speed_cpu:.1f}x)", flush=True)
-        for ahead in (True, False):
-            factor, wall, plant_cpu, ctl_cpu = lockstep(model, args.seconds, args.bus_interface, args.config,
-                                                        drive_ahead=ahead, pin=args.pin)
-            ok = "meets" if factor >= target else "MISSES"
-            how = "drive ahead" if ahead else "drive on the first frame"
-            print(f"  {model:8s} lockstep over {args.bus_interface}, {how:24s}: {factor:6.1f}x real time "
-                  f"({args.seconds:g} s simulated in {wall:.2f} s wall; target >= {target:g}x: {ok}); "
-                  f"CPU per sample: plant {plant_cpu:.0f} us, controller {ctl_cpu:.0f} us"
-                  f"{' (spinning counts as CPU)' if spinning else ''}", flush=True)
+        for pattern in PATTERNS:
+            runs = [lockstep(model, args.seconds, args.bus_interface, args.config, pattern=pattern, pin=args.pin)
+                    for _ in range(args.repeat)]
+            factors = sorted(r[0] for r in runs)
+            factor = statistics.median(factors)
+            plant_cpu = statistics.median(r[2] for r in runs)
+            ctl_cpu = statistics.median(r[3] for r in runs)
+            verdict = f"target >= {target:g}x: {'meets' if factor >= target else 'MISSES'}; " if pattern == "ahead" else ""
+            spread = f" (runs {factors[0]:.1f}-{factors[-1]:.1f})" if len(runs) > 1 else ""
+            print(f"  {model:8s} lockstep, {how[pattern]:38s}: {factor:6.1f}x real time{spread}, median of "
+                  f"{len(runs)} x {args.seconds:g} s simulated; {verdict}CPU per sample: plant "
+                  f"{plant_cpu:.0f} us, controller {ctl_cpu:.0f} us{' (spinning counts)' if spinning else ''}",
+                  flush=True)
     return 0
 
 

@@ -183,14 +183,22 @@ def test_c_stepper_refuses_bad_shapes():
 
     if linear._native is None:
         pytest.skip("rig.plant._corner is not built")
-    with pytest.raises(ValueError, match="M has 2 rows"):
-        linear._native.Stepper([[0.0] * 3] * 2, [1.0], 0.0, 1.0, True, 0.0, 1.0, 0.01, [[0.0] * 4])
+    for rows in (2, 4, 100):  # too many rows: refused before any is stored (was a heap overflow)
+        with pytest.raises(ValueError, match=f"M has {rows} rows, expected 3"):
+            linear._native.Stepper([[0.0, 0.0, 7.0]] * rows, [1.0], 0.0, 1.0, True, 0.0, 1.0, 0.01, [[0.0] * 4])
     with pytest.raises(ValueError, match="row: 2 values"):
         linear._native.Stepper([[0.0] * 2] * 3, [1.0], 0.0, 1.0, True, 0.0, 1.0, 0.01, [[0.0] * 4])
-    with pytest.raises(ValueError, match="65 output rows"):
+    with pytest.raises(ValueError, match=r"C has 65 rows \(0 to 64\)"):
         linear._native.Stepper([[0.0] * 3] * 3, [1.0], 0.0, 1.0, True, 0.0, 1.0, 0.01, [[0.0] * 4] * 65)
     st = linear._native.Stepper([[0.0] * 3] * 3, [1.0], 0.0, 1.0, True, 0.0, 1.0, 0.01, [[0.0] * 4])
     with pytest.raises(TypeError, match=r"out\(x, s, f, l\)"):
         st.out([0.0], 0.0, 0.0)
+    with pytest.raises(RuntimeError, match="already initialised"):
+        st.__init__([[0.0] * 3] * 3, [1.0], 0.0, 1.0, True, 0.0, 1.0, 0.01, [[0.0] * 4])
+    failed = linear._native.Stepper.__new__(linear._native.Stepper)
+    with pytest.raises(ValueError):
+        failed.__init__([[0.0] * 3] * 4, [1.0], 0.0, 1.0, True, 0.0, 1.0, 0.01, [[0.0] * 4])
+    with pytest.raises(RuntimeError, match="not initialised"):
+        failed.step([0.0], 0.0, 1.0, 1.0, 4, 0.0, 0.0)
     with pytest.raises(ValueError, match="x: 2 values"):
         st.step([0.0, 0.0], 0.0, 1.0, 1.0, 4, 0.0, 0.0)

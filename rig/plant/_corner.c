@@ -3,7 +3,8 @@
  * ScalarCornerCar generates this arithmetic as Python code from the car's matrices; this
  * module runs the same algorithm on the same matrices, operation for operation in the same
  * order (sums left to right over the non-zero coefficients, no fused multiply-add), so its
- * results are bit-identical to the generated code, which stays the reference and the
+ * results are bit-identical to the generated code (the sign bit of a NaN result aside, which
+ * nothing downstream reads: the codec refuses NaN), which stays the reference and the
  * fallback where this module is not built. tests/test_plant_stepper.py compares the two.
  *
  * Stepper(M, gf, tgf, ginv, liftoff, static_force, kt, gap, C):
@@ -36,6 +37,7 @@ typedef struct {
     double *gf;   /* n */
     double tgf, ginv, static_force, kt, gap;
     int liftoff;
+    int init_called;
 } Stepper;
 
 static void free_rows(Row *rows, int count) {
@@ -48,7 +50,7 @@ static void free_rows(Row *rows, int count) {
 }
 
 static void Stepper_dealloc(Stepper *self) {
-    free_rows(self->m, self->n + 2);
+    free_rows(self->m, self->n + 2);  /* NULL unless init completed */
     free_rows(self->c, self->n_out);
     PyMem_Free(self->lcol);
     PyMem_Free(self->gf);
@@ -75,11 +77,22 @@ static int floats(PyObject *seq, double *out, Py_ssize_t want, const char *what)
     return 0;
 }
 
-/* Rows (a sequence of sequences of `cols` floats) as sparse rows; NULL with an error set. */
-static Row *sparse_rows(PyObject *obj, int cols, int *count, double *keep_col, int keep_index) {
+/* Rows (a sequence of `min_rows` to `max_rows` sequences of `cols` floats) as sparse rows,
+ * their count in *count and column keep_index of each in keep_col (if not NULL, room for
+ * max_rows); NULL with an error set. */
+static Row *sparse_rows(PyObject *obj, const char *what, int cols, int min_rows, int max_rows, int *count,
+                        double *keep_col, int keep_index) {
     PyObject *fast = PySequence_Fast(obj, "rows must be a sequence");
     if (!fast) return NULL;
     Py_ssize_t nrows = PySequence_Fast_GET_SIZE(fast);
+    if (nrows < min_rows || nrows > max_rows) {
+        if (min_rows == max_rows)
+            PyErr_Format(PyExc_ValueError, "Stepper: %s has %zd rows, expected %d", what, nrows, min_rows);
+        else
+            PyErr_Format(PyExc_ValueError, "Stepper: %s has %zd rows (%d to %d)", what, nrows, min_rows, max_rows);
+        Py_DECREF(fast);
+        return NULL;
+    }
     Row *rows = PyMem_Calloc(nrows ? nrows : 1, sizeof(Row));
     double vals[MAX_COLS];
     if (!rows) {
@@ -126,10 +139,11 @@ static inline double lin(const Row *row, const double *v) {
 static int Stepper_init(Stepper *self, PyObject *args, PyObject *kwds) {
     PyObject *m_rows, *gf, *c_rows;
     int liftoff;
-    if (self->m) {
+    if (self->init_called) { /* once only, also after a failed init (no half-built state to mend) */
         PyErr_SetString(PyExc_RuntimeError, "Stepper is already initialised");
         return -1;
     }
+    self->init_called = 1;
     static char *kwlist[] = {"M", "gf", "tgf", "ginv", "liftoff", "static_force", "kt", "gap", "C", NULL};
     if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOddpdddO", kwlist, &m_rows, &gf, &self->tgf, &self->ginv,
                                      &liftoff, &self->static_force, &self->kt, &self->gap, &c_rows))
@@ -150,25 +164,14 @@ static int Stepper_init(Stepper *self, PyObject *args, PyObject *kwds) {
     }
     if (floats(gf, self->gf, n, "gf") < 0) return -1;
     int count = 0;
-    self->m = sparse_rows(m_rows, (int)n + 2, &count, self->lcol, (int)n + 1);
-    if (!self->m) return -1;
-    if (count != n + 2) {
-        free_rows(self->m, count);
-        self->m = NULL;
-        PyErr_Format(PyExc_ValueError, "Stepper: M has %d rows, expected %zd", count, n + 2);
+    Row *m = sparse_rows(m_rows, "M", (int)n + 2, (int)n + 2, (int)n + 2, &count, self->lcol, (int)n + 1);
+    if (!m) return -1;
+    self->c = sparse_rows(c_rows, "C", (int)n + 3, 0, MAX_COLS, &self->n_out, NULL, 0);
+    if (!self->c) {
+        free_rows(m, count);
         return -1;
     }
-    self->c = sparse_rows(c_rows, (int)n + 3, &self->n_out, NULL, 0);
-    if (!self->c || self->n_out > MAX_COLS) {
-        if (self->c) {
-            free_rows(self->c, self->n_out);
-            self->c = NULL;
-            PyErr_Format(PyExc_ValueError, "Stepper: %d output rows (at most %d)", self->n_out, MAX_COLS);
-        }
-        free_rows(self->m, (int)n + 2);
-        self->m = NULL;
-        return -1;
-    }
+    self->m = m; /* set last: a Stepper with m is complete */
     return 0;
 }
 

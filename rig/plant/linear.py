@@ -423,6 +423,7 @@ class ScalarCornerCar(CornerCar):
         self.tc0 = 0.0
         self.f0 = 0.0
         self._pp0, self._pv0 = mats.post_pos[0], mats.post_vel[0]
+        self._st0, self._kt0, self._gap0 = -mats.static_load[0], mats.kt[0], self.lift_gap[0]
 
     def reset(self) -> None:
         super().reset()
@@ -445,7 +446,12 @@ class ScalarCornerCar(CornerCar):
         self.xl = xl
 
     def outputs(self) -> list[float]:
-        return self._out(self.xl, self.s, self.f0, self._lift_now()[0] if self.liftoff else 0.0)
+        l = 0.0
+        if self.liftoff:  # `_lift_now` for the one corner
+            tc = self.tc0
+            if -tc > self._gap0:
+                l = self._st0 - self._kt0 * tc
+        return self._out(self.xl, self.s, self.f0, l)
 
     def relative_velocity(self) -> list[float]:
         return (self.m.J @ np.array(self.xl)).tolist()

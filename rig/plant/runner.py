@@ -68,6 +68,7 @@ class PlantRunner:
         self._dmp_id = codec.frame_id("RIG_DAMPER_CMD")
         self._drv_id = codec.frame_id("RIG_DRIVE_CMD")
         self._ignore = frozenset(codec.frame_id(n) for n in PLANT_SENT if n in codec.names)
+        self._decode = codec.decode
         self._frames: list[can.Message] = []
         # the model's frames (DAQ or bench) in one call with the sample counter, from their
         # live signals (the others encode as 0); the status frames each with its own counter
@@ -100,7 +101,7 @@ class PlantRunner:
         if aid in self._ignore:
             return 0
         try:
-            fr = self.codec.decode(msg, now=time.time() if self.check_age else None)
+            fr = self._decode(msg, time.time() if self.check_age else None)
         except Exception:  # never let a frame end the plant (the codec should not raise)
             self.decode_errors += 1
             return 0

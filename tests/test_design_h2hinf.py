@@ -223,3 +223,27 @@ def test_general_recovery_matches_symmetric_recovery():
     K2 = hh._recover_general(A, B2, C2, X, Y, Ah, Bh, Ch, Dh)
     for M1, M2 in zip((K1.A, K1.B, K1.C, K1.D), (K2.A, K2.B, K2.C, K2.D)):
         np.testing.assert_allclose(np.asarray(M1), np.asarray(M2), rtol=1e-9, atol=1e-9)
+
+
+def test_weight_readings_scale_the_passive_norm():
+    """Sz and Sw as printed (eq. 4.50) or as weights on squares. The passive car's H2 norm
+    is linear in each input's Sw and each output's Sz, so under "squares" the pitch-torque
+    path (Sw3 = 1.5e4 N m, Sz = 8 on the deflections) shrinks by about sqrt(1.5e4) sqrt(8),
+    and the road paths (Sw = 0.05) grow by about 1/sqrt(0.05). Sz, Sw multiply every path of
+    an input, so each per-input norm must scale by at least the smallest and at most the
+    largest sqrt(Sz) ratio."""
+    sz, sw = hh.weights("squares")
+    assert sz == tuple(np.sqrt(hh.SZ)) and sw == tuple(np.sqrt(hh.SW))
+    assert hh.weights("printed") == (hh.SZ, hh.SW)
+    with pytest.raises(ValueError, match="printed, squares"):
+        hh.weights("cubes")
+    printed = hh.passive_norms(hh.generalized_plant())
+    squares = hh.passive_norms(hh.generalized_plant(reading="squares"))
+    ratio_z = [1.0 / np.sqrt(v) for v in hh.SZ]  # sqrt(Sz) / Sz per output
+    for k, w in zip(("x0f_dot", "x0r_dot", "tp"), hh.SW):
+        r = squares["Tzw_2_by_input"][k] / printed["Tzw_2_by_input"][k] * np.sqrt(w)  # Sw part undone
+        assert min(ratio_z) * (1 - 1e-6) <= r <= max(ratio_z) * (1 + 1e-6), k
+    # what README states: 5.32 as printed, dominated by the torque; 1.92 on squares, by the road
+    assert printed["Tzw_2"] == pytest.approx(5.32, abs=0.01)
+    assert squares["Tzw_2"] == pytest.approx(1.92, abs=0.01)
+    assert squares["Tzw_2_by_input"]["tp"] < 0.1 < squares["Tzw_2_by_input"]["x0f_dot"]

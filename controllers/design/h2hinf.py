@@ -43,6 +43,7 @@ Lyapunov matrix, and the recovered controller's closed-loop norms are computed d
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from functools import partial
 from typing import Any
@@ -70,6 +71,19 @@ W11_NUM, W11_DEN = (1.0, 30.16, 1421.0), (1.0, 15.08, 1421.0)
 W12_NUM, W12_DEN = (1.0, 7.54, 88.83), (1.0, 3.77, 88.83)
 SZ = (0.03, 0.01, 8.0, 8.0, 0.1, 0.1)
 SW = (0.05, 0.05, 1.5e4)
+WEIGHT_READINGS = ("printed", "squares")
+"""How Sz and Sw enter: "printed" as eq. 4.50 multiplies by them (z_bar = Sz W1 z, w = Sw w_bar,
+the default); "squares" as weights on squared signals (z_bar = sqrt(Sz) W1 z, w = sqrt(Sw) w_bar),
+a reading that brings the norms near the seed's (README, "Design studies")."""
+
+
+def weights(reading: str = "printed") -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """(Sz, Sw) under `reading` (one of WEIGHT_READINGS)."""
+    if reading == "printed":
+        return SZ, SW
+    if reading == "squares":
+        return tuple(math.sqrt(v) for v in SZ), tuple(math.sqrt(v) for v in SW)
+    raise ValueError(f"weight reading must be one of {', '.join(WEIGHT_READINGS)}, not {reading!r}")
 
 SEED_NORMS = {"scheme1": {"Tqp_inf": 0.7, "Tzw_2": 0.952}, "scheme2": {"Tqp_inf": 0.657, "Tzw_2": 0.483}}
 
@@ -175,6 +189,8 @@ class Plant:
     model: dict[str, np.ndarray] = field(default_factory=dict)
     current_scale: float = 1.0        # u_physical [A] = current_scale * u_scaled
     y_scale: np.ndarray | None = None  # y_scaled = y_scale * y_physical
+    sz: tuple[float, ...] = SZ         # the output and disturbance weights it was built with
+    sw: tuple[float, ...] = SW
 
     def physical_controller(self, K: control.StateSpace) -> control.StateSpace:
         """Controller from physical y [m/s, rad/s, m, m] to currents [A]."""
@@ -184,16 +200,18 @@ class Plant:
 
 
 def generalized_plant(params: HalfCarParams | None = None, servo: ServoValve = ServoValve(),
-                      delta_gain: tuple[float, float] = (1.0, 1.0)) -> Plant:
-    """Eq. 4.50-4.51 as one StateSpace (state-balanced for the LMI solver)."""
+                      delta_gain: tuple[float, float] = (1.0, 1.0), reading: str = "printed") -> Plant:
+    """Eq. 4.50-4.51 as one StateSpace (state-balanced for the LMI solver); Sz, Sw as
+    `weights(reading)`."""
+    sz, sw = weights(reading)
     m = half_car_active(params, servo)
     n = m["A"].shape[0]
     # car with inputs [plant current (2), w_bar (3)] and outputs [z (6), y (4)]
-    car = control.ss(m["A"], np.hstack([m["Bu"], m["Bw"] @ np.diag(SW)]),
+    car = control.ss(m["A"], np.hstack([m["Bu"], m["Bw"] @ np.diag(sw)]),
                      np.vstack([m["Cz"], m["Cy"]]),
-                     np.vstack([np.hstack([np.zeros((6, 2)), m["Dzw"] @ np.diag(SW)]), np.zeros((4, 5))]))
+                     np.vstack([np.hstack([np.zeros((6, 2)), m["Dzw"] @ np.diag(sw)]), np.zeros((4, 5))]))
     W1 = _append(_tf_ss(W11_NUM, W11_DEN), _tf_ss(W12_NUM, W12_DEN), *[_static([[1.0]]) for _ in range(4)])
-    out_w = _append(control.series(W1, _static(np.diag(SZ))), _static(np.eye(4)))
+    out_w = _append(control.series(W1, _static(np.diag(sz))), _static(np.eye(4)))
     car_w = control.series(car, out_w)                        # inputs [cur, w_bar] -> [z_bar, y]
     Ws = _append(*[control.series(_tf_ss(WS_NUM, WS_DEN), _static([[g]])) for g in delta_gain])
     # inputs [p, w_bar, u]: plant current = u + p; q = Ws u
@@ -230,7 +248,7 @@ def generalized_plant(params: HalfCarParams | None = None, servo: ServoValve = S
     D_[8:12] *= ysc[:, None]
     Ps = control.ss(A_, B_, C_, D_)
     del n
-    return Plant(sys=Ps, model=m, current_scale=cur, y_scale=ysc)
+    return Plant(sys=Ps, model=m, current_scale=cur, y_scale=ysc, sz=sz, sw=sw)
 
 
 def _blocks(plant: Plant):
@@ -768,10 +786,11 @@ def synthesize_multi(plant: Plant, scheme: str, *, eps_grid=(1e-4, 1e-3, 3e-3, 1
 def passive_norms(plant: Plant) -> dict[str, float]:
     """||T_zbar w_bar||_2 of the passive car (no actuator, same weights), also per input."""
     m = plant.model
-    car = control.ss(m["A0"], m["Bw0"] @ np.diag(SW), m["Cz0"], m["Dzw0"] @ np.diag(SW))
+    car = control.ss(m["A0"], m["Bw0"] @ np.diag(plant.sw), m["Cz0"], m["Dzw0"] @ np.diag(plant.sw))
     W1 = _append(_tf_ss(W11_NUM, W11_DEN), _tf_ss(W12_NUM, W12_DEN), *[_static([[1.0]]) for _ in range(4)])
-    zbar = control.series(car, control.series(W1, _static(np.diag(SZ))))
-    # per disturbance input: the pitch torque (Sw3 = 1.5e4 N m) carries almost all of it
+    zbar = control.series(car, control.series(W1, _static(np.diag(plant.sz))))
+    # per disturbance input: with the printed weights the pitch torque (Sw3 = 1.5e4 N m)
+    # carries almost all of it
     by_input = {k: h2_norm(zbar[:, j]) for j, k in enumerate(("x0f_dot", "x0r_dot", "tp"))}
     return {"Tzw_2": h2_norm(zbar), "Tzw_2_by_input": by_input}
 
@@ -801,12 +820,13 @@ def _solve_relaxing_n1(solve, scheme: str, kw: dict, label: str, progress):
 
 def study(params: HalfCarParams | None = None, servo: ServoValve = ServoValve(),
           schemes=("hinf", "h2", "scheme1", "scheme2"), progress=None, dilated_eps: float | None = None,
-          **kw) -> dict[str, Any]:
+          reading: str = "printed", **kw) -> dict[str, Any]:
     """All four designs and the table of norms next to the seed's.
 
     dilated_eps: also solve the mixed schemes I and II by the multi-Lyapunov (dilated) LMIs at
-    this eps (rows 'scheme1_dil', 'scheme2_dil'; several minutes each on the 21-state plant)."""
-    plant = generalized_plant(params, servo)
+    this eps (rows 'scheme1_dil', 'scheme2_dil'; several minutes each on the 21-state plant).
+    reading: how Sz and Sw enter (`WEIGHT_READINGS`)."""
+    plant = generalized_plant(params, servo, reading=reading)
     rows = {}
     results = {}
     for s in schemes:
@@ -831,6 +851,6 @@ def study(params: HalfCarParams | None = None, servo: ServoValve = ServoValve(),
             if progress:
                 progress(f"{s} (dilated): ||Tqp||_inf {r.Tqp_inf:.4g}, ||Tzw||_2 {r.Tzw_2:.4g}, "
                          f"bounds {r.bound_hinf:.4g} / {r.bound_h2:.4g}")
-    return {"rows": rows, "passive": passive_norms(plant), "plant_order": plant.sys.nstates,
+    return {"rows": rows, "passive": passive_norms(plant), "plant_order": plant.sys.nstates, "weights": reading,
             "servo": {"f_hz": servo.f_hz, "zeta": servo.zeta, "gain_n_per_a": servo.gain_n_per_a},
             "_results": results, "_plant": plant}

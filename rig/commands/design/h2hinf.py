@@ -32,6 +32,10 @@ def register(subparsers) -> None:
     p.add_argument("--dilated-eps", type=float, default=None, metavar="EPS",
                    help="also solve schemes I and II by the multi-Lyapunov dilated LMIs (one Lyapunov matrix "
                         "per channel, shared slack) at this eps, e.g. 0.01; ~7 min per scheme (default off)")
+    p.add_argument("--weights", choices=("printed", "squares"), default="printed",
+                   help="how Sz and Sw enter: printed (default) multiplies by them as eq. 4.50 prints; squares "
+                        "takes them as weights on squared signals (sqrt(Sz), sqrt(Sw)), which brings the norms "
+                        "near the seed's")
     p.add_argument("--json", action="store_true", help="print the table as one JSON object")
     p.add_argument("--out", metavar="DIR", default=None, help="write h2hinf_*.png and h2hinf.json into DIR")
     p.set_defaults(func=run)
@@ -54,7 +58,7 @@ def run(args) -> int:
     t0 = time.monotonic()
     try:
         result = hh.study(servo=hh.ServoValve(f_hz=args.servo_hz), schemes=schemes, progress=say,
-                          gamma0=args.gamma0, dilated_eps=args.dilated_eps)
+                          gamma0=args.gamma0, dilated_eps=args.dilated_eps, reading=args.weights)
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
     results = result.pop("_results")
@@ -75,7 +79,8 @@ def run(args) -> int:
 
 def format_table(r: dict) -> str:
     lines = [f"Half car, mixed H2/H-inf by LMI: generalised plant order {r['plant_order']}, servo valve "
-             f"{r['servo']['f_hz']:g} Hz / zeta {r['servo']['zeta']:g} / {r['servo']['gain_n_per_a']:g} N/A",
+             f"{r['servo']['f_hz']:g} Hz / zeta {r['servo']['zeta']:g} / {r['servo']['gain_n_per_a']:g} N/A, "
+             f"Sz and Sw {'as printed (eq. 4.50)' if r.get('weights', 'printed') == 'printed' else 'on squares (sqrt(Sz), sqrt(Sw))'}",
              f"passive car: ||T zbar wbar||_2 = {r['passive']['Tzw_2']:.4f}"
              + ("" if "Tzw_2_by_input" not in r["passive"] else " (per input: " + ", ".join(
                  f"{k} {v:.3f}" for k, v in r["passive"]["Tzw_2_by_input"].items()) + ")"),

@@ -30,7 +30,7 @@ import subprocess
 import sys
 import time
 
-from rig import rt
+from rig import CORNERS, rt
 from rig.bus import LOCKSTEP_SPIN_S, open_bus, tune_for_lockstep
 from rig.codec import Codec
 from rig.commands.plant import one_blas_thread
@@ -84,7 +84,7 @@ def _in_process(model: str, samples: int) -> tuple[float, float]:
     plant = Plant(settings, drv_period_s=codec.cycle_time("DRV_STATUS"),
                   shaker_period_s=codec.cycle_time("SHAKER_STATUS"))
     runner = PlantRunner(plant, _NoBus(), codec, "lockstep")
-    sp = {f"POST_SETPOINT_{c}": 0.0 for c in ("FL", "FR", "RL", "RR")}
+    sp = {f"POST_SETPOINT_{c}": 0.0 for c in CORNERS}
     t0, c0 = time.perf_counter(), time.process_time()
     for n in range(samples):
         v = 0.01 * math.sin(2 * math.pi * 1.5 * n * plant.dt)
@@ -111,14 +111,16 @@ def pinned_cpus(pin: bool) -> tuple[int, int] | None:
 def lockstep(model: str, seconds: float, interface: str, config: str | None = None,
              pattern: str = "ahead", pin: bool = True) -> tuple[float, float, float, float]:
     """(speed factor, wall s, plant CPU us/sample, controller CPU us/sample) of a lockstep run
-    over the bus with a minimal controller: it decodes every frame and answers each sample
-    with its RIG_DAMPER_CMD. The heartbeat and the drive need no sensor data; `pattern` says
-    when they go out:
+    over the bus with a minimal controller: it decodes every frame (E2E checks included) and
+    answers each sample with its RIG_DAMPER_CMD, encoding with the codec's positional
+    encoders. The heartbeat and the drive need no sensor data; `pattern` says when they go
+    out:
 
     - ``ahead``: with the damper command, for the next sample (the drive is a profile, known
-      ahead). The plant finds them queued when it has sent a sample, takes its early step at
-      once, and the controller's work on that sample runs beside the plant's step: the
-      plant's own lockstep speed, with a controller that does not hold it up;
+      ahead, so they are encoded while the controller waits). The plant finds them queued
+      when it has sent a sample, takes its early step at once, and the controller's work on
+      that sample runs beside the plant's step: the plant's own lockstep speed, with a
+      controller that does not hold it up;
     - ``first-frame``: when the sample's first frame (DAQ_POST) arrives, so the plant waits
       for that reply before it steps;
     - ``after-sample``: all three after the sample's last frame, the order of `rig run`'s
@@ -153,19 +155,23 @@ def lockstep(model: str, seconds: float, interface: str, config: str | None = No
             samples = int(seconds * rate)
             last_id = codec.frame_id("DAQ_ACCEL_BODY")
             first_id = codec.frame_id("DAQ_POST")
-            hb = {"MODE": 2}
-            drive = {f"POST_SETPOINT_{c}": 0.0 for c in ("FL", "FR", "RL", "RR")}
-            damper = {f"COIL_CURRENT_{c}": 0.5 for c in ("FL", "FR", "RL", "RR")}
+            # positional encoders (the codec's API for a sender that encodes the same frames
+            # every cycle), as a controller loop would hold them
+            enc_hb = codec.encoder("RIG_HEARTBEAT", ("MODE",))
+            enc_drive = codec.encoder("RIG_DRIVE_CMD", tuple(f"POST_SETPOINT_{c}" for c in CORNERS))
+            enc_damper = codec.encoder("RIG_DAMPER_CMD", (*(f"COIL_CURRENT_{c}" for c in CORNERS), "SAMPLE_ECHO"))
+            run_mode, coil_a = (2,), 0.5
 
             def tick_frames(sample: int) -> list:
                 """Heartbeat and drive of `sample` (a 1.5 Hz, 10 mm sine on every post)."""
                 v = 0.01 * math.sin(2 * math.pi * 1.5 * sample / rate)
-                for k in drive:
-                    drive[k] = v
-                return [codec.encode("RIG_HEARTBEAT", hb), codec.encode("RIG_DRIVE_CMD", drive)]
+                return [enc_hb(run_mode), enc_drive((v, v, v, v))]
 
-            # the plant starts on a heartbeat; ahead, sample 0's drive comes with it
-            send_burst(bus, tick_frames(0) if pattern == "ahead" else [codec.encode("RIG_HEARTBEAT", hb)])
+            ahead = pattern == "ahead"
+            # the plant starts on a heartbeat; ahead, sample 0's drive comes with it, and the
+            # next tick's frames are encoded while the controller waits for a sample
+            send_burst(bus, tick_frames(0) if ahead else [enc_hb(run_mode)])
+            next_tick = tick_frames(1) if ahead else None
             done = 0
             t0 = c0 = p0 = None
             while done < samples:
@@ -181,12 +187,15 @@ def lockstep(model: str, seconds: float, interface: str, config: str | None = No
                 elif aid == last_id:  # sample complete: answer it
                     if t0 is None:
                         t0, c0, p0 = time.perf_counter(), time.process_time(), proc_cpu_s(proc.pid)
-                    damper["SAMPLE_ECHO"] = fr.counter
-                    answer = [codec.encode("RIG_DAMPER_CMD", damper)]
+                    answer = [enc_damper((coil_a, coil_a, coil_a, coil_a, fr.counter))]
                     if pattern == "after-sample":
                         answer = tick_frames(done) + answer
                     done += 1
-                    send_burst(bus, answer + tick_frames(done) if pattern == "ahead" else answer)
+                    if ahead:
+                        send_burst(bus, answer + next_tick)
+                        next_tick = tick_frames(done + 1)
+                    else:
+                        send_burst(bus, answer)
             # from the answer to sample 0 to the answer to the last: samples - 1 periods
             wall = time.perf_counter() - t0
             periods = samples - 1

@@ -33,6 +33,7 @@ from rig.safety import Mode
 
 DRIVE_SIGNALS = tuple(f"POST_SETPOINT_{c}" for c in CORNERS)
 CURRENT_SIGNALS = tuple(f"COIL_CURRENT_{c}" for c in CORNERS)
+COMMAND_FRAMES = ("RIG_HEARTBEAT", "RIG_DRIVE_CMD", "RIG_DAMPER_CMD")  # one tick's, in send order
 STATUS_FRAMES = ("DRV_STATUS", "SHAKER_STATUS")
 
 
@@ -115,6 +116,10 @@ class RigLoop:
         self.stats = LoopStats()
         self._stop_signal: str | None = None
         self._ids = {name: self.codec.frame_id(name) for name in self.codec.names}
+        self._enc_heartbeat = self.codec.encoder("RIG_HEARTBEAT", ("MODE",))
+        self._enc_drive = self.codec.encoder("RIG_DRIVE_CMD", DRIVE_SIGNALS)
+        self._enc_damper = self.codec.encoder("RIG_DAMPER_CMD", (*CURRENT_SIGNALS, "SAMPLE_ECHO"))
+        self._send_many = getattr(bus, "send_many", None)  # rigvbus extension (docs/contract.md)
         self._names = {fid: name for name, fid in self._ids.items()}
         self.history: dict[str, list[float]] = {}
         if self.options.keep_history:
@@ -135,23 +140,33 @@ class RigLoop:
 
     # -- sending -----------------------------------------------------------------------------
     def _send(self, name: str, values: dict, t: float) -> None:
-        msg = self.codec.encode(name, values)
+        self._send_frames((name,), [self.codec.encode(name, values)], t)
+
+    def _send_frames(self, names: tuple[str, ...], msgs: list, t: float) -> None:
+        """Send `msgs` (named `names`): one burst where the bus offers it (rigvbus's
+        ``send_many``: one lock, one wake-up of the plant), else frame by frame."""
         try:
-            self.bus.send(msg)
+            if self._send_many is not None and len(msgs) > 1:
+                self._send_many(msgs)
+            else:
+                for msg in msgs:
+                    self.bus.send(msg)
         except (can.CanError, OSError, ValueError) as exc:
-            raise BusError(f"cannot send {name}: {' '.join(str(exc).split())}") from None
-        self.stats.sent[name] = self.stats.sent.get(name, 0) + 1
-        self.stats.sent_total += 1
+            raise BusError(f"cannot send {'+'.join(names)}: {' '.join(str(exc).split())}") from None
+        sent = self.stats.sent
+        for name in names:
+            sent[name] = sent.get(name, 0) + 1
+        self.stats.sent_total += len(msgs)
         if self.log is not None:
-            self.log.frame(t, msg.arbitration_id, msg.data, "tx")
+            for msg in msgs:
+                self.log.frame(t, msg.arbitration_id, msg.data, "tx")
 
     def _send_command(self, cmd: Command, t: float) -> None:
-        self._send("RIG_HEARTBEAT", {"MODE": int(cmd.mode)}, t)
-        d = cmd.drive
-        self._send("RIG_DRIVE_CMD", dict(zip(DRIVE_SIGNALS, d)), t)
-        values = dict(zip(CURRENT_SIGNALS, cmd.currents))
-        values["SAMPLE_ECHO"] = cmd.echo
-        self._send("RIG_DAMPER_CMD", values, t)
+        """Heartbeat, drive and damper command of one tick, in that order (the positional
+        encoders give the frames `codec.encode` gives for the same values)."""
+        msgs = [self._enc_heartbeat((int(cmd.mode),)), self._enc_drive(cmd.drive),
+                self._enc_damper((*cmd.currents, cmd.echo))]
+        self._send_frames(COMMAND_FRAMES, msgs, t)
 
     def _log_command(self, cmd: Command, t: float, kind: str, latency: float | None) -> None:
         log = self.log

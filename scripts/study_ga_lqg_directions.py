@@ -15,6 +15,8 @@ both. This script prints the evidence (README "Design studies"):
    C  J_i normalised by the passive car of the same individual;
    D  J_i = the raw variances in SI units (the seed's words "total variance").
 3. The ks optimum of A for other weights and LQG control weights.
+4. The seed's own Table 4.2 structures (before, after) with one LQG design method: the
+   improvement of Table 4.3 they give, against the seed's.
 
     .venv/bin/python scripts/study_ga_lqg_directions.py        (~1 min)
 """
@@ -96,11 +98,41 @@ def weights_sweep() -> None:
             print(f"{str(weights):<28} {rho:>10.0e} {keff:>15.0f} {best[1]:>8.0f} {best[2]:>8.0f}")
 
 
+SEED_TABLE_4_3 = {"method2": (1.7045, 344.0955, 0.0459), "method1": (0.8987, 168.1779, 0.0411)}  # 20 m/s
+
+
+def seed_structures(setup: ga_lqg.GALQGSetup) -> dict[str, tuple[float, float, float]]:
+    """Change (after / before - 1) of body acceleration, tyre load and travel RMS at 20 m/s
+    from the seed's Table 4.2 structures with one LQG design method: ideal force
+    (`rms_lqg`), semi-active (`simulate_lqg`, 100 s), and the seed's Table 4.3."""
+    before = ga_lqg.Structure()
+    after = ga_lqg.Structure(ks=15200.0, kt=100670.0, m1=32.0)
+    keys = ("body_accel", "tyre_load", "travel")
+
+    def change(a, b) -> tuple[float, float, float]:
+        return tuple(float(y / x - 1.0) for x, y in zip(a, b))
+
+    ideal = [ga_lqg.rms_lqg(s, setup) for s in (before, after)]
+    semi = ga_lqg.simulate_lqg([before, after], setup, semi_active=True, duration=100.0)
+    return {"ideal force": change(*([r[k] for k in keys] for r in ideal)),
+            "semi-active": change(*([r[k] for k in keys] for r in semi)),
+            "seed Table 4.3": change(SEED_TABLE_4_3["method2"], SEED_TABLE_4_3["method1"])}
+
+
+def seed_structure_table(setup: ga_lqg.GALQGSetup) -> None:
+    print("4. The seed's structures (14000, 120000, 34) -> (15200, 100670, 32), one LQG design method, 20 m/s")
+    print(f"{'':<16} {'body accel':>11} {'tyre load':>10} {'travel':>8}")
+    for name, ch in seed_structures(setup).items():
+        print(f"{name:<16} " + " ".join(f"{100 * c:>+{w}.0f}%" for c, w in zip(ch, (10, 9, 7))))
+    print()
+
+
 def main() -> None:
     setup = ga_lqg.GALQGSetup().with_reference()
     physics(setup)
     formulations(setup)
     weights_sweep()
+    seed_structure_table(setup)
 
 
 if __name__ == "__main__":

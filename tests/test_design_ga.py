@@ -276,3 +276,18 @@ def test_own_passive_normalisation_raises_ks_only_by_rewarding_a_worse_passive_c
     assert own(r_stiff, stiff) < own(r_mid, mid) - 0.02          # 0.757 vs 0.811
     assert r_stiff["body_accel"] > r_mid["body_accel"]
     assert ga_lqg.index_j(r_stiff, SETUP) > ga_lqg.index_j(r_mid, SETUP)
+
+
+def test_seed_structure_change_gives_far_less_than_table_4_3():
+    """The seed's own Table 4.2 structures (before 14000/120000/34, after 15200/100670/32)
+    with one LQG design method, ideal force, 20 m/s: softer tyres lower the tyre load and
+    the body acceleration by some 10-20 %, travel hardly moves. The seed's Table 4.3 claims
+    -47 % and -51 %: more than twice what the structure change can give (README)."""
+    before = ga_lqg.rms_lqg(ga_lqg.Structure(), SETUP)
+    after = ga_lqg.rms_lqg(ga_lqg.Structure(ks=15200.0, kt=100670.0, m1=32.0), SETUP)
+    change = {k: after[k] / before[k] - 1.0 for k in ("body_accel", "tyre_load", "travel")}
+    assert -0.25 < change["body_accel"] < 0.0 and -0.25 < change["tyre_load"] < 0.0
+    assert abs(change["travel"]) < 0.05
+    seed = {"body_accel": 0.8987 / 1.7045 - 1.0, "tyre_load": 168.1779 / 344.0955 - 1.0}
+    for k, v in seed.items():
+        assert v < 2.0 * change[k], k  # the seed's gain is more than twice ours

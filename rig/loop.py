@@ -25,6 +25,7 @@ from typing import Callable
 import can
 
 from rig import CORNERS, rt
+from rig.bus import send_burst
 from rig.codec import Codec
 from rig.core import Command, LoopCore
 from rig.errors import BusError
@@ -119,7 +120,6 @@ class RigLoop:
         self._enc_heartbeat = self.codec.encoder("RIG_HEARTBEAT", ("MODE",))
         self._enc_drive = self.codec.encoder("RIG_DRIVE_CMD", DRIVE_SIGNALS)
         self._enc_damper = self.codec.encoder("RIG_DAMPER_CMD", (*CURRENT_SIGNALS, "SAMPLE_ECHO"))
-        self._send_many = getattr(bus, "send_many", None)  # rigvbus extension (docs/contract.md)
         self._names = {fid: name for name, fid in self._ids.items()}
         self.history: dict[str, list[float]] = {}
         if self.options.keep_history:
@@ -143,14 +143,9 @@ class RigLoop:
         self._send_frames((name,), [self.codec.encode(name, values)], t)
 
     def _send_frames(self, names: tuple[str, ...], msgs: list, t: float) -> None:
-        """Send `msgs` (named `names`): one burst where the bus offers it (rigvbus's
-        ``send_many``: one lock, one wake-up of the plant), else frame by frame."""
+        """Send `msgs` (named `names`) as one burst (`rig.bus.send_burst`)."""
         try:
-            if self._send_many is not None and len(msgs) > 1:
-                self._send_many(msgs)
-            else:
-                for msg in msgs:
-                    self.bus.send(msg)
+            send_burst(self.bus, msgs)
         except (can.CanError, OSError, ValueError) as exc:
             raise BusError(f"cannot send {'+'.join(names)}: {' '.join(str(exc).split())}") from None
         sent = self.stats.sent

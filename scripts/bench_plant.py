@@ -31,7 +31,7 @@ import sys
 import time
 
 from rig import CORNERS, rt
-from rig.bus import LOCKSTEP_SPIN_S, open_bus, tune_for_lockstep
+from rig.bus import LOCKSTEP_SPIN_S, open_bus, send_burst, tune_for_lockstep
 from rig.codec import Codec
 from rig.commands.plant import one_blas_thread
 from rig.plant.runner import PlantRunner
@@ -53,15 +53,6 @@ class _NoBus:
 
     def recv(self, timeout=None):
         return None
-
-
-def send_burst(bus, msgs) -> None:
-    """One burst where the bus offers it (rigvbus's ``send_many``), else frame by frame."""
-    if hasattr(bus, "send_many"):
-        bus.send_many(msgs)
-    else:
-        for m in msgs:
-            bus.send(m)
 
 
 def in_process(model: str, samples: int, pin: bool = True) -> tuple[float, float]:

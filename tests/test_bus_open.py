@@ -1,6 +1,7 @@
 """rig.bus.open_bus and friends: spec parsing, one-line BusError, SocketCAN detection."""
 from __future__ import annotations
 
+import can
 import pytest
 
 from bus_params import SOCKETCAN_OK, fresh_spec
@@ -75,3 +76,26 @@ def test_socketcan_detection_matches_opening():
 def test_socketcan_detection_names_a_missing_interface():
     ok, reason = socketcan_available("nosuchcan7")
     assert not ok and reason
+
+
+def test_send_burst_uses_send_many_where_the_bus_has_it():
+    from rig.bus import send_burst
+
+    class Plain:
+        def __init__(self):
+            self.calls = []
+
+        def send(self, msg):
+            self.calls.append(("send", msg))
+
+    class Many(Plain):
+        def send_many(self, msgs):
+            self.calls.append(("send_many", list(msgs)))
+
+    a, b, c = (can.Message(arbitration_id=k, is_extended_id=False) for k in (1, 2, 3))
+    plain, many = Plain(), Many()
+    send_burst(plain, [a, b, c])
+    send_burst(many, [a, b, c])
+    send_burst(many, [a])
+    assert plain.calls == [("send", a), ("send", b), ("send", c)]
+    assert many.calls == [("send_many", [a, b, c]), ("send", a)]

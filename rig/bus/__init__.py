@@ -49,6 +49,18 @@ def tune_for_lockstep(bus: can.BusABC) -> None:
         bus.spin_s = LOCKSTEP_SPIN_S
 
 
+def send_burst(bus: can.BusABC, msgs: list[can.Message]) -> None:
+    """Put `msgs` on the bus back to back: rigvbus's ``send_many`` (one lock, one wake-up of
+    each reader, no other member's frame between them) where the bus has it, else frame by
+    frame. Errors are python-can's, as from ``send``."""
+    send_many = getattr(bus, "send_many", None)
+    if send_many is not None and len(msgs) > 1:
+        send_many(msgs)
+    else:
+        for msg in msgs:
+            bus.send(msg)
+
+
 def socketcan_available(channel: str = "vcan0") -> tuple[bool, str]:
     """Whether SocketCAN ``channel`` can be used here, and why not if it cannot."""
     family = getattr(socket, "AF_CAN", None)

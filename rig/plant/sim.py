@@ -60,8 +60,9 @@ class Plant:
         std, live = [], []
         active = set(model.corners)
         kinds = iter(model.noise_kinds)
-        live_frames = []
+        live_frames, self._frame_slices = [], []
         for name, sigs in model.sample_frames:
+            self._frame_slices.append((name, len(std), len(std) + len(sigs)))
             per_corner = len(sigs) == len(CORNERS)  # car frames: one signal per corner
             live_sigs = []
             for k in range(len(sigs)):
@@ -73,7 +74,8 @@ class Plant:
             live_frames.append((name, tuple(live_sigs)))
         self.std = np.array(std)
         self.live = live
-        """Indices (into `truth`) of the signals of corners the model has; the others are 0."""
+        """Indices (into the flattened signals of `model.sample_frames`) of the signals of
+        corners the model has; the others are 0."""
         self.live_frames = tuple(live_frames)
         """(message, its live signals) of `model.sample_frames`: what `sample_live` fills."""
         # the live signals with noise (indices into `sample_live`)
@@ -86,11 +88,6 @@ class Plant:
         self._cnoise: list[list[float]] = []
         self.sample_signals: dict[str, tuple[str, ...]] = {**dict(model.sample_frames), **STATUS_SIGNALS}
         """Signal names of every frame the plant sends, in the order of `sample_values`."""
-        self._frame_slices = []
-        k = 0
-        for name, sigs in model.sample_frames:
-            self._frame_slices.append((name, k, k + len(sigs)))
-            k += len(sigs)
         # early step (lockstep): the damper command answering sample n cannot act before
         # t_{n+1} when every dead time is at least one sample period
         self.early_ok = min(settings.lag.dead_time_rise, settings.lag.dead_time_fall) >= dt + 1e-9
@@ -176,10 +173,6 @@ class Plant:
         return out
 
     # ---------------------------------------------------------------- outputs
-    def truth(self) -> list[float]:
-        """True values of the sample signals now (flattened in `model.sample_frames` order)."""
-        return self.model.measure([coil.i for coil in self.coils])
-
     def _noise_row(self) -> list[float]:
         """Noise of the next sample for the `_noisy` signals (drawn for all signals, so the
         stream does not depend on which ones are kept)."""

@@ -378,18 +378,19 @@ class ScalarCornerCar(CornerCar):
         M = self.M.tolist()
         gf = self.Gf[:, 0].tolist()
         tgf = self.TGf[0][0]
+        # lift-off: tyre force correction st - kt tc once the tyre compression tc < -gap
+        self._st0, self._kt0, self._gap0 = st, kt, gap = -mats.static_load[0], mats.kt[0], self.lift_gap[0]
         L = ["def _step(x, s, Fa, Fb, N, tc, l):",
              f"    {', '.join(xs)}, = x",
              "    f = 0.0",
              "    for k in range(N):",
              "        F = Fa + (k + 0.5) / N * (Fb - Fa)"]
         if liftoff:
-            L += [f"        l = ({-mats.static_load[0]!r} - {mats.kt[0]!r} * tc) if -tc > {self.lift_gap[0]!r} else 0.0"]
+            L += [f"        l = ({st!r} - {kt!r} * tc) if -tc > {gap!r} else 0.0"]
         cols = xs + ["s", "l"]
         for i in range(n + 2):
             L.append(f"        y{i} = {_lin(M[i], cols)}")
         if liftoff:  # corrector: lift-off force from the tyre compression at mid-substep
-            st, kt, gap = -mats.static_load[0], mats.kt[0], self.lift_gap[0]
             L += [f"        tm = 0.5 * (tc + y{n + 1})",
                   f"        ln = ({st!r} - {kt!r} * tm) if -tm > {gap!r} else 0.0",
                   "        if ln != l:",
@@ -406,16 +407,16 @@ class ScalarCornerCar(CornerCar):
         L.append(f"        tc = y{n + 1} + {tgf!r} * f")
         L.append(f"    return [{', '.join(xs)}], f, tc, l")
         Cy, Dy = mats.Cy.tolist(), mats.Dy.tolist()
+        out_rows = [Cy[r] + Dy[r] for r in range(5)]  # over [x; s; f; l]
         L.append("def _out(x, s, f, l):")
         L.append(f"    {', '.join(xs)}, = x")
-        L.append("    return [" + ", ".join(_lin(Cy[r] + Dy[r], xs + ["s", "f", "l"]) for r in range(5)) + "]")
+        L.append("    return [" + ", ".join(_lin(row, xs + ["s", "f", "l"]) for row in out_rows) + "]")
         ns: dict = {}
         exec("\n".join(L), ns)  # noqa: S102 - generated from our own matrices
         self._step, self._out = ns["_step"], ns["_out"]
         self.native = native_stepper_wanted(native)
         if self.native:
-            c = _native.Stepper(M, gf, tgf, self.Ginv_diag[0], liftoff, -mats.static_load[0], mats.kt[0],
-                                self.lift_gap[0], [Cy[r] + Dy[r] for r in range(5)])
+            c = _native.Stepper(M, gf, tgf, self.Ginv_diag[0], liftoff, st, kt, gap, out_rows)
             self._step, self._out = c.step, c.out
         self.xl = [0.0] * n
         self.s = 0.0
@@ -423,7 +424,6 @@ class ScalarCornerCar(CornerCar):
         self.tc0 = 0.0
         self.f0 = 0.0
         self._pp0, self._pv0 = mats.post_pos[0], mats.post_vel[0]
-        self._st0, self._kt0, self._gap0 = -mats.static_load[0], mats.kt[0], self.lift_gap[0]
 
     def reset(self) -> None:
         super().reset()

@@ -263,6 +263,20 @@ def _blocks(plant: Plant):
     return A, B, C, D, ip, iw, iu, oq, oz, oy
 
 
+SCHEMES = ("hinf", "h2", "scheme1", "scheme2")
+
+
+def _control_blocks(plant: Plant, scheme: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A, B2 (u) and C2 (y) of the generalized plant, after the checks both LMI syntheses
+    make: a known scheme, and D22 = 0."""
+    if scheme not in SCHEMES:
+        raise ValueError(f"unknown scheme {scheme!r}; known: {', '.join(SCHEMES)}")
+    A, B, C, D, _ip, _iw, iu, _oq, _oz, oy = _blocks(plant)
+    if np.any(np.abs(D[oy, iu]) > 0):
+        raise ValueError("synthesis assumes D22 = 0")
+    return A, B[:, iu], C[oy]
+
+
 @dataclass
 class SynthesisResult:
     """A solved scheme: controller K (y -> u, u = K y), LMI bounds, measured norms and the
@@ -360,14 +374,8 @@ def synthesize(plant: Plant, scheme: str, *, gamma0: float = 0.7, m1: float = 1.
     """
     import cvxpy as cp
 
-    if scheme not in ("hinf", "h2", "scheme1", "scheme2"):
-        raise ValueError(f"unknown scheme {scheme!r}; known: hinf, h2, scheme1, scheme2")
-    A, B, C, D, ip, iw, iu, oq, oz, oy = _blocks(plant)
-    n = A.shape[0]
-    B2, C2, D22 = B[:, iu], C[oy], D[oy, iu]
-    if np.any(np.abs(D22) > 0):
-        raise ValueError("synthesis assumes D22 = 0")
-    nu, ny = B2.shape[1], C2.shape[0]
+    A, B2, C2 = _control_blocks(plant, scheme)
+    n, nu, ny = A.shape[0], B2.shape[1], C2.shape[0]
     X = cp.Variable((n, n), symmetric=True)
     Y = cp.Variable((n, n), symmetric=True)
     Ah = cp.Variable((n, n))
@@ -593,16 +601,10 @@ def synthesize_dilated(plant: Plant, scheme: str, *, eps: float, gamma0: float =
     one fixed eps. Same schemes, meanings and verification as `synthesize`."""
     import cvxpy as cp
 
-    if scheme not in ("hinf", "h2", "scheme1", "scheme2"):
-        raise ValueError(f"unknown scheme {scheme!r}; known: hinf, h2, scheme1, scheme2")
+    A, B2, C2 = _control_blocks(plant, scheme)
     if not eps > 0:
         raise ValueError("eps must be > 0")
-    A, B, C, D, ip, iw, iu, oq, oz, oy = _blocks(plant)
-    n = A.shape[0]
-    B2, C2, D22 = B[:, iu], C[oy], D[oy, iu]
-    if np.any(np.abs(D22) > 0):
-        raise ValueError("synthesis assumes D22 = 0")
-    nu, ny = B2.shape[1], C2.shape[0]
+    n, nu, ny = A.shape[0], B2.shape[1], C2.shape[0]
     X = cp.Variable((n, n))
     Yv = cp.Variable((n, n))
     Ah = cp.Variable((n, n))

@@ -10,8 +10,9 @@ unpack the payload; the scaling, clipping and unit conversion of every signal ar
 once per message as plain code with the DBC's constants (``_encode_function``,
 ``_decode_function``), so a frame costs one pack/unpack, one CRC-8 over <= 9 bytes and a few
 multiplications. ``encoder(name, signals)`` takes the values as a sequence in a fixed signal
-order (a sender's per-cycle frames, no dict); ``encode`` is that encoder for the dict's keys. ``encode`` clips to the signal's DBC range (never wraps, never raises on a
-finite value); ``encode_strict``/``validate`` refuse out-of-range values with an error naming
+order (a sender's per-cycle frames, no dict); ``encode`` is that encoder for the dict's keys;
+``group_encoder`` builds several frames from one flat sequence in one call. ``encode`` clips
+to the signal's DBC range (never wraps, never raises on a finite value); ``encode_strict``/``validate`` refuse out-of-range values with an error naming
 the signal. A test cross-checks both paths against ``cantools.Message.encode``/``decode``.
 
 Receive checks (``decode``), in order, each counted in ``Codec.drops`` when it fails:
@@ -40,14 +41,14 @@ CRC_SIGNAL = "CRC"
 DROP_REASONS = ("bad_crc", "counter_skip", "counter_repeat", "wrong_length", "unknown_id", "stale")
 DEFAULT_STALE_CYCLES = 10.0
 _MAX_DROP_KEYS = 256
-_MAX_ENCODERS = 1024
+_MAX_ENCODERS = 1024  # cached `Codec.encoder`s (one per message and signal order in use)
 _new_object = object.__new__
 # `encode` builds its can.Message without __init__ only while python-can's Message has exactly
 # these slots (python-can 4.x); otherwise through the constructor.
 _FAST_MESSAGE = set(getattr(can.Message, "__slots__", ())) == {
     "__weakref__", "arbitration_id", "bitrate_switch", "channel", "data", "dlc", "error_state_indicator",
     "is_error_frame", "is_extended_id", "is_fd", "is_remote_frame", "is_rx", "timestamp",
-}  # cached `Codec.encoder`s (one per message and signal order in use)
+}
 
 UNIT_FACTORS: dict[str, tuple[float, str]] = {
     "": (1.0, ""),
@@ -265,7 +266,7 @@ def _group_encode_function(specs: Sequence["_Spec"], signals: Sequence[tuple[str
     for sigs in signals:
         bounds.append((first, first + len(sigs)))
         first += len(sigs)
-    targets, lines, raws = [], [], []
+    targets, lines = [], []
     for k, (spec, sigs) in enumerate(zip(specs, signals)):
         t, args = _value_args(sigs, bounds[k][0])
         targets += t

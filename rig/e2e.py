@@ -62,7 +62,8 @@ def data_id_register(frame_id: int) -> int:
 
 def payload_crc(register: int, data: bytes | bytearray, crc_index: int) -> int:
     """CRC of every byte of ``data`` except ``data[crc_index]``, starting from ``register``
-    (data_id_register of the frame ID, computed once per message). The codec's hot path."""
+    (data_id_register of the frame ID, computed once per message). The reference form: the
+    codec generates the same computation per message (``rig.codec._crc_lines``)."""
     table = CRC8_TABLE
     crc = register
     for b in data[:crc_index]:

@@ -47,11 +47,8 @@ def test_log_holds_every_plant_frame_and_replays_exactly(tmp_path):
     frame = data.frames[k]
     changed = bytearray(frame.data)
     changed[0] ^= 0x40  # body acceleration LSBs; then fix the CRC so the codec accepts it
-    from rig.e2e import CRC8_TABLE, XOR_OUT, data_id_register
-    crc = data_id_register(512)
-    for b in changed[:7]:
-        crc = CRC8_TABLE[crc ^ b]
-    changed[7] = crc ^ XOR_OUT
+    from rig.e2e import protect
+    protect(512, changed, 7)
     data.frames[k] = replace(frame, data=bytes(changed))
     assert replay_log(data).mismatches
 

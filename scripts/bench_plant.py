@@ -21,6 +21,7 @@ plant does the same). Prints the figures (targets: >= 50x quarter, >= 10x full).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import os
 import secrets
@@ -59,14 +60,8 @@ def in_process(model: str, samples: int, pin: bool = True) -> tuple[float, float
     """(wall, CPU) simulated seconds per second of the plant alone (step + sample + encode, as
     the plant process does them: `PlantRunner.encode_sample`), on the plant's CPU when
     pinning."""
-    own_cpus = os.sched_getaffinity(0)
-    cpus = pinned_cpus(pin)
-    if cpus is not None:
-        os.sched_setaffinity(0, {cpus[0]})
-    try:
+    with pinned(pin, on_plant_cpu=True):
         return _in_process(model, samples)
-    finally:
-        os.sched_setaffinity(0, own_cpus)
 
 
 def _in_process(model: str, samples: int) -> tuple[float, float]:
@@ -99,6 +94,24 @@ def pinned_cpus(pin: bool) -> tuple[int, int] | None:
     return (cpus[0], cpus[-1]) if pin and len(cpus) > 1 else None
 
 
+@contextlib.contextmanager
+def pinned(pin: bool, plant_pid: int | None = None, on_plant_cpu: bool = False):
+    """Within: the plant process `plant_pid` on the plant CPU of `pinned_cpus`, and this
+    process on the controller CPU (on the plant CPU with `on_plant_cpu`, when it plays the
+    plant itself); nothing without pinning. This process's affinity is restored after."""
+    own_cpus = os.sched_getaffinity(0)
+    cpus = pinned_cpus(pin)
+    try:
+        if cpus is not None:
+            if plant_pid is not None:
+                for notice in rt.setup_process(plant_pid, cpus[0], None).notices:
+                    print(f"  notice: {notice}", flush=True)
+            os.sched_setaffinity(0, {cpus[0] if on_plant_cpu else cpus[1]})
+        yield
+    finally:
+        os.sched_setaffinity(0, own_cpus)
+
+
 def lockstep(model: str, seconds: float, interface: str, config: str | None = None,
              pattern: str = "ahead", pin: bool = True) -> tuple[float, float, float, float]:
     """(speed factor, wall s, plant CPU us/sample, controller CPU us/sample) of a lockstep run
@@ -128,80 +141,79 @@ def lockstep(model: str, seconds: float, interface: str, config: str | None = No
     if config:
         cmd += ["--config", config]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    own_cpus = os.sched_getaffinity(0)
     try:
-        cpus = pinned_cpus(pin)
-        if cpus is not None:
-            for notice in rt.setup_process(proc.pid, cpus[0], None).notices:
-                print(f"  notice: {notice}", flush=True)
-            os.sched_setaffinity(0, {cpus[1]})
-        line = proc.stdout.readline()
-        if line.strip() != "ready":
-            raise SystemExit(f"plant did not start: {proc.stderr.read().strip().splitlines()[-1:]}")
-        codec = Codec()
-        bus = open_bus(spec)
-        tune_for_lockstep(bus)  # as rig run's loop does in lockstep
-        try:
-            rate = build_settings(model=model).sample_rate_hz
-            samples = int(seconds * rate)
-            last_id = codec.frame_id("DAQ_ACCEL_BODY")
-            first_id = codec.frame_id("DAQ_POST")
-            # positional encoders (the codec's API for a sender that encodes the same frames
-            # every cycle), as a controller loop would hold them
-            enc_hb = codec.encoder("RIG_HEARTBEAT", ("MODE",))
-            enc_drive = codec.encoder("RIG_DRIVE_CMD", tuple(f"POST_SETPOINT_{c}" for c in CORNERS))
-            enc_damper = codec.encoder("RIG_DAMPER_CMD", (*(f"COIL_CURRENT_{c}" for c in CORNERS), "SAMPLE_ECHO"))
-            run_mode, coil_a = (2,), 0.5
-
-            def tick_frames(sample: int) -> list:
-                """Heartbeat and drive of `sample` (a 1.5 Hz, 10 mm sine on every post)."""
-                v = 0.01 * math.sin(2 * math.pi * 1.5 * sample / rate)
-                return [enc_hb(run_mode), enc_drive((v, v, v, v))]
-
-            ahead = pattern == "ahead"
-            # the plant starts on a heartbeat; ahead, sample 0's drive comes with it, and the
-            # next tick's frames are encoded while the controller waits for a sample
-            send_burst(bus, tick_frames(0) if ahead else [enc_hb(run_mode)])
-            next_tick = tick_frames(1) if ahead else None
-            done = 0
-            t0 = c0 = p0 = None
-            while done < samples:
-                msg = bus.recv(timeout=5.0)
-                if msg is None:
-                    raise SystemExit("plant went quiet")
-                fr = codec.decode(msg)
-                if fr is None:
-                    continue
-                aid = msg.arbitration_id
-                if aid == first_id and pattern == "first-frame":
-                    send_burst(bus, tick_frames(done))
-                elif aid == last_id:  # sample complete: answer it
-                    if t0 is None:
-                        t0, c0, p0 = time.perf_counter(), time.process_time(), proc_cpu_s(proc.pid)
-                    answer = [enc_damper((coil_a, coil_a, coil_a, coil_a, fr.counter))]
-                    if pattern == "after-sample":
-                        answer = tick_frames(done) + answer
-                    done += 1
-                    if ahead:
-                        send_burst(bus, answer + next_tick)
-                        next_tick = tick_frames(done + 1)
-                    else:
-                        send_burst(bus, answer)
-            # from the answer to sample 0 to the answer to the last: samples - 1 periods
-            wall = time.perf_counter() - t0
-            periods = samples - 1
-            ctl_cpu = (time.process_time() - c0) / periods * 1e6
-            plant_cpu = (proc_cpu_s(proc.pid) - p0) / periods * 1e6
-        finally:
-            bus.shutdown()
+        with pinned(pin, proc.pid):
+            return _lockstep_run(proc, spec, model, seconds, pattern)
     finally:
-        os.sched_setaffinity(0, own_cpus)
         proc.send_signal(signal.SIGTERM)
         try:
             proc.wait(10)
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.wait()
+
+
+def _lockstep_run(proc, spec: str, model: str, seconds: float, pattern: str) -> tuple[float, float, float, float]:
+    """`lockstep` once its plant `proc` is started (and pinned)."""
+    line = proc.stdout.readline()
+    if line.strip() != "ready":
+        raise SystemExit(f"plant did not start: {proc.stderr.read().strip().splitlines()[-1:]}")
+    codec = Codec()
+    bus = open_bus(spec)
+    tune_for_lockstep(bus)  # as rig run's loop does in lockstep
+    try:
+        rate = build_settings(model=model).sample_rate_hz
+        samples = int(seconds * rate)
+        last_id = codec.frame_id("DAQ_ACCEL_BODY")
+        first_id = codec.frame_id("DAQ_POST")
+        # positional encoders (the codec's API for a sender that encodes the same frames
+        # every cycle), as a controller loop would hold them
+        enc_hb = codec.encoder("RIG_HEARTBEAT", ("MODE",))
+        enc_drive = codec.encoder("RIG_DRIVE_CMD", tuple(f"POST_SETPOINT_{c}" for c in CORNERS))
+        enc_damper = codec.encoder("RIG_DAMPER_CMD", (*(f"COIL_CURRENT_{c}" for c in CORNERS), "SAMPLE_ECHO"))
+        run_mode, coil_a = (2,), 0.5
+
+        def tick_frames(sample: int) -> list:
+            """Heartbeat and drive of `sample` (a 1.5 Hz, 10 mm sine on every post)."""
+            v = 0.01 * math.sin(2 * math.pi * 1.5 * sample / rate)
+            return [enc_hb(run_mode), enc_drive((v, v, v, v))]
+
+        ahead = pattern == "ahead"
+        # the plant starts on a heartbeat; ahead, sample 0's drive comes with it, and the
+        # next tick's frames are encoded while the controller waits for a sample
+        send_burst(bus, tick_frames(0) if ahead else [enc_hb(run_mode)])
+        next_tick = tick_frames(1) if ahead else None
+        done = 0
+        t0 = c0 = p0 = None
+        while done < samples:
+            msg = bus.recv(timeout=5.0)
+            if msg is None:
+                raise SystemExit("plant went quiet")
+            fr = codec.decode(msg)
+            if fr is None:
+                continue
+            aid = msg.arbitration_id
+            if aid == first_id and pattern == "first-frame":
+                send_burst(bus, tick_frames(done))
+            elif aid == last_id:  # sample complete: answer it
+                if t0 is None:
+                    t0, c0, p0 = time.perf_counter(), time.process_time(), proc_cpu_s(proc.pid)
+                answer = [enc_damper((coil_a, coil_a, coil_a, coil_a, fr.counter))]
+                if pattern == "after-sample":
+                    answer = tick_frames(done) + answer
+                done += 1
+                if ahead:
+                    send_burst(bus, answer + next_tick)
+                    next_tick = tick_frames(done + 1)
+                else:
+                    send_burst(bus, answer)
+        # from the answer to sample 0 to the answer to the last: samples - 1 periods
+        wall = time.perf_counter() - t0
+        periods = samples - 1
+        ctl_cpu = (time.process_time() - c0) / periods * 1e6
+        plant_cpu = (proc_cpu_s(proc.pid) - p0) / periods * 1e6
+    finally:
+        bus.shutdown()
     return periods / rate / wall, wall, plant_cpu, ctl_cpu
 
 
@@ -228,37 +240,37 @@ def bus_floor(interface: str, rounds: int = 3000, pin: bool = True) -> float:
     """Wall us per lockstep-shaped round trip with no work: 5 frames out, 3 back (the floor
     any plant + controller pair on this bus pays per sample), both ends spinning as lockstep
     peers do."""
-    import can
-
     spec = f"{interface}:benchfloor-{os.getpid()}-{secrets.token_hex(3)}"
     child = subprocess.Popen([sys.executable, __file__, "--echo", spec], stdout=subprocess.PIPE, text=True)
-    own_cpus = os.sched_getaffinity(0)
     try:
-        cpus = pinned_cpus(pin)  # as the lockstep pair: echo where the plant runs
-        if cpus is not None:
-            rt.setup_process(child.pid, cpus[0], None)
-            os.sched_setaffinity(0, {cpus[1]})
-        child.stdout.readline()
-        bus = open_bus(spec)
-        tune_for_lockstep(bus)  # both ends as in lockstep
-        try:
-            out = [can.Message(arbitration_id=0x200 + i, data=bytes(8), is_extended_id=False) for i in range(5)]
-            t0 = time.perf_counter()
-            for _ in range(rounds):
-                send_burst(bus, out)
-                got = 0
-                while got < 3:
-                    msg = bus.recv(2.0)
-                    if msg is None:
-                        raise SystemExit("echo child went quiet")
-                    if 0x100 <= msg.arbitration_id < 0x103:
-                        got += 1
-            return (time.perf_counter() - t0) / rounds * 1e6
-        finally:
-            bus.shutdown()
+        with pinned(pin, child.pid):  # as the lockstep pair: echo where the plant runs
+            return _floor_rounds(child, spec, rounds)
     finally:
-        os.sched_setaffinity(0, own_cpus)
         child.wait(10)
+
+
+def _floor_rounds(child, spec: str, rounds: int) -> float:
+    """`bus_floor` once its echo `child` is started (and pinned)."""
+    import can
+
+    child.stdout.readline()
+    bus = open_bus(spec)
+    tune_for_lockstep(bus)  # both ends as in lockstep
+    try:
+        out = [can.Message(arbitration_id=0x200 + i, data=bytes(8), is_extended_id=False) for i in range(5)]
+        t0 = time.perf_counter()
+        for _ in range(rounds):
+            send_burst(bus, out)
+            got = 0
+            while got < 3:
+                msg = bus.recv(2.0)
+                if msg is None:
+                    raise SystemExit("echo child went quiet")
+                if 0x100 <= msg.arbitration_id < 0x103:
+                    got += 1
+        return (time.perf_counter() - t0) / rounds * 1e6
+    finally:
+        bus.shutdown()
 
 
 def main() -> int:

@@ -31,16 +31,30 @@ def _children(pid: int) -> set[int]:
     return found
 
 
+def _is_resource_tracker(pid: int) -> bool:
+    """multiprocessing's resource tracker: one per interpreter, started by the first spawned
+    process (e.g. a dask LocalCluster's workers) and ended by Python itself at exit."""
+    try:
+        cmdline = Path(f"/proc/{pid}/cmdline").read_bytes()
+    except OSError:
+        return False
+    return b"multiprocessing.resource_tracker" in cmdline
+
+
+def _leaked_since(before: set[int]) -> set[int]:
+    return {pid for pid in _children(os.getpid()) - before if not _is_resource_tracker(pid)}
+
+
 @pytest.fixture(autouse=True)
 def no_leaked_processes():
     """A test must end every process it starts (the guide: tests clean up what they start)."""
     before = _children(os.getpid())
     yield
     deadline = time.monotonic() + 2.0
-    leaked = _children(os.getpid()) - before
+    leaked = _leaked_since(before)
     while leaked and time.monotonic() < deadline:
         time.sleep(0.05)
-        leaked = _children(os.getpid()) - before
+        leaked = _leaked_since(before)
     if leaked:
         for pid in leaked:
             try:

@@ -1,6 +1,7 @@
 """`rig design ga-lqg | h2hinf | reduce`: JSON output and one-line user errors."""
 from __future__ import annotations
 
+import importlib.util
 import json
 
 import pytest
@@ -28,6 +29,20 @@ def test_ga_lqg_json_small(capsys, tmp_path):
     rc2, out2, _ = run(["design", "ga-lqg", "--population", "8", "--generations", "3", "--executor", "serial",
                         "--seed", "4", "--json"], capsys)
     assert json.loads(out2)["table_4_2"]["ours"]["after"] == data["table_4_2"]["ours"]["after"]
+
+
+@pytest.mark.skipif(importlib.util.find_spec("distributed") is None, reason="dask.distributed not installed")
+def test_ga_lqg_on_a_local_dask_cluster_gives_the_serial_tables(capsys):
+    """--executor dask starts a LocalCluster of two worker processes on 127.0.0.1, evaluates the
+    individuals there and closes it; the tables equal a serial run of the same seed."""
+    small = ["design", "ga-lqg", "--population", "8", "--generations", "2", "--seed", "5", "--json"]
+    rc, out, _ = run(small + ["--executor", "dask", "--workers", "2"], capsys)
+    assert rc == 0
+    rc2, out2, _ = run(small + ["--executor", "serial"], capsys)
+    assert rc2 == 0
+    dask_run, serial = json.loads(out), json.loads(out2)
+    assert dask_run["table_4_2"] == serial["table_4_2"]
+    assert dask_run["history"] == serial["history"]
 
 
 def test_reduce_json_order_8(capsys):

@@ -17,6 +17,9 @@ both. This script prints the evidence (README "Design studies"):
 3. The ks optimum of A for other weights and LQG control weights.
 4. The seed's own Table 4.2 structures (before, after) with one LQG design method: the
    improvement of Table 4.3 they give, against the seed's.
+5. What sets ks's direction: J over each parameter's range (`ga_lqg.sensitivity`) for a
+   perfect sensor with free control and for the default LQG, over the unprinted cs. With a
+   perfect sensor ks does not matter at all; otherwise cs decides its sign (up below ~220 N s/m).
 
     .venv/bin/python scripts/study_ga_lqg_directions.py        (~1 min)
 """
@@ -127,12 +130,47 @@ def seed_structure_table(setup: ga_lqg.GALQGSetup) -> None:
     print()
 
 
+CS = (100.0, 150.0, 200.0, 250.0, 300.0, 500.0, 1000.0, 1317.0)
+LQG_CASES = {"perfect sensor, free control": (1e-8, 1e-9), "default LQG": (1e-4, 1e-7)}
+
+
+def ks_direction_by_cs() -> dict[str, dict[float, dict[str, float]]]:
+    """J change (upper / lower bound - 1) of ks, kt, m1 over their GA ranges, at kt 80000 and
+    m1 30 (where the GA ends), per LQG case (accel_noise, rho) and passive damping cs."""
+    out: dict[str, dict[float, dict[str, float]]] = {}
+    for name, (noise, rho) in LQG_CASES.items():
+        out[name] = {}
+        for cs in CS:
+            setup = ga_lqg.GALQGSetup(base=ga_lqg.Structure(cs=cs), accel_noise=noise, rho=rho).with_reference()
+            at = replace(setup.base, kt=80000.0, m1=30.0)
+            out[name][cs] = {k: v["change"] for k, v in ga_lqg.sensitivity(at, setup).items()}
+    return out
+
+
+def _direction(change: float) -> str:
+    """Sign of J(upper) / J(lower) - 1 as the direction the GA is pushed; below 1e-4 none."""
+    return "none" if abs(change) < 1e-4 else "up" if change < 0 else "down"
+
+
+def ks_direction_table() -> None:
+    print("5. J change over each GA range (upper vs lower bound; kt 80000, m1 30), by passive damping cs")
+    print(f"{'LQG':<30} {'cs N s/m':>8} {'ks':>9} {'kt':>8} {'m1':>7}  ks direction")
+    for name, rows in ks_direction_by_cs().items():
+        for cs, ch in rows.items():
+            print(f"{name:<30} {cs:>8.0f} {100 * ch['ks']:>+8.3f}% {100 * ch['kt']:>+7.1f}% {100 * ch['m1']:>+6.1f}%  "
+                  f"{_direction(ch['ks'])}")
+    print("   perfect sensor: accel_noise 1e-8 (m/s^2)^2 s, rho 1e-9; default: 1e-4, 1e-7 (`rig design ga-lqg`).")
+    print("   `rig design ga-lqg --cs 100 --seed 0` ends at ks 17355, kt 80000, m1 30 (the seed's directions).")
+    print()
+
+
 def main() -> None:
     setup = ga_lqg.GALQGSetup().with_reference()
     physics(setup)
     formulations(setup)
     weights_sweep()
     seed_structure_table(setup)
+    ks_direction_table()
 
 
 if __name__ == "__main__":

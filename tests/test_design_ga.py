@@ -193,6 +193,10 @@ def test_ga_lqg_small_run_lowers_kt_and_improves_j():
     assert t["J_after"] < t["J_before"]
     assert t["table_4_3"]["20"]["method1"]["tyre_load"] < t["table_4_3"]["20"]["method2"]["tyre_load"]
     assert result.history[-1]["f_max"] == pytest.approx(1.0 / t["J_after"])
+    assert t["directions"]["kt"] == {"ours": "down", "seed": "down"}
+    assert t["directions"]["ks"]["seed"] == "up"
+    sens = t["sensitivity"]
+    assert sens["kt"]["change"] > 0.3 and abs(sens["ks"]["change"]) < 0.01   # measured 64 % and 0.08 %
     semi = t["table_4_3"]["20"]
     # the semi-active realisation keeps the softer tyre's advantage (the GA's kt is well below
     # 120000, a tyre-load gap of > 10 %, against ~5 % statistical error of a 100 s run)
@@ -291,3 +295,37 @@ def test_seed_structure_change_gives_far_less_than_table_4_3():
     seed = {"body_accel": 0.8987 / 1.7045 - 1.0, "tyre_load": 168.1779 / 344.0955 - 1.0}
     for k, v in seed.items():
         assert v < 2.0 * change[k], k  # the seed's gain is more than twice ours
+
+
+# ---- what sets ks's direction (study section 5) ----------------------------------------------
+
+
+@pytest.mark.parametrize("cs", [100.0, 1000.0])
+def test_ks_is_redundant_with_a_perfect_sensor_and_free_control(cs):
+    """The force acts in parallel with the spring: with accel noise 1e-8 and rho 1e-9 the LQG
+    cancels any ks, and J is the same over ks's whole range to 1e-4 (measured 1e-5). kt is in
+    series with the tyre, where no suspension force acts, and m1 is inertia: both still move J
+    (measured 62-69 % and 5-6 %)."""
+    setup = ga_lqg.GALQGSetup(base=ga_lqg.Structure(cs=cs), accel_noise=1e-8, rho=1e-9).with_reference()
+    sens = ga_lqg.sensitivity(ga_lqg.Structure(cs=cs, kt=80000.0, m1=30.0), setup)
+    assert abs(sens["ks"]["change"]) < 1e-4
+    assert sens["kt"]["change"] > 0.3
+    assert sens["m1"]["change"] > 0.02
+
+
+def test_the_unprinted_cs_sets_the_sign_of_ks():
+    """Default LQG (noise 1e-4, rho 1e-7): with cs = 100 N s/m J falls with ks (measured
+    -1.0 % over the range), with cs = 1000 it rises (+0.09 %). The GA follows: six seeds at
+    cs 100 all end above the initial ks 14000 with kt near its lower bound (the seed's
+    directions), while at cs 1000 most end below it."""
+    def change(cs):
+        setup = ga_lqg.GALQGSetup(base=ga_lqg.Structure(cs=cs)).with_reference()
+        return ga_lqg.sensitivity(ga_lqg.Structure(cs=cs, kt=80000.0, m1=30.0), setup)["ks"]["change"]
+
+    assert change(100.0) < -0.005
+    assert 0.0 < change(1000.0) < 0.005
+    cfg = ga.GAConfig(population=40, max_generations=30)
+    ends = {cs: [ga_lqg.run_ga_lqg(ga_lqg.GALQGSetup(base=ga_lqg.Structure(cs=cs)), cfg, rng=seed)[0].best_x
+                 for seed in range(6)] for cs in (100.0, 1000.0)}
+    assert all(ks > 14000.0 and kt < 100000.0 for ks, kt, _ in ends[100.0])   # measured 14840-17858
+    assert np.median([ks for ks, _, _ in ends[1000.0]]) < 14000.0             # measured 8078-14420

@@ -27,16 +27,20 @@ damping force of a shock absorber"): U is applied only when it dissipates, U (x2
 seed's MR damper (Table 4.5, F_MR(2 A) = 493 N). It is a time-domain simulation with common
 random numbers, used for Table 4.3's semi-active rows and the directions study.
 
-Why ks goes down here (README "Design studies", scripts/study_ga_lqg_directions.py):
-- passive car, white road velocity: travel variance = W (m1 + m2) / (2 cs), independent of ks
-  and kt, while body acceleration grows with ks;
-- active LQG: the force can replace any spring, so the controller realises about the same
-  effective stiffness ks + Kc[x2-x1] (~9.3 kN/m with the seed's weights) whatever ks is, and J
-  changes by < 0.1 % over ks in [8000, 18000]; ks drifts to whichever end the small remaining
-  effect prefers (down), and stays wherever the GA stops when that effect is below its
-  resolution;
-- semi-active realisation: a damper cannot produce that softening spring force, only a
-  softer spring can, so J rises with ks by ~5 % over the range (ks goes down more firmly).
+What decides ks (README "Design studies", scripts/study_ga_lqg_directions.py):
+- the force acts in parallel with the spring, so an ideal-force LQG can add or cancel any
+  multiple of x2-x1: with a perfect accelerometer and free control (noise 1e-8, rho 1e-9) J
+  is the same for every ks in [8000, 18000] to 1e-5, while kt (in series with the tyre, which
+  no suspension force replaces) moves J by ~65 % and m1 by ~6 % over their ranges
+  (`sensitivity`);
+- what is left of ks's effect comes from the control weight, the sensor noise and cs, none
+  of which the seed prints, and is <= ~1.4 % of J: with cs = 1000 (the default) ks goes down
+  (+0.09 % J at 18000), below cs ~ 220 N s/m it goes up (cs 100: -1.0 %, the GA ends at
+  ks ~17400 with kt at 80000, the seed's directions);
+- passive car, white road velocity: travel variance = W (m1 + m2) / (2 cs), independent of
+  ks and kt, while body acceleration grows with ks;
+- semi-active realisation: a damper cannot produce the softening spring force the LQG
+  wants, only a softer spring can, so J rises with ks by ~5 % over the range.
 """
 from __future__ import annotations
 
@@ -63,6 +67,7 @@ __all__ = [
     "run_ga_lqg",
     "simulate_lqg",
     "effective_stiffness",
+    "sensitivity",
 ]
 
 # Largest controllable force of the seed's MR damper (Table 4.5, eq. 4.32 at 2 A) [N]: the
@@ -279,6 +284,17 @@ def evaluate_structure(x: tuple[float, float, float], setup: GALQGSetup) -> tupl
     return 1.0 / J, {"J": J, **rms}
 
 
+def sensitivity(s: Structure, setup: GALQGSetup) -> dict[str, dict[str, float]]:
+    """J (eq. 4.21, ideal-force LQG) with one of ks, kt, m1 at each end of its GA range and
+    the others as in s: {name: {"lower": J, "upper": J, "change": J_upper / J_lower - 1}}.
+    Shows which structure parameters the index depends on (ks hardly: see module doc)."""
+    out = {}
+    for name, (lo, hi) in setup.bounds.items():
+        J = [index_j(rms_lqg(replace(s, **{name: float(v)}), setup), setup) for v in (lo, hi)]
+        out[name] = {"lower": J[0], "upper": J[1], "change": J[1] / J[0] - 1.0}
+    return out
+
+
 def coding_for(setup: GALQGSetup, bits: tuple[int, int, int] = (12, 14, 8)) -> BinaryCoding:
     """Binary coding of (ks, kt, m1) over the seed's bounds (resolution ~2.4 N/m, ~6 N/m,
     0.04 kg with the default bit lengths)."""
@@ -297,6 +313,10 @@ def run_ga_lqg(setup: GALQGSetup | None = None, config: GAConfig = GAConfig(), *
     result = run_ga(evaluate_structure, coding_for(setup), config, context=setup, rng=rng,
                     executor=executor, progress=progress)
     return result, setup
+
+
+def _direction(before: float, after: float) -> str:
+    return "up" if after > before else "down" if after < before else "same"
 
 
 def tables(result: GAResult, setup: GALQGSetup, speeds: tuple[float, ...] = (20.0, 30.0), *,
@@ -335,6 +355,10 @@ def tables(result: GAResult, setup: GALQGSetup, speeds: tuple[float, ...] = (20.
         "table_4_3": t43,
         "J_after": index_j(rms_lqg(after, setup), setup),
         "J_before": index_j(rms_lqg(setup.base, setup), setup),
+        "sensitivity": sensitivity(after, setup),
+        "directions": {k: {"ours": _direction(getattr(setup.base, k), getattr(after, k)),
+                           "seed": _direction(SEED_TABLE_4_2["before"][k], SEED_TABLE_4_2["after"][k])}
+                       for k in ("ks", "kt", "m1")},
         "generations": result.generations,
         "stop_reason": result.stop_reason,
         "evaluations": result.evaluations,

@@ -1,7 +1,8 @@
 """Which way does the GA + LQG study (seed 4.3) push ks and kt, and why?
 
 The seed reports ks raised (14000 -> 15200) and kt lowered (120000 -> 100670). Ours lowers
-both. This script prints the evidence (README "Design studies"):
+both at the default cs = 1000 N s/m; below cs ~ 220 N s/m ks rises (section 5).
+This script prints the evidence (README "Design studies"):
 
 1. Physics of the quarter car under white road velocity (intensity W):
    - passive travel variance is W (m1 + m2) / (2 cs), the same for every ks and kt, so a

@@ -247,3 +247,27 @@ def test_weight_readings_scale_the_passive_norm():
     assert printed["Tzw_2"] == pytest.approx(5.32, abs=0.01)
     assert squares["Tzw_2"] == pytest.approx(1.92, abs=0.01)
     assert squares["Tzw_2_by_input"]["tp"] < 0.1 < squares["Tzw_2_by_input"]["x0f_dot"]
+
+
+def test_scheme2_relaxation_says_whether_the_seed_bounds_are_still_met():
+    """Scheme II with n1 far below any controller's ||Tzw||_2 is infeasible; the study then
+    solves without n1 and says that the achieved norm misses n1. When the LMIs fail but the
+    controller found without n1 is inside both bounds (conservative certificates), it says so."""
+    P = small_plant()
+    kw = {"m1": 10.0, "n1": 1e-3, "rho_u": 0.0}
+    r, note = hh._solve_relaxing_n1(lambda **k: hh.synthesize(P, "scheme2", **k), "scheme2", kw, "s2", None)
+    assert r.Tzw_2 > 1e-3
+    assert note.startswith("infeasible with m1 = 10, n1 = 0.001") and "do not meet" in note
+
+    class Found:
+        Tqp_inf, Tzw_2 = 0.83, 0.81
+
+    def lmi_fails_with_n1(**k):
+        if k["n1"] is not None:
+            raise ValueError("LMIs infeasible")
+        return Found()
+
+    _, note = hh._solve_relaxing_n1(lmi_fails_with_n1, "scheme2", {"m1": 1.0, "n1": 1.0}, "s2", None)
+    assert "still meets both" in note and "0.830 < 1" in note and "0.810 < 1" in note
+    with pytest.raises(ValueError):
+        hh._solve_relaxing_n1(lmi_fails_with_n1, "scheme1", {"m1": 1.0, "n1": 1.0}, "s1", None)

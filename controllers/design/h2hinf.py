@@ -808,16 +808,26 @@ def _row(r: SynthesisResult, relaxed, seed_key: str) -> dict[str, Any]:
 
 def _solve_relaxing_n1(solve, scheme: str, kw: dict, label: str, progress):
     """``solve(**kw)``; for scheme II, whose seed bound n1 = 1 may be infeasible, say so and
-    solve again without n1. Returns (result, the relaxation note or None)."""
+    solve again without n1. The note also says whether the controller so found still meets
+    m1 and n1 by its achieved norms (the LMI bounds are only certificates, looser than them).
+    Returns (result, the relaxation note or None)."""
     try:
         return solve(**kw), None
     except ValueError as exc:
         if scheme != "scheme2":
             raise
-        relaxed = f"infeasible with m1 = 1, n1 = 1 ({exc}); solved without the n1 bound"
+        m1, n1 = kw.get("m1", 1.0), kw.get("n1", 1.0)
+        r = solve(**{**kw, "n1": None})
+        if r.Tqp_inf < m1 and r.Tzw_2 < n1:
+            achieved = (f"its controller still meets both by its achieved norms "
+                        f"(||Tqp||_inf {r.Tqp_inf:.3f} < {m1:g}, ||Tzw||_2 {r.Tzw_2:.3f} < {n1:g})")
+        else:
+            achieved = (f"its controller's achieved norms ||Tqp||_inf {r.Tqp_inf:.3f}, ||Tzw||_2 "
+                        f"{r.Tzw_2:.3f} do not meet m1 = {m1:g}, n1 = {n1:g}")
+        relaxed = f"infeasible with m1 = {m1:g}, n1 = {n1:g} ({exc}); solved without the n1 bound; {achieved}"
         if progress:
             progress(f"{label}: {relaxed}")
-        return solve(**{**kw, "n1": None}), relaxed
+        return r, relaxed
 
 
 def study(params: HalfCarParams | None = None, servo: ServoValve = ServoValve(),

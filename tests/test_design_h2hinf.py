@@ -257,7 +257,7 @@ def test_scheme2_relaxation_says_whether_the_seed_bounds_are_still_met():
     kw = {"m1": 10.0, "n1": 1e-3, "rho_u": 0.0}
     r, note = hh._solve_relaxing_n1(lambda **k: hh.synthesize(P, "scheme2", **k), "scheme2", kw, "s2", None)
     assert r.Tzw_2 > 1e-3
-    assert note.startswith("infeasible with m1 = 10, n1 = 0.001") and "do not meet" in note
+    assert note.startswith("no solution with m1 = 10, n1 = 0.001") and "do not meet" in note
 
     class Found:
         Tqp_inf, Tzw_2 = 0.83, 0.81

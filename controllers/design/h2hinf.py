@@ -443,7 +443,7 @@ def synthesize(plant: Plant, scheme: str, *, gamma0: float = 0.7, m1: float = 1.
     try:
         prob.solve(solver=cp.CLARABEL)
     except cp.error.SolverError:
-        raise ValueError(f"LMIs of {scheme} infeasible (solver failed)") from None
+        raise ValueError(f"LMIs of {scheme} not solved (Clarabel failed)") from None
     if prob.status not in ("optimal", "optimal_inaccurate"):
         raise ValueError(f"LMIs of {scheme} infeasible ({prob.status})")
     opt = float(prob.value)
@@ -651,7 +651,7 @@ def synthesize_dilated(plant: Plant, scheme: str, *, eps: float, gamma0: float =
     try:
         prob.solve(solver=cp.CLARABEL, tol_gap_abs=solver_eps, tol_gap_rel=solver_eps)
     except cp.error.SolverError:
-        raise ValueError(f"dilated LMIs of {scheme} infeasible at eps {eps:g} (solver failed)") from None
+        raise ValueError(f"dilated LMIs of {scheme} not solved at eps {eps:g} (Clarabel failed)") from None
     if prob.status not in ("optimal", "optimal_inaccurate"):
         raise ValueError(f"dilated LMIs of {scheme} infeasible at eps {eps:g} ({prob.status})")
     margins = {}
@@ -824,7 +824,9 @@ def _solve_relaxing_n1(solve, scheme: str, kw: dict, label: str, progress):
         else:
             achieved = (f"its controller's achieved norms ||Tqp||_inf {r.Tqp_inf:.3f}, ||Tzw||_2 "
                         f"{r.Tzw_2:.3f} do not meet m1 = {m1:g}, n1 = {n1:g}")
-        relaxed = f"infeasible with m1 = {m1:g}, n1 = {n1:g} ({exc}); solved without the n1 bound; {achieved}"
+        relaxed = (f"no solution with m1 = {m1:g}, n1 = {n1:g} ({exc}); solved without the n1 bound; {achieved}. "
+                   f"`--schemes scheme1 --gamma0 {m1:g}` gives the smallest certified ||Tzw||_2 under "
+                   f"||Tqp||_inf <= {m1:g}")
         if progress:
             progress(f"{label}: {relaxed}")
         return r, relaxed

@@ -44,6 +44,7 @@ Lyapunov matrix, and the recovered controller's closed-loop norms are computed d
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass, field
 from functools import partial
 from typing import Any
@@ -345,6 +346,17 @@ def _channels(plant: Plant, scheme: str, rho_u: float) -> dict[str, tuple]:
     return out
 
 
+def _solve(prob, **options) -> None:
+    """Solve with Clarabel. cvxpy's "Solution may be inaccurate" warning is dropped: the status
+    ("optimal_inaccurate") goes into the result, and every solution is checked by the
+    eigenvalues of its LMIs and by its closed-loop norms anyway."""
+    import cvxpy as cp
+
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="Solution may be inaccurate", category=UserWarning)
+        prob.solve(solver=cp.CLARABEL, **options)
+
+
 def _scheme_goal(scheme: str, mu, nu2, gamma0: float, m1: float, n1: float | None, a: float, b: float):
     """(objective, bound constraints) of a scheme on mu = ||.||_inf^2 and nu2 = ||.||_2^2."""
     objective = {"hinf": mu, "h2": nu2, "scheme1": nu2}.get(scheme, a * mu + b * nu2)
@@ -441,7 +453,7 @@ def synthesize(plant: Plant, scheme: str, *, gamma0: float = 0.7, m1: float = 1.
             cons.append(sym(L) << -eps * np.eye(k))
     prob = cp.Problem(cp.Minimize(objective), cons)
     try:
-        prob.solve(solver=cp.CLARABEL)
+        _solve(prob)
     except cp.error.SolverError:
         raise ValueError(f"LMIs of {scheme} not solved (Clarabel failed)") from None
     if prob.status not in ("optimal", "optimal_inaccurate"):
@@ -455,12 +467,12 @@ def synthesize(plant: Plant, scheme: str, *, gamma0: float = 0.7, m1: float = 1.
                         cp.bmat([[X, I], [I, Y]]) >> t * np.eye(2 * n), t <= 1.0]
         prob2 = cp.Problem(cp.Maximize(t), cons2)
         try:
-            prob2.solve(solver=cp.CLARABEL)
+            _solve(prob2)
             status = prob2.status
         except cp.error.SolverError:
             status = "failed"
         if status not in ("optimal", "optimal_inaccurate"):
-            prob.solve(solver=cp.CLARABEL)
+            _solve(prob)
             status = prob.status
     # LMI margins evaluated at the solution (eigenvalue check of the solved inequalities)
     margins = {}
@@ -649,7 +661,7 @@ def synthesize_dilated(plant: Plant, scheme: str, *, eps: float, gamma0: float =
         cons.append(sym(L) >> margin * np.eye(k) if sign > 0 else sym(L) << -margin * np.eye(k))
     prob = cp.Problem(cp.Minimize(objective), cons)
     try:
-        prob.solve(solver=cp.CLARABEL, tol_gap_abs=solver_eps, tol_gap_rel=solver_eps)
+        _solve(prob, tol_gap_abs=solver_eps, tol_gap_rel=solver_eps)
     except cp.error.SolverError:
         raise ValueError(f"dilated LMIs of {scheme} not solved at eps {eps:g} (Clarabel failed)") from None
     if prob.status not in ("optimal", "optimal_inaccurate"):
@@ -825,8 +837,8 @@ def _solve_relaxing_n1(solve, scheme: str, kw: dict, label: str, progress):
             achieved = (f"its controller's achieved norms ||Tqp||_inf {r.Tqp_inf:.3f}, ||Tzw||_2 "
                         f"{r.Tzw_2:.3f} do not meet m1 = {m1:g}, n1 = {n1:g}")
         relaxed = (f"no solution with m1 = {m1:g}, n1 = {n1:g} ({exc}); solved without the n1 bound; {achieved}. "
-                   f"`--schemes scheme1 --gamma0 {m1:g}` gives the smallest certified ||Tzw||_2 under "
-                   f"||Tqp||_inf <= {m1:g}")
+                   f"Scheme I at gamma0 = {m1:g} (`--schemes scheme1 --gamma0 {m1:g}`, other options the same) "
+                   f"gives the smallest certified ||Tzw||_2 under ||Tqp||_inf <= {m1:g}")
         if progress:
             progress(f"{label}: {relaxed}")
         return r, relaxed

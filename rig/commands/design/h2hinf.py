@@ -96,6 +96,9 @@ def format_table(r: dict) -> str:
             f"{row['Tzw_2']:>7.4f} | {('%.3f' % sz) if sz else '-':<5} {pct(row['Tzw_2'], sz):>5} "
             f"{row['Tall_inf']:>16.4f} {bh + ' / ' + b2:>18} {row['lmi_margin_min']:>11.2e} "
             f"{row['closed_loop_margin_min']:>10.2e}")
+    inaccurate = [NAMES[s] for s, row in r["rows"].items() if row["status"] != "optimal"]
+    if inaccurate:
+        lines.append(f"solver status 'optimal_inaccurate' or worse (judge them by the margins above): {', '.join(inaccurate)}")
     for s, row in r["rows"].items():
         if row.get("relaxed"):
             lines.append(f"{NAMES[s]}: {row['relaxed']}")

@@ -1,7 +1,8 @@
 """Which way does the GA + LQG study (seed 4.3) push ks and kt, and why?
 
 The seed reports ks raised (14000 -> 15200) and kt lowered (120000 -> 100670). Ours lowers
-both at the default cs = 1000 N s/m; below cs ~ 220 N s/m ks rises (section 5).
+both at the default cs = 1000 N s/m and rho 1e-7; below cs ~ 230 N s/m with rho <= 1e-7
+ks rises (section 5).
 This script prints the evidence (README "Design studies"):
 
 1. Physics of the quarter car under white road velocity (intensity W):
@@ -20,7 +21,8 @@ This script prints the evidence (README "Design studies"):
    improvement of Table 4.3 they give, against the seed's.
 5. What sets ks's direction: J over each parameter's range (`ga_lqg.sensitivity`) for a
    perfect sensor with free control and for the default LQG, over the unprinted cs. With a
-   perfect sensor ks does not matter at all; otherwise cs decides its sign (up below ~220 N s/m).
+   perfect sensor ks does not matter at all; at rho 1e-7 cs decides its sign (up below ~230 N s/m);
+   with costlier control (rho 1e-5) the softer spring wins at every cs.
 
     .venv/bin/python scripts/study_ga_lqg_directions.py        (~1 min)
 """
@@ -132,7 +134,8 @@ def seed_structure_table(setup: ga_lqg.GALQGSetup) -> None:
 
 
 CS = (100.0, 150.0, 200.0, 250.0, 300.0, 500.0, 1000.0, 1317.0)
-LQG_CASES = {"perfect sensor, free control": (1e-8, 1e-9), "default LQG": (1e-4, 1e-7)}
+LQG_CASES = {"perfect sensor, free control": (1e-8, 1e-9), "default LQG": (1e-4, 1e-7),
+             "costlier control, rho 1e-5": (1e-4, 1e-5)}
 
 
 def ks_direction_by_cs() -> dict[str, dict[float, dict[str, float]]]:
@@ -160,7 +163,8 @@ def ks_direction_table() -> None:
         for cs, ch in rows.items():
             print(f"{name:<30} {cs:>8.0f} {100 * ch['ks']:>+8.3f}% {100 * ch['kt']:>+7.1f}% {100 * ch['m1']:>+6.1f}%  "
                   f"{_direction(ch['ks'])}")
-    print("   perfect sensor: accel_noise 1e-8 (m/s^2)^2 s, rho 1e-9; default: 1e-4, 1e-7 (`rig design ga-lqg`).")
+    print("   perfect sensor: accel_noise 1e-8 (m/s^2)^2 s, rho 1e-9; default: 1e-4, 1e-7 (`rig design ga-lqg`);")
+    print("   costlier control: 1e-4, 1e-5 (LQG force RMS ~80 N against ~180-200 N).")
     print("   `rig design ga-lqg --cs 100 --seed 0` ends at ks 17355, kt 80000, m1 30 (the seed's directions).")
     print()
 

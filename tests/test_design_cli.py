@@ -32,11 +32,24 @@ def test_ga_lqg_json_small(capsys, tmp_path):
 
 
 @pytest.mark.skipif(importlib.util.find_spec("distributed") is None, reason="dask.distributed not installed")
-def test_ga_lqg_on_a_local_dask_cluster_gives_the_serial_tables(capsys):
+def test_ga_lqg_on_a_local_dask_cluster_gives_the_serial_tables(capsys, monkeypatch):
     """--executor dask starts a LocalCluster of two worker processes on 127.0.0.1, evaluates the
     individuals there and closes it; the tables equal a serial run of the same seed."""
+    from distributed import get_worker
+
+    from rig.commands.design import _studies_common
+
+    workers_seen = []
+    original_submit = _studies_common._DaskExecutor.submit
+
+    def spying_submit(self, fn, *args, **kwargs):
+        workers_seen.append(self.client.submit(lambda: get_worker().address).result())
+        return original_submit(self, fn, *args, **kwargs)
+
+    monkeypatch.setattr(_studies_common._DaskExecutor, "submit", spying_submit)
     small = ["design", "ga-lqg", "--population", "8", "--generations", "2", "--seed", "5", "--json"]
     rc, out, _ = run(small + ["--executor", "dask", "--workers", "2"], capsys)
+    assert workers_seen and all(addr.startswith("tcp://127.0.0.1:") for addr in workers_seen)
     assert rc == 0
     rc2, out2, _ = run(small + ["--executor", "serial"], capsys)
     assert rc2 == 0

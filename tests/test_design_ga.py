@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import importlib.util
 import math
+from dataclasses import replace
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
@@ -193,8 +194,8 @@ def test_ga_lqg_small_run_lowers_kt_and_improves_j():
     assert t["J_after"] < t["J_before"]
     assert t["table_4_3"]["20"]["method1"]["tyre_load"] < t["table_4_3"]["20"]["method2"]["tyre_load"]
     assert result.history[-1]["f_max"] == pytest.approx(1.0 / t["J_after"])
-    assert t["directions"]["kt"] == {"ours": "down", "seed": "down"}
-    assert t["directions"]["ks"]["seed"] == "up"
+    assert t["directions"]["kt"]["ours"] == "down"
+    assert t["directions"]["ks"]["ours"] == ("up" if ks > SETUP.base.ks else "down")
     sens = t["sensitivity"]
     assert sens["kt"]["change"] > 0.3 and abs(sens["ks"]["change"]) < 0.01   # measured 64 % and 0.08 %
     semi = t["table_4_3"]["20"]
@@ -328,4 +329,17 @@ def test_the_unprinted_cs_sets_the_sign_of_ks():
     ends = {cs: [ga_lqg.run_ga_lqg(ga_lqg.GALQGSetup(base=ga_lqg.Structure(cs=cs)), cfg, rng=seed)[0].best_x
                  for seed in range(6)] for cs in (100.0, 1000.0)}
     assert all(ks > 14000.0 and kt < 100000.0 for ks, kt, _ in ends[100.0])   # measured 14840-17858
-    assert np.median([ks for ks, _, _ in ends[1000.0]]) < 14000.0             # measured 8078-14420
+    assert sum(ks < 14000.0 for ks, _, _ in ends[1000.0]) >= 5                 # measured 8078-14420
+
+
+@pytest.mark.parametrize("cs", [100.0, 1000.0])
+def test_costlier_control_makes_the_softer_spring_win_at_any_cs(cs):
+    """rho 1e-5 (LQG force RMS ~80 N instead of ~180-200 N): cancelling the spring now costs,
+    so J rises with ks at cs 100 as well (measured +23 % at cs 100, +6.9 % at cs 1000), and
+    the LQG leaves more of ks in place (effective spring 8.5 -> 15.0 kN/m at cs 1000)."""
+    setup = ga_lqg.GALQGSetup(base=ga_lqg.Structure(cs=cs), rho=1e-5).with_reference()
+    at = ga_lqg.Structure(cs=cs, kt=80000.0, m1=30.0)
+    assert ga_lqg.sensitivity(at, setup)["ks"]["change"] > 0.03
+    k_lo = ga_lqg.effective_stiffness(replace(at, ks=8000.0), setup)
+    k_hi = ga_lqg.effective_stiffness(replace(at, ks=18000.0), setup)
+    assert k_hi - k_lo > 0.4 * (18000.0 - 8000.0)

@@ -468,10 +468,13 @@ def synthesize(plant: Plant, scheme: str, *, gamma0: float = 0.7, m1: float = 1.
         prob2 = cp.Problem(cp.Maximize(t), cons2)
         try:
             _solve(prob2)
-            status = prob2.status
+            status2 = prob2.status
         except cp.error.SolverError:
-            status = "failed"
-        if status not in ("optimal", "optimal_inaccurate"):
+            status2 = "failed"
+        if status2 in ("optimal", "optimal_inaccurate"):
+            # the first solve fixed the optimum and so the certified bound: keep the worse status
+            status = "optimal_inaccurate" if "optimal_inaccurate" in (status, status2) else "optimal"
+        else:
             _solve(prob)
             status = prob.status
     # LMI margins evaluated at the solution (eigenvalue check of the solved inequalities)

@@ -94,13 +94,14 @@ def format_tables(t: dict) -> str:
                  f"{t['generations']} generations, stop: {t['stop_reason']}")
     lq = t["lqg"]
     lines.append(f"LQG effective spring ks + Kc[x2-x1]: before {lq['effective_stiffness_before']:.0f} N/m, "
-                 f"after {lq['effective_stiffness_after']:.0f} N/m (the LQG realises ~this stiffness whatever ks is)")
+                 f"after {lq['effective_stiffness_after']:.0f} N/m")
     sens, dirs = t["sensitivity"], t["directions"]
     lines.append("J over each GA range, the others as found (lower -> upper bound): " + ", ".join(
         f"{k} {100 * v['change']:+.2f} %" for k, v in sens.items()))
+    remark = ("  (ks barely moves J here: its direction is set by cs, rho and the sensor noise; README)"
+              if abs(sens["ks"]["change"]) < 0.01 else "")
     lines.append("direction (ours | seed): " + ", ".join(
-        f"{k} {d['ours']} | {d['seed']}" for k, d in dirs.items())
-        + "  (ks barely moves J: its direction is set by cs, rho and the sensor noise; README)")
+        f"{k} {d['ours']} | {d['seed']}" for k, d in dirs.items()) + remark)
     lines.append("")
     lines.append("Table 4.3  RMS, method 1 = integrated, method 2 = LQG on the initial structure (ours | seed, diff)")
     lines.append("  (m1/m2 semi: the same LQG realised semi-actively, force only when it dissipates, "

@@ -24,7 +24,8 @@ def register(subparsers) -> None:
     p.add_argument("--generations", type=int, default=200, help="generation cap (default 200)")
     p.add_argument("--speed", type=float, default=20.0, help="design speed [m/s] (seed: 20)")
     p.add_argument("--gq", type=float, default=256e-6, help="road Gq(n0) [m^3] (seed: 256e-6)")
-    p.add_argument("--cs", type=float, default=1000.0, help="passive damping cs [N s/m] (not in the seed; default 1000)")
+    p.add_argument("--cs", type=float, default=1000.0, help="passive damping cs [N s/m] (not in the seed; default 1000). With the default "
+                        "--rho, cs below ~230 makes the GA raise ks, as the seed does (README)")
     p.add_argument("--rho", type=float, default=1e-7, help="LQG control weight [1/N^2] (default 1e-7)")
     p.add_argument("--executor", choices=("process", "thread", "serial", "dask"), default="process",
                    help="how individuals are evaluated (default: process pool; dask needs 'distributed')")

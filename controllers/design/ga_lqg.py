@@ -33,10 +33,11 @@ What decides ks (README "Design studies", scripts/study_ga_lqg_directions.py):
   is the same for every ks in [8000, 18000] to 1e-5, while kt (the tyre, outside the path of
   the suspension force) moves J by ~65 % and m1 by ~6 % over their ranges (`sensitivity`);
 - how much ks matters then depends on what cancelling the spring costs (rho, the sensor
-  noise, cs; none printed in the seed). At rho <= 1e-7 it is <= ~1.4 % of J and cs sets the
-  sign: with cs = 1000 (the default) ks goes down (+0.09 % J at 18000), below cs ~ 230 N s/m
-  it goes up (cs 100: -1.0 %, the GA ends at ks ~17400 with kt at 80000, the seed's
-  directions). At rho 1e-5 the softer spring wins at every cs (+7 % at cs 1000, +23 % at 100);
+  noise, cs; none printed in the seed). At rho <= 1e-7 and noise 1e-4 it is <= ~1.4 % of J
+  and cs sets the sign: with cs = 1000 (the default) ks goes down (+0.09 % J at 18000), below
+  cs ~ 230 N s/m it goes up (cs 100: -1.0 %, the GA ends at ks ~17400 with kt at 80000, the
+  seed's directions). At rho 1e-5 the softer spring wins at every cs (+7 % at cs 1000, +23 %
+  at 100);
 - passive car, white road velocity: travel variance = W (m1 + m2) / (2 cs), independent of
   ks and kt, while body acceleration grows with ks;
 - semi-active realisation: a damper cannot produce the softening spring force the LQG

@@ -343,3 +343,18 @@ def test_costlier_control_makes_the_softer_spring_win_at_any_cs(cs):
     k_lo = ga_lqg.effective_stiffness(replace(at, ks=8000.0), setup)
     k_hi = ga_lqg.effective_stiffness(replace(at, ks=18000.0), setup)
     assert k_hi - k_lo > 0.4 * (18000.0 - 8000.0)
+
+
+def test_settings_near_the_seeds_method_2_make_ks_fall_hardest():
+    """Light damping and weak control (cs 80, rho 1e-3) bring the LQG car on the initial
+    structure near the seed's method 2 in acceleration and travel (measured 1.78 m/s^2 and
+    0.038 m against 1.70 and 0.046; its tyre load, 1613 N against 344, is not), and there the
+    softer spring wins by far (measured +59 % J over ks's range). So no single setting gives
+    both the seed's Table 4.3 magnitudes and its ks direction."""
+    setup = ga_lqg.GALQGSetup(base=ga_lqg.Structure(cs=80.0), rho=1e-3).with_reference()
+    r = ga_lqg.rms_lqg(setup.base, setup)
+    assert r["body_accel"] == pytest.approx(1.7045, rel=0.1)
+    assert r["travel"] == pytest.approx(0.0459, rel=0.25)
+    assert r["tyre_load"] > 3.0 * 344.0955
+    sens = ga_lqg.sensitivity(ga_lqg.Structure(cs=80.0, kt=80000.0, m1=30.0), setup)
+    assert sens["ks"]["change"] > 0.3

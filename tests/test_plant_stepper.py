@@ -172,9 +172,11 @@ def test_c_substeps_are_bit_identical_to_the_generated_python(liftoff):
     assert limited > 0
 
 
-def test_plant_native_env_switch(monkeypatch):
-    """RIG_PLANT_NATIVE=0 runs the generated Python substeps (the reference)."""
-    monkeypatch.setenv("RIG_PLANT_NATIVE", "0")
+@pytest.mark.parametrize("value", ["0", "false", "off"])
+def test_plant_native_env_switch(monkeypatch, value):
+    """RIG_PLANT_NATIVE=0 runs the generated Python substeps (the reference); it is read as
+    RIGVBUS_NATIVE is (rig.native), so "false" and "off" do the same."""
+    monkeypatch.setenv("RIG_PLANT_NATIVE", value)
     assert not QuarterModel(build_settings({"plant": {"model": "quarter"}})).car.native
 
 

@@ -61,6 +61,8 @@ import can
 from can import BusABC, CanProtocol, Message
 from can.exceptions import CanInitializationError, CanOperationError
 
+from rig.native import native_wanted
+
 try:
     from rig.bus import _ring as _native
 except ImportError:  # not built (no compiler at install time): the Python path does it all
@@ -207,16 +209,6 @@ def _spin_value(spin_s: float | str) -> float:
     return spin
 
 
-def _use_native(native: bool | str | None) -> bool:
-    """Whether a new bus takes the C fast path: asked (``native``; python-can passes config
-    values as strings) or by default, unless ``RIGVBUS_NATIVE=0``; never if it is not built."""
-    if native is None:
-        native = os.environ.get("RIGVBUS_NATIVE", "1")
-    if isinstance(native, str):
-        native = native.strip().lower() not in ("0", "false", "no", "off", "")
-    return bool(native) and _native is not None
-
-
 def channel_dir(channel: str) -> Path:
     """The directory of one channel (not created)."""
     return base_dir() / channel
@@ -279,7 +271,7 @@ class VirtualRigBus(BusABC):
         self._id_filters: list[tuple[int, int, bool | None]] | None = None
         try:
             self._open(int(nslots))
-            if _use_native(native):
+            if native_wanted(native, "RIGVBUS_NATIVE", _native):
                 self._ring = _native.Ring(
                     self._mm, self._fd, self._rx.fileno(), self._nslots, self._id, self._next,
                     name, self.receive_own_messages, Message, _FAST_MESSAGE,

@@ -34,11 +34,12 @@ hop with tyre lift-off (first order at the contact and sign switches; < 1 % at 1
 from __future__ import annotations
 
 import math
-import os
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.linalg import expm
+
+from rig.native import native_wanted
 
 try:  # the one-corner substeps in C (rig/plant/_corner.c, built by setup.py; optional)
     from rig.plant import _corner as _native
@@ -351,14 +352,6 @@ def _lin(row, names) -> str:
     return " + ".join(terms) if terms else "0.0"
 
 
-def native_stepper_wanted(native: bool | None = None) -> bool:
-    """Whether a ScalarCornerCar runs its substeps in C: ``native`` if given, else unless
-    ``RIG_PLANT_NATIVE=0``; never when rig.plant._corner is not built."""
-    if native is None:
-        native = os.environ.get("RIG_PLANT_NATIVE", "1") != "0"
-    return bool(native) and _native is not None
-
-
 class ScalarCornerCar(CornerCar):
     """CornerCar for one corner (p = 1) with the per-substep arithmetic generated as plain
     Python float code (same matrices, same algorithm; ~4x faster than numpy for 6 states).
@@ -414,7 +407,7 @@ class ScalarCornerCar(CornerCar):
         ns: dict = {}
         exec("\n".join(L), ns)  # noqa: S102 - generated from our own matrices
         self._step, self._out = ns["_step"], ns["_out"]
-        self.native = native_stepper_wanted(native)
+        self.native = native_wanted(native, "RIG_PLANT_NATIVE", _native)
         if self.native:
             c = _native.Stepper(M, gf, tgf, self.Ginv_diag[0], liftoff, st, kt, gap, out_rows)
             self._step, self._out = c.step, c.out

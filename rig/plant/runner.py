@@ -31,7 +31,7 @@ import can
 
 from rig.codec import Codec
 from rig.errors import BusError
-from rig.plant.sim import Plant
+from rig.plant.sim import STATUS_SIGNALS, Plant
 
 STEP_MARGIN_S = 0.0003
 DRIVE, ANSWER = 1, 2  # `PlantRunner.handle` results
@@ -73,8 +73,7 @@ class PlantRunner:
         # the model's frames (DAQ or bench) in one call with the sample counter, from their
         # live signals (the others encode as 0); the status frames each with its own counter
         self._sample_encoder = codec.group_encoder(plant.live_frames)
-        self._status_encoders = {name: codec.encoder(name, plant.sample_signals[name])
-                                 for name in plant.sample_signals if name not in dict(plant.model.sample_frames)}
+        self._status_encoders = {name: codec.encoder(name, sigs) for name, sigs in STATUS_SIGNALS.items()}
         # Stale-age check on wall time in real time only. In lockstep the plant's time is
         # simulated: a command that answers the current sample is current however late it
         # comes on a loaded machine (the echo, not the age, says it is fresh).

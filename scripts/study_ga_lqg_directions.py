@@ -104,9 +104,6 @@ def weights_sweep() -> None:
             print(f"{str(weights):<28} {rho:>10.0e} {keff:>15.0f} {best[1]:>8.0f} {best[2]:>8.0f}")
 
 
-SEED_TABLE_4_3 = {"method2": (1.7045, 344.0955, 0.0459), "method1": (0.8987, 168.1779, 0.0411)}  # 20 m/s
-
-
 def seed_structures(setup: ga_lqg.GALQGSetup) -> dict[str, tuple[float, float, float]]:
     """Change (after / before - 1) of body acceleration, tyre load and travel RMS at 20 m/s
     from the seed's Table 4.2 structures with one LQG design method: ideal force
@@ -122,7 +119,14 @@ def seed_structures(setup: ga_lqg.GALQGSetup) -> dict[str, tuple[float, float, f
     semi = ga_lqg.simulate_lqg([before, after], setup, semi_active=True, duration=100.0)
     return {"ideal force": change(*([r[k] for k in keys] for r in ideal)),
             "semi-active": change(*([r[k] for k in keys] for r in semi)),
-            "seed Table 4.3": change(SEED_TABLE_4_3["method2"], SEED_TABLE_4_3["method1"])}
+            "seed Table 4.3": change(*(_accel_tyre_travel(ga_lqg.SEED_TABLE_4_3[20.0][m]) for m in ("method2", "method1")))}
+
+
+def _accel_tyre_travel(row: tuple[float, float, float]) -> tuple[float, float, float]:
+    """A row of the seed's Table 4.3 (tyre load, body acceleration, travel) in this script's
+    order (body acceleration, tyre load, travel)."""
+    tyre, accel, travel = row
+    return accel, tyre, travel
 
 
 def seed_structure_table(setup: ga_lqg.GALQGSetup) -> None:

@@ -116,6 +116,25 @@ def load_database(dbc_path: str | Path = DBC_PATH) -> cantools.database.can.Data
     return _load_database(str(path.resolve()), mtime)
 
 
+# cantools versions whose private ``Message._codecs["formats"]`` (bitstruct formats with
+# ``big_endian``/``little_endian`` attributes) the fast path was checked on; pyproject.toml
+# pins the same range, and tests/test_codec_cantools_api.py fails with this message first.
+CANTOOLS_CHECKED = "45"
+
+
+def compiled_formats(message: cantools.database.can.Message):
+    """cantools' compiled bit layouts of ``message`` (a private API; see CANTOOLS_CHECKED)."""
+    try:
+        formats = message._codecs["formats"]
+        formats.big_endian.pack, formats.little_endian.pack  # noqa: B018 (the shape used)
+    except (AttributeError, KeyError, TypeError) as exc:
+        raise CodecError(
+            f"cantools {cantools.__version__} changed Message._codecs (the codec's fast path was "
+            f"checked on cantools {CANTOOLS_CHECKED}.x): install cantools {CANTOOLS_CHECKED}.x "
+            f"or update rig/codec.py ({type(exc).__name__}: {exc})") from None
+    return formats
+
+
 class _Spec:
     """Everything the hot path needs about one message, precomputed at load."""
 
@@ -398,7 +417,7 @@ class Codec:
             raise CodecError(f"{name}: only 11-bit frame IDs are used on the rig bus")
         spec.crc_index = crc_byte_index(signals[CRC_SIGNAL], message.length, name)
         spec.crc_init = data_id_register(message.frame_id)
-        formats = message._codecs["formats"]
+        formats = compiled_formats(message)
         has_be = any(s.byte_order == "big_endian" for s in message.signals)
         has_le = any(s.byte_order == "little_endian" for s in message.signals)
         spec.be_fmt = formats.big_endian if has_be else None

@@ -6,7 +6,8 @@ Entry point for ``rig run`` and ``rig profile``::
 
 names: ``bump`` (the rig's default bump), ``seed-bump`` (the seed's 0.06 m x 0.1 m at 30 km/h,
 which no post can play), ``random`` (band-limited 0.1-20 Hz, seed 4.4.4), ``iso-A`` ..
-``iso-H`` (ISO 8608 grades, Table 4.1), ``sweep`` (log sine sweep), or a path to a CSV file.
+``iso-H`` (ISO 8608 grades, Table 4.1), ``sweep`` (log sine sweep), or a path to a drive file
+(CSV, or RPC III .rsp/.drv/.tim: rig.rpc3).
 Every generated profile gets a raised-cosine ramp in and out and is checked against the post
 limits (:class:`PostLimits`); a profile that breaks one raises :class:`ProfileError` naming the
 limit, the corner and the first time it is broken.
@@ -457,10 +458,10 @@ def make_profile(name_or_path: str | Path, duration: float | None = None, rate: 
         except TypeError as exc:
             raise ProfileError(f"profile {key}: {exc}") from None
         prof.metadata["seed"] = seed
-    elif key.lower().endswith(".csv") or Path(key).exists():
+    elif key.lower().endswith(".csv") or _is_rpc3(key) or Path(key).exists():
         if options:
-            raise ProfileError(f"options {sorted(options)} do not apply to a CSV drive file")
-        prof = load_csv(key)
+            raise ProfileError(f"options {sorted(options)} do not apply to a drive file")
+        prof = load_drive_file(key)
         if rate is not None and rate != prof.rate_hz:
             prof = prof.resample(rate)
         if duration is not None:
@@ -472,6 +473,30 @@ def make_profile(name_or_path: str | Path, duration: float | None = None, rate: 
         check_limits(prof, limits)
         prof.metadata["limits"] = asdict(limits or PostLimits())
     return prof
+
+
+def _is_rpc3(path: str) -> bool:
+    from rig.rpc3 import is_rpc3_path
+
+    return is_rpc3_path(path)
+
+
+def load_drive_file(path: str | Path) -> DriveProfile:
+    """A drive file: RPC III (.rsp .drv .tim .rpc, see rig.rpc3) or CSV (:func:`load_csv`)."""
+    if _is_rpc3(str(path)):
+        from rig.rpc3 import load_drive_rsp
+
+        return load_drive_rsp(path)
+    return load_csv(path)
+
+
+def save_drive_file(profile: DriveProfile, path: str | Path) -> Path:
+    """Write a drive as RPC III when the name ends .rsp/.drv/.tim/.rpc, else as CSV."""
+    if _is_rpc3(str(path)):
+        from rig.rpc3 import save_drive_rsp
+
+        return save_drive_rsp(profile, path)
+    return save_csv(profile, path)
 
 
 def _fit_duration(prof: DriveProfile, duration: float) -> DriveProfile:

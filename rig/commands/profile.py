@@ -10,7 +10,7 @@ from pathlib import Path
 
 from rig import CORNERS
 from rig.errors import ConfigError, ProfileError
-from rig.profiles import DEFAULT_RATE_HZ, PROFILES, PostLimits, check_limits, make_profile, save_csv
+from rig.profiles import DEFAULT_RATE_HZ, PROFILES, PostLimits, check_limits, make_profile, save_drive_file
 
 
 def register(subparsers) -> None:
@@ -19,7 +19,7 @@ def register(subparsers) -> None:
         description="Build a drive profile (or load FILE.csv), check it against the post stroke, velocity "
                     "and acceleration limits, write CSV + PNG and print peak disp/vel/acc per corner. "
                     f"Names: {', '.join(PROFILES)}.")
-    p.add_argument("name", metavar="NAME|FILE.csv", help="profile name or a drive CSV to check")
+    p.add_argument("name", metavar="NAME|FILE", help="profile name or a drive file (.csv or RPC III .rsp) to check")
     p.add_argument("--duration", type=float, default=None, metavar="S",
                    help="length [s] (default: bump auto, random/iso 20, sweep 30)")
     p.add_argument("--rate", type=float, default=DEFAULT_RATE_HZ, metavar="HZ", help="sample rate [Hz] (default 500)")
@@ -36,7 +36,8 @@ def register(subparsers) -> None:
     p.add_argument("--max-velocity", type=float, default=None, metavar="MPS", help="post velocity limit [m/s] (default 1.5)")
     p.add_argument("--max-acceleration", type=float, default=None, metavar="MPS2",
                    help="post acceleration limit [m/s^2] (default 150)")
-    p.add_argument("--out", metavar="FILE.csv", default=None, help="CSV to write (default NAME.csv)")
+    p.add_argument("--out", metavar="FILE.csv|FILE.rsp", default=None,
+                   help="drive file to write: CSV, or RPC III when it ends .rsp/.drv/.tim (default NAME.csv)")
     p.add_argument("--plot", metavar="FILE.png", default=None, help="PNG to write (default: the CSV's name .png)")
     p.add_argument("--check-only", action="store_true", help="check the limits, write nothing")
     p.add_argument("--no-check", action="store_true", help="write the profile even if it breaks a limit")
@@ -105,7 +106,7 @@ def run(args) -> int:
     if not args.check_only:
         out = Path(args.out) if args.out else Path(f"{prof.metadata.get('name', 'profile')}.csv")
         png = Path(args.plot) if args.plot else out.with_suffix(".png")
-        save_csv(prof, out)
+        save_drive_file(prof, out)
         plot_profile(prof, png)
         result.update(csv=str(out), plot=str(png))
         print(f"profile: wrote {out} and {png}", file=sys.stderr)

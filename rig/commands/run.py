@@ -20,7 +20,7 @@ def register(subparsers) -> None:
                     "existing bus and plant (e.g. socketcan:can0 on a bench).")
     p.add_argument("--controller", choices=CONTROLLERS, default="I", help="control law (default I)")
     p.add_argument("--profile", default="random",
-                   help="bump, seed-bump, random, iso-A..iso-H, sweep, or a drive FILE.csv (default random)")
+                   help="bump, seed-bump, random, iso-A..iso-H, sweep, or a drive FILE.csv / FILE.rsp (RPC III) (default random)")
     p.add_argument("--duration", type=float, default=None,
                    help="profile duration [s] (default: the profile's own: random and iso 20 s, bump long "
                         "enough for both axles plus 3 s, sweep 30 s, a CSV file its length)")

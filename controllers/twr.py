@@ -81,7 +81,7 @@ class Frf:
     @property
     def multiple_coherence(self) -> np.ndarray:
         """Multiple coherence of each output with all inputs, (H Guy)_ii / Gyy_i, (nf, p)."""
-        num = np.real(np.einsum("fpm,fqm->fp", self.H, np.conj(self.Gyu)))
+        num = np.real(np.einsum("fpm,fpm->fp", self.H, np.conj(self.Gyu)))
         return np.clip(np.where(self.Gyy > 0, num / np.where(self.Gyy > 0, self.Gyy, 1.0), 0.0), 0.0, 1.0)
 
     def merged(self, u: np.ndarray, y: np.ndarray) -> "Frf":

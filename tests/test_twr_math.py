@@ -59,6 +59,8 @@ def test_h1_matches_the_analytic_frf_and_coherence_is_high():
     assert np.median(frf.multiple_coherence[band]) > 0.95
     coh = frf.coherence
     assert np.all((coh >= 0) & (coh <= 1 + 1e-9))
+    # the multiple coherence of an output is at least its best ordinary coherence
+    assert np.all(frf.multiple_coherence[band] >= coh[band].max(axis=2) - 1e-9)
     # each output's ordinary coherence is highest with the input that drives it hardest
     assert np.median(coh[band, 0, 0]) > np.median(coh[band, 0, 1])
 

@@ -64,6 +64,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 import scipy.linalg
 
+from controllers.discrete import foh
 from controllers.models import QuarterCarModel, quarter_car
 from controllers.params import DEFAULT_DAMPER, BinghamParams, QuarterCarParams, damper_preset
 
@@ -130,13 +131,9 @@ def discretise(
         raise ValueError(f"unknown hold {hold!r}; known: {', '.join(HOLDS)}")
     noise = noise or EstimatorNoise()
     n = model.A.shape[0]
-    block = np.zeros((n + 4, n + 4))
-    block[:n, :n] = model.A * dt
-    block[:n, n : n + 2] = np.hstack([model.B, model.E]) * dt
-    block[n : n + 2, n + 2 :] = np.eye(2)
-    phi = scipy.linalg.expm(block)
-    F4, G4 = phi[:n, :n], phi[:n, n : n + 2]
-    G14 = phi[:n, n + 2 :] if hold == "foh" else np.zeros_like(G4)
+    F4, G4, G14 = foh(model.A, np.hstack([model.B, model.E]), dt)
+    if hold != "foh":
+        G14 = np.zeros_like(G4)
     rho = math.exp(-dt / noise.force_error_time)
     F = np.zeros((n + 1, n + 1))
     F[:n, :n] = F4

@@ -24,8 +24,8 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.linalg
 
+from controllers.discrete import zoh
 from controllers.lag import LagLine
 from controllers.laws.base import ControlLaw, Measurement
 from controllers.models import quarter_car
@@ -127,13 +127,8 @@ class SimResult:
 
 
 def _discretise(A: np.ndarray, B: np.ndarray, E: np.ndarray, h: float):
-    n = A.shape[0]
-    M = np.zeros((n + 2, n + 2))
-    M[:n, :n] = A
-    M[:n, n] = B[:, 0]
-    M[:n, n + 1] = E[:, 0]
-    Md = scipy.linalg.expm(M * h)
-    return Md[:n, :n], Md[:n, n], Md[:n, n + 1]
+    Phi, Gam = zoh(A, np.hstack([B[:, :1], E[:, :1]]), h)
+    return Phi, Gam[:, 0], Gam[:, 1]
 
 
 def simulate(

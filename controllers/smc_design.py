@@ -50,6 +50,7 @@ from dataclasses import asdict, dataclass, field, replace as dc_replace
 
 import numpy as np
 
+from controllers.discrete import zoh
 from controllers.models import quarter_car
 from controllers.params import BinghamParams, QuarterCarParams
 
@@ -129,16 +130,10 @@ def predictor_terms(params: QuarterCarParams | None, cs: float, dt: float, n: in
     velocity when the road is taken as a ramp over the horizon instead of held}. This is the exact form of eq. 4.35's integral term: to first order
     in tau (e^{A xi} ~ I) c = G gives G x + GB sum u_j dt, the seed's s.
     """
-    import scipy.linalg
-
     m = quarter_car(params, cs=cs)
     size = m.A.shape[0]
-    big = np.zeros((size + 2, size + 2))
-    big[:size, :size] = m.A
-    big[:size, size] = m.B[:, 0]
-    big[:size, size + 1] = m.E[:, 0]
-    disc = scipy.linalg.expm(big * dt)
-    phi, gu, gw = disc[:size, :size], disc[:size, size], disc[:size, size + 1]
+    phi, gam = zoh(m.A, np.hstack([m.B[:, :1], m.E[:, :1]]), dt)
+    gu, gw = gam[:, 0], gam[:, 1]
     powers = [np.eye(size)]
     for _ in range(n):
         powers.append(phi @ powers[-1])

@@ -53,6 +53,7 @@ import numpy as np
 import scipy.linalg as sla
 
 from controllers import road
+from controllers.discrete import zoh
 from controllers.design.ga import BinaryCoding, GAConfig, GAResult, Gene, run_ga
 from controllers.lqg import design_lqg
 
@@ -197,14 +198,6 @@ def effective_stiffness(s: Structure, setup: GALQGSetup, speed: float | None = N
     return float(s.ks + d.Kc[0, 1])
 
 
-def _zoh(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    n, m = A.shape[0], B.shape[1]
-    M = np.zeros((n + m, n + m))
-    M[:n, :n], M[:n, n:] = A, B
-    E = sla.expm(M * dt)
-    return E[:n, :n], E[:n, n:]
-
-
 def simulate_lqg(structures: list[Structure], setup: GALQGSetup, speed: float | None = None, *,
                  semi_active: bool = True, umax: float = SEMI_ACTIVE_UMAX, duration: float = 100.0,
                  dt: float = 2e-3, settle: float = 5.0, seed: int = 1) -> list[dict[str, float]]:
@@ -229,8 +222,8 @@ def simulate_lqg(structures: list[Structure], setup: GALQGSetup, speed: float | 
     for i, s in enumerate(structures):
         m, d = design_for(s, setup, W)
         A, B, C, D, G = m["A"], m["B"], m["C"], m["D"], m["G"]
-        Ap, Bp = _zoh(A, np.hstack([B, G]), dt)
-        Ao, Bo = _zoh(A - d.Ki @ C, np.hstack([B - d.Ki @ D, d.Ki]), dt)
+        Ap, Bp = zoh(A, np.hstack([B, G]), dt)
+        Ao, Bo = zoh(A - d.Ki @ C, np.hstack([B - d.Ki @ D, d.Ki]), dt)
         Phi[i, :4, :4], Phi[i, 4:, 4:] = Ap, Ao
         Gu[i, :4], Gu[i, 4:] = Bp[:, 0], Bo[:, 0]
         Gw[i, :4] = Bp[:, 1]

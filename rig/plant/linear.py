@@ -37,8 +37,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import expm
 
+from controllers.discrete import zoh as discretise
 from rig.native import native_wanted
 
 try:  # the one-corner substeps in C (rig/plant/_corner.c, built by setup.py; optional)
@@ -124,16 +124,6 @@ def build_car(Mb: np.ndarray, P: np.ndarray, m1, ks, cs, kt, static_load, wn: fl
         post_pos=tuple(range(2 * nq, 2 * nq + p)), post_vel=tuple(range(2 * nq + p, n)),
         static_load=tuple(float(v) for v in static_load), kt=tuple(float(v) for v in kt),
     )
-
-
-def discretise(A: np.ndarray, B: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
-    """Exact zero-order-hold discretisation: (Phi, Gamma) = (e^{Ah}, int_0^h e^{As} ds B)."""
-    n, m = B.shape
-    aug = np.zeros((n + m, n + m))
-    aug[:n, :n] = A
-    aug[:n, n:] = B
-    E = expm(aug * h)
-    return E[:n, :n], E[:n, n:]
 
 
 class CornerCar:

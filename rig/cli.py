@@ -1,12 +1,17 @@
 """`rig` command line. Subcommands are modules in rig/commands/, each with
 ``register(subparsers)``; adding a command means adding a module, not editing this file.
 User errors (RigError) end as one line on stderr and exit 1; argparse errors exit 2.
+SIGTERM is handled as SIGINT (KeyboardInterrupt, exit 130) so every command's ``finally``
+runs (logs closed, started processes ended); `rig run` handles both itself for an orderly
+ramp-down. A closed stdout (``rig busload | head``) ends quietly.
 """
 from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import pkgutil
+import signal
 import sys
 
 from rig.errors import RigError
@@ -17,6 +22,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="rig",
         description="Hardware-in-the-loop rig controller for an MR-damped car on a 4-post shaker.",
     )
+    parser.add_argument("--version", action="version", version=f"rig {version()}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     import rig.commands as commands_pkg
@@ -29,9 +35,44 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def version() -> str:
+    """The installed package's version (pyproject), else "unknown"."""
+    try:
+        from importlib.metadata import version as dist_version
+
+        return dist_version("rig")
+    except Exception:
+        return "unknown"
+
+
+def _sigterm(signum, _frame) -> None:
+    raise KeyboardInterrupt(signal.Signals(signum).name)
+
+
+FAST_EXIT = frozenset({"run", "identify-lag", "identify-damper", "plant"})
+"""Commands that, run from the command line, skip the interpreter's teardown once done (about
+a second of freeing modules on a loaded machine): a bench run ends when its work is done."""
+
+
 def main(argv: list[str] | None = None) -> int:
+    code = _main(argv)
+    if argv is None and sys.argv[1:2] and sys.argv[1] in FAST_EXIT:
+        try:
+            sys.stdout.flush()
+            sys.stderr.flush()
+        except (OSError, ValueError):
+            pass
+        os._exit(code)
+    return code
+
+
+def _main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    try:
+        old = signal.signal(signal.SIGTERM, _sigterm)
+    except ValueError:  # not in the main thread
+        old = None
     try:
         return int(args.func(args) or 0)
     except RigError as exc:
@@ -40,6 +81,18 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"rig {args.command}: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # the reader of stdout went away (| head): nothing more to say, and no traceback
+        # from the interpreter's own flush at exit
+        try:
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, sys.stdout.fileno())
+        except OSError:
+            pass
+        return 141
+    finally:
+        if old is not None:
+            signal.signal(signal.SIGTERM, old)
 
 
 if __name__ == "__main__":

@@ -13,6 +13,11 @@ then log. Compute is triggered by the sample; the sample-to-command latency is m
 and a deadline miss counted when it exceeds the period. When no sample comes for a period
 (``tick`` below), the loop sends heartbeat and held commands itself, and the core counts a
 missed sample (sensor timeout -> SAFE). Never send_periodic: a hung loop must go silent.
+
+I/O faults are faults: a log write error (a disk filling) or a bus send error trips the run
+(SAFE: fail-safe current, drive ramped down, reason ``log_error`` / ``bus_error``) instead of
+escaping as an exception; the loop stops logging after a write error (what was flushed
+before stays readable) and keeps trying to send the ramp-down after a send error.
 """
 from __future__ import annotations
 
@@ -71,6 +76,8 @@ class LoopStats:
     bus_latencies: list[float] = field(default_factory=list)
     wall_time: float = 0.0
     discarded_at_start: int = 0
+    send_errors: int = 0
+    log_error: str | None = None
 
 
 @dataclass
@@ -116,6 +123,7 @@ class RigLoop:
         self.period = 1.0 / self.options.rate
         self.stats = LoopStats()
         self._stop_signal: str | None = None
+        self._log_errors = (OSError, ValueError)
         self._ids = {name: self.codec.frame_id(name) for name in self.codec.names}
         self._enc_heartbeat = self.codec.encoder("RIG_HEARTBEAT", ("MODE",))
         self._enc_drive = self.codec.encoder("RIG_DRIVE_CMD", DRIVE_SIGNALS)
@@ -147,7 +155,14 @@ class RigLoop:
         try:
             send_burst(self.bus, msgs)
         except (can.CanError, OSError, ValueError) as exc:
-            raise BusError(f"cannot send {'+'.join(names)}: {' '.join(str(exc).split())}") from None
+            # a fault, not an exception out of the loop: trip (the ramp-down is still tried
+            # on every later tick; a bus that recovers carries it)
+            self.stats.send_errors += 1
+            if not self.core.safety.tripped:
+                why = f"bus send error: cannot send {'+'.join(names)}: {' '.join(str(exc).split())}"
+                self._event(t, "fail", reason="bus_error", message=why)
+                self.core.fail("bus_error", why)
+            return
         sent = self.stats.sent
         for name in names:
             sent[name] = sent.get(name, 0) + 1
@@ -188,10 +203,30 @@ class RigLoop:
         if self.log is not None:
             self.log.write("event", t, {"kind": kind, **fields})
 
+    def _commit_log(self, t: float) -> bool:
+        """Write the held log records; on a write error (disk full, file too big, device
+        gone) stop logging and trip the run (reason ``log_error``). False after an error."""
+        log = self.log
+        try:
+            log.commit()
+            return True
+        except self._log_errors as exc:
+            detail = getattr(exc, "strerror", None) or " ".join(str(exc).split()) or type(exc).__name__
+            why = f"log write error: cannot write log {getattr(log, 'path', '')}: {detail}"
+            self.stats.log_error = why
+            self.log = None  # the writer is broken: what was flushed before stays readable
+            try:
+                log.abandon()
+            except Exception:
+                pass
+            if not self.core.safety.tripped:
+                self.core.fail("log_error", why)
+            return False
+
     # -- the loop ----------------------------------------------------------------------------
     def run(self) -> LoopResult:
         """Run until the profile has played or a trip's ramp-down ended. Never raises for a
-        trip; raises BusError when the bus itself fails."""
+        trip, a log write error or a bus send error (those trip too)."""
         opts = self.options
         lockstep = opts.clock == "lockstep"
         core, bus, codec, stats, log = self.core, self.bus, self.codec, self.stats, self.log
@@ -222,7 +257,8 @@ class RigLoop:
         with rt.no_gc():
             while not core.finished:
                 if log is not None and not core.assembler.pending:
-                    log.commit()
+                    if not self._commit_log(self.now()):
+                        log = None
                 if self._stop_signal is not None:
                     why = self._stop_signal
                     self._stop_signal = None
@@ -309,16 +345,26 @@ class RigLoop:
         if cmd.mode != before:
             self._mode_change(t, before, cmd.mode)
 
-    def drain(self, quiet: float = 0.05) -> int:
-        """After the run: log (raw, rx) every frame still arriving until ``quiet`` s pass
-        without one, so the log holds every frame the plant sent. The core sees none of
-        them (an event marks where draining starts; replay stops there)."""
+    def drain(self, quiet: float = 0.05, limit: float = 1.0, until: float | None = None) -> int:
+        """After the run: log (raw, rx) the frames still arriving, so the log holds every
+        frame the plant sent; the core sees none of them (an event marks where draining
+        starts; replay stops there). Bounded, never "until the bus goes quiet" alone (a
+        free-running plant, a DAQ or a bench never does): it ends when ``quiet`` s pass
+        without a frame, after ``limit`` s in all, or (``until``, bus time) at the first frame
+        stamped after ``until`` (joined to a plant that streams on: only what was sent
+        before the run ended). Returns the frames drained."""
         t = self.now()
         self._event(t, "drain")
+        end = self._mono() + limit
         n = 0
         while True:
-            msg = self.bus.recv(quiet)
+            left = end - self._mono()
+            if left <= 0.0:
+                return n
+            msg = self.bus.recv(min(quiet, left))
             if msg is None:
+                return n
+            if until is not None and msg.timestamp > until:
                 return n
             n += 1
             self.stats.received_total += 1
@@ -393,11 +439,28 @@ class RigLoop:
 
 
 class SignalStop:
-    """Context manager: SIGINT/SIGTERM ask ``loop`` for an orderly stop instead of killing."""
+    """Context manager: SIGINT/SIGTERM end a run in an orderly way in every phase.
 
-    def __init__(self, loop: RigLoop):
+    While a loop is attached (``SignalStop(loop)`` or ``attach``) a signal asks it for an
+    orderly stop (SAFE, drive ramped down, log closed). Before one is attached (starting the
+    plant, opening the bus) a signal raises KeyboardInterrupt, so the caller's ``finally``
+    releases what it started. After ``detach`` (the bounded end of a run: drain, summary,
+    closing the log) a signal is only recorded in ``late``: that phase ends on its own within
+    about a second, and an exception there would cost the log its footer.
+    """
+
+    def __init__(self, loop: RigLoop | None = None):
         self.loop = loop
+        self.late: str | None = None
+        self._quiet = False
         self._old: dict[int, object] = {}
+
+    def attach(self, loop: RigLoop) -> None:
+        self.loop = loop
+
+    def detach(self) -> None:
+        self.loop = None
+        self._quiet = True
 
     def __enter__(self) -> "SignalStop":
         for sig in (signal.SIGINT, signal.SIGTERM):
@@ -408,7 +471,13 @@ class SignalStop:
         return self
 
     def _handler(self, signum, _frame) -> None:
-        self.loop.request_stop(signal.Signals(signum).name)
+        name = signal.Signals(signum).name
+        if self.loop is not None:
+            self.loop.request_stop(name)
+        elif self._quiet:
+            self.late = name
+        else:
+            raise KeyboardInterrupt(name)
 
     def __exit__(self, *exc) -> None:
         for sig, old in self._old.items():

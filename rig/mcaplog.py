@@ -170,6 +170,16 @@ class McapLog:
             finalize()
         self._file.flush()
 
+    def abandon(self) -> None:
+        """After a write error: close the file without writing anything more (the writer's
+        state is unknown; what was flushed before stays readable as a footer-less log)."""
+        self.closed = True
+        self._held = []
+        try:
+            self._file.close()
+        except OSError:
+            pass
+
     def close(self, summary: dict[str, Any] | None = None, t: float = 0.0) -> None:
         """Write the summary record (if any), the MCAP footer, and close the file."""
         if self.closed:

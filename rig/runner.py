@@ -45,6 +45,8 @@ class RunConfig:
     sensor_timeout: int = 10
     start_timeout: float = 10.0
     max_duration: float | None = None
+    channel: str | None = None
+    keep_history: bool = True
 
     def as_dict(self) -> dict:
         d = asdict(self)
@@ -144,76 +146,123 @@ def execute(cfg: RunConfig, progress: Callable[[str], None] | None = None,
     say = progress or (lambda _m: None)
     if cfg.clock not in ("realtime", "lockstep"):
         raise RigError(f"unknown clock {cfg.clock!r}; expected realtime or lockstep")
+    from rig.logfile import LogTarget
+
+    target = LogTarget(cfg.log) if cfg.log else None  # a --log that cannot be written: refused now
     core, profile, controls = build_core(cfg)  # a bad profile is refused here, before any process starts
 
     plant = None
     bus = None
     log = None
+    loop = None
     result = None
     rt_info: dict = {}
     report = None
-    try:
-        if cfg.bus is None:
-            say(f"starting virtual plant ({cfg.plant}, {cfg.clock})")
-            plant = PlantProcess(cfg.plant, cfg.clock, rate=cfg.rate, config=cfg.plant_config,
-                                 seed=cfg.plant_seed).start()
-            bus_spec = plant.bus_spec
-            if cfg.plant_rt:  # benchmark: plant on its own CPU at a FIFO priority below the loop's
-                cpus = sorted(os.sched_getaffinity(0))
-                prep = rt.setup_process(plant.pid, cpus[0] if len(cpus) > 1 else None, 40)
-                rt_info["plant"] = prep.as_dict()
-                for notice in prep.notices:
+    summary = None
+    stopper = SignalStop()
+    with stopper:
+        try:
+            if cfg.bus is None:
+                say(f"starting virtual plant ({cfg.plant}, {cfg.clock})")
+                plant = PlantProcess(cfg.plant, cfg.clock, rate=cfg.rate, config=cfg.plant_config,
+                                     seed=cfg.plant_seed, channel=cfg.channel).start()
+                bus_spec = plant.bus_spec
+                if cfg.plant_rt:  # benchmark: plant on its own CPU at a FIFO priority below the loop's
+                    cpus = sorted(os.sched_getaffinity(0))
+                    prep = rt.setup_process(plant.pid, cpus[0] if len(cpus) > 1 else None, 40)
+                    rt_info["plant"] = prep.as_dict()
+                    for notice in prep.notices:
+                        print(f"rig run: notice: {notice}", file=sys.stderr)
+            else:
+                bus_spec = cfg.bus
+            bus = open_bus(bus_spec)
+            if cfg.clock == "lockstep":
+                tune_for_lockstep(bus)
+            if cfg.inject:
+                from rig.faults import FaultyBus
+                bus = FaultyBus(bus, cfg.inject, rate=cfg.rate)
+            meta = {"config": cfg.as_dict(), "bus": bus_spec, "controller": cfg.controller,
+                    "profile": profile.metadata, "plant": cfg.plant, "clock": cfg.clock,
+                    "rate_hz": cfg.rate, "git_revision": git_revision(),
+                    "laws": [c.law.describe() if c is not None else None for c in controls],
+                    "fingerprint": fingerprint(controls)}
+            options = LoopOptions(rate=cfg.rate, clock=cfg.clock, start_timeout=cfg.start_timeout,
+                                  max_duration=cfg.max_duration, on_progress=on_step,
+                                  keep_history=cfg.keep_history)
+            loop = RigLoop(bus, core, Codec(), options, None, plant.alive if plant else None)
+            if target is not None:
+                log = McapLog(target.prepare(), bus_spec, _jsonable(meta), start_time=loop.now())
+                loop.log = log
+            want_rt = cfg.realtime_setup if cfg.realtime_setup is not None else cfg.clock == "realtime"
+            if want_rt:
+                report = rt.setup_realtime(cfg.cpu if cfg.cpu is not None else rt.default_cpu())
+                rt_info.update(report.as_dict())
+                for notice in report.notices:
                     print(f"rig run: notice: {notice}", file=sys.stderr)
-        else:
-            bus_spec = cfg.bus
-        bus = open_bus(bus_spec)
-        if cfg.clock == "lockstep":
-            tune_for_lockstep(bus)
-        if cfg.inject:
-            from rig.faults import FaultyBus
-            bus = FaultyBus(bus, cfg.inject, rate=cfg.rate)
-        meta = {"config": cfg.as_dict(), "bus": bus_spec, "controller": cfg.controller,
-                "profile": profile.metadata, "plant": cfg.plant, "clock": cfg.clock,
-                "rate_hz": cfg.rate, "git_revision": git_revision(),
-                "laws": [c.law.describe() if c is not None else None for c in controls],
-                "fingerprint": fingerprint(controls)}
-        options = LoopOptions(rate=cfg.rate, clock=cfg.clock, start_timeout=cfg.start_timeout,
-                              max_duration=cfg.max_duration, on_progress=on_step)
-        loop = RigLoop(bus, core, Codec(), options, None, plant.alive if plant else None)
-        if cfg.log:
-            log = McapLog(cfg.log, bus_spec, _jsonable(meta), start_time=loop.now())
-            loop.log = log
-        want_rt = cfg.realtime_setup if cfg.realtime_setup is not None else cfg.clock == "realtime"
-        if want_rt:
-            report = rt.setup_realtime(cfg.cpu if cfg.cpu is not None else rt.default_cpu())
-            rt_info.update(report.as_dict())
-            for notice in report.notices:
-                print(f"rig run: notice: {notice}", file=sys.stderr)
-        say(f"running {cfg.controller} on {cfg.profile} for {profile.duration_s:.1f} s on {bus_spec}")
-        with SignalStop(loop):
+            say(f"running {cfg.controller} on {cfg.profile} for {profile.duration_s:.1f} s on {bus_spec}")
+            stopper.attach(loop)
             result = loop.run()
+            stopper.detach()  # from here on the run ends by itself within about a second
+            end_bus_time = loop.now()
             if want_rt:
                 rt.restore_scheduler(report)
             if plant is not None:
-                plant_code = plant.stop(cleanup=False)
-            loop.drain(0.02 if plant is not None else 0.1)
-        summary = summarise(cfg, result, profile, bus_spec, rt_info)
-        if plant is not None:
-            summary["plant_process"] = {"exit_code": plant_code, "frames_sent": plant.frames_sent(),
-                                        "report": plant.report_line()}
-        if history_out is not None:
-            history_out.update(result.history)
-        if log is not None:
-            log.close(summary=summary, t=loop.now())
+                # our plant: stop it, then log what it sent until it went quiet (bounded)
+                plant_code = plant.stop(grace=1.0, cleanup=False)
+                loop.drain(0.02, limit=1.0)
+            else:
+                # a plant we did not start streams on: log only what is already queued from
+                # before the run ended; never wait for the bus to go quiet
+                loop.drain(0.0, limit=0.2, until=end_bus_time)
+            summary = summarise(cfg, result, profile, bus_spec, rt_info)
+            if plant is not None:
+                summary["plant_process"] = {"exit_code": plant_code, "frames_sent": plant.frames_sent(),
+                                            "report": plant.report_line()}
+            if stopper.late:
+                summary["late_signal"] = stopper.late
+            if history_out is not None:
+                history_out.update(result.history)
+            if log is not None and not log.closed:
+                try:
+                    log.close(summary=summary, t=loop.now())
+                except (OSError, ValueError) as exc:
+                    log.abandon()
+                    why = f"log write error: cannot write log {log.path}: {getattr(exc, 'strerror', None) or exc}"
+                    if summary["ok"]:
+                        summary.update(exit_reason="log_error", message=why, ok=False)
+            if target is not None and log is not None:
+                summary["log"] = str(target.finish(summary["ok"]))
+                if summary["log"] != str(target.path):
+                    summary["message"] += f"; log kept at {summary['log']}, {target.path} not replaced"
             log = None
-        return summary
-    finally:
-        if log is not None:  # an exception escaped: still leave a closed, readable log
-            log.close(summary={"exit_reason": "error"})
-        if bus is not None:
+            return summary
+        finally:
+            _release(log, target, loop, result, bus, plant)
+
+
+def _release(log, target, loop, result, bus, plant) -> None:
+    """Release everything a run holds, each step on its own: an error in one (a log that
+    cannot be written, a bus that fails on shutdown) never skips the others."""
+    if log is not None:  # an exception escaped
+        if result is None and loop is not None and loop.stats.samples == 0:
+            log.abandon()  # refused before the run started: nothing written half-way
+            target.discard()
+        else:  # still leave a closed, readable log
+            try:
+                log.close(summary={"exit_reason": "error"})
+            except Exception:
+                log.abandon()
+            try:
+                target.finish(False)
+            except Exception:
+                pass
+    if bus is not None:
+        try:
             bus.shutdown()
-        if plant is not None:
-            plant.stop()  # idempotent; removes the channel now that we have left it
+        except Exception:
+            pass
+    if plant is not None:
+        plant.stop(grace=1.0)  # idempotent; removes the channel now that we have left it
 
 
 def summarise(cfg: RunConfig, result, profile, bus_spec: str, rt_info: dict) -> dict:

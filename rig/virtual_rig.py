@@ -1,9 +1,15 @@
 """Bring up the virtual rig for a run: a `rig plant` subprocess on a fresh rigvbus channel.
 
-``PlantProcess`` starts ``python -m rig.cli plant --model M --clock C --bus rigvbus:CHAN``,
-waits for its ``ready`` line, reports whether it is still alive (for the loop's lost-plant
-check) and always ends it (SIGTERM, then SIGKILL after a grace period) and removes the
-channel it created.
+``PlantProcess`` starts ``python -m rig.virtual_rig plant --model M --clock C --bus rigvbus:CHAN
+--exit-with-stdin``, waits for its ``ready`` line, reports whether it is still alive (for the
+loop's lost-plant check) and always ends it (SIGTERM, then SIGKILL after a grace period) and
+removes the channel it created.
+
+No orphans: the child's stdin is a pipe whose write end only this process holds. Whatever
+ends this process (an exception, SIGTERM, SIGKILL, a crash), the kernel closes that end, the
+plant reads EOF and ends itself (leaving the bus removes the channel when it was the last
+member). A pipe, not PR_SET_PDEATHSIG: the death signal fires when the parent *thread* that
+forked ends (a thread pool or Dask worker), not when the process does.
 """
 from __future__ import annotations
 
@@ -30,10 +36,11 @@ class PlantProcess:
     def __init__(self, model: str = "quarter", clock: str = "lockstep", channel: str | None = None,
                  rate: float | None = None, config: str | None = None, seed: int | None = None,
                  extra_args: tuple[str, ...] = (), ready_timeout: float = 20.0):
+        self.named = channel is not None
         self.channel = channel or fresh_channel()
         self.bus_spec = f"rigvbus:{self.channel}"
         self.args = [sys.executable, "-m", "rig.virtual_rig", "plant", "--model", model, "--clock", clock,
-                     "--bus", self.bus_spec]
+                     "--bus", self.bus_spec, "--exit-with-stdin"]
         if rate is not None:
             self.args += ["--rate", f"{rate:g}"]
         if config is not None:
@@ -49,24 +56,45 @@ class PlantProcess:
     def start(self) -> "PlantProcess":
         """Spawn the plant and wait for ``ready``; RigError with its last stderr line if it
         exits or stays silent."""
-        self.proc = subprocess.Popen(self.args, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
-                                     stderr=subprocess.PIPE, text=True, start_new_session=True)
+        # stdin: the lifeline pipe (see the module doc); close_fds keeps its write end out of
+        # every other child, so only this process's death closes it
+        self.proc = subprocess.Popen(self.args, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                     stderr=subprocess.PIPE, text=True, start_new_session=True,
+                                     close_fds=True)
         ready = threading.Event()
+        self._ready_seen = False
         self._threads = [threading.Thread(target=self._read_stdout, args=(ready,), daemon=True),
                          threading.Thread(target=self._read_stderr, daemon=True)]
         for th in self._threads:
             th.start()
-        if not ready.wait(self.ready_timeout) or self.proc.poll() is not None:
+        came = ready.wait(self.ready_timeout)
+        if not (came and self._ready_seen) or self.proc.poll() is not None:
+            # stdout ended without "ready" (a refused config): wait for the exit and for
+            # its stderr to be read, so the plant's own one-line error is what we report
+            try:
+                self.proc.wait(2.0 if came else 0.0)
+            except subprocess.TimeoutExpired:
+                pass
+            if len(self._threads) > 1:
+                self._threads[1].join(2.0)
             code = self.proc.poll()
             self.stop()
-            detail = self._stderr_tail[-1] if self._stderr_tail else "no output"
+            detail = self.error_line() or "no output"
             state = f"exited with code {code}" if code is not None else f"not ready after {self.ready_timeout:.0f} s"
             raise RigError(f"virtual plant {state}: {detail}")
         return self
 
+    def error_line(self) -> str | None:
+        """The plant's last ``error:`` stderr line (else its last line), without the prefix."""
+        for line in reversed(self._stderr_tail):
+            if "error:" in line:
+                return line.split("error:", 1)[1].strip()
+        return self._stderr_tail[-1] if self._stderr_tail else None
+
     def _read_stdout(self, ready: threading.Event) -> None:
         for line in self.proc.stdout:
             if line.strip() == "ready":
+                self._ready_seen = True
                 ready.set()
         ready.set()  # EOF: let start() see the exit
 
@@ -111,6 +139,11 @@ class PlantProcess:
         proc = self.proc
         code = None
         if proc is not None:
+            try:  # close the lifeline: the plant ends on its own even if a signal is lost
+                if proc.stdin is not None:
+                    proc.stdin.close()
+            except OSError:
+                pass
             if proc.poll() is None:
                 try:
                     proc.send_signal(signal.SIGTERM)
@@ -128,8 +161,8 @@ class PlantProcess:
                     stream.close()
                 except Exception:
                     pass
-        if cleanup:
-            remove_channel(self.channel)
+        if cleanup and not (self.named and channel_in_use(self.channel)):
+            remove_channel(self.channel)  # a named channel others still use (a logger) stays
         return code
 
     def __enter__(self) -> "PlantProcess":
@@ -137,6 +170,16 @@ class PlantProcess:
 
     def __exit__(self, *exc) -> None:
         self.stop()
+
+
+def channel_in_use(channel: str) -> bool:
+    """Whether a live member (a logger, a viewer) is still on a rigvbus channel."""
+    try:
+        from rig.bus.vbus import _alive, channel_dir
+        path = Path(channel_dir(channel))
+        return any(_alive(path / n) for n in os.listdir(path) if n.endswith(".sock"))
+    except (ImportError, OSError):
+        return False
 
 
 def remove_channel(channel: str) -> None:
@@ -173,4 +216,9 @@ def _main(argv: list[str]) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(_main(sys.argv[1:]))
+    code = _main(sys.argv[1:])
+    # the plant has left the bus and printed its counts: skip the interpreter's teardown
+    # (half a second of freeing numpy/scipy modules), so a stopped plant is gone at once
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)

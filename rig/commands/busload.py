@@ -6,7 +6,10 @@ import json
 import sys
 
 from rig import DBC_PATH
-from rig.busload import CONFIGURATIONS, all_bus_loads, bus_load, format_table
+from rig.busload import CONFIGURATIONS, LOAD_LIMIT, all_bus_loads, bus_load, format_table
+
+RUN_CONFIGURATIONS = ("4-post", "bench")
+"""The configurations the rig runs; "all" (every message summed) is not one."""
 
 
 def register(subparsers) -> None:
@@ -15,7 +18,9 @@ def register(subparsers) -> None:
         help="worst-case bus load from the DBC (4-post rig, bench, all)",
         description="Worst-case CAN bus load computed from the DBC with worst-case bit stuffing "
         "(Davis et al. 2007), per bus configuration: 4-post (RIG DRV SHAKER DAQ), bench "
-        "(RIG DRV SHAKER BENCH) and all messages summed. The limit is 60 %%.",
+        "(RIG DRV SHAKER BENCH) and all messages summed. The limit is 60 %. Exit code 1 when a "
+        "configuration the rig runs (4-post, bench) is over it; the all-messages sum is a worst case, "
+        "not a configuration, and only reported.",
     )
     parser.add_argument("--rate", type=float, default=None, metavar="HZ",
                         help="loop rate [Hz] for the once-per-tick frames (default: the DBC's RigLoopRateHz, 500)")
@@ -38,4 +43,9 @@ def run(args: argparse.Namespace) -> int:
         sys.stdout.write("\n")
     else:
         sys.stdout.write(format_table(loads))
+    sys.stdout.flush()
+    over = [name for name, load in loads.items() if name in RUN_CONFIGURATIONS and load.load > LOAD_LIMIT]
+    if over:
+        print(f"rig busload: error: {', '.join(over)} over the {LOAD_LIMIT:.0%} bus-load limit", file=sys.stderr)
+        return 1
     return 0

@@ -20,6 +20,9 @@ BUS_HELP = ("join a bench on this bus INTERFACE:CHANNEL (e.g. socketcan:can0); d
 
 def _common(p: argparse.ArgumentParser, default_log: str) -> None:
     p.add_argument("--bus", default=None, metavar="INTERFACE:CHANNEL", help=BUS_HELP)
+    p.add_argument("--channel", default=None, metavar="NAME",
+                   help="rigvbus channel of the virtual bench started here (default: a fresh name); "
+                        "`python -m can.logger -i rigvbus -c NAME` then records the test")
     p.add_argument("--config", default=None, metavar="FILE",
                    help="TOML config for the virtual bench when it is started here ([lag], [damper] keys; README 'Plant')")
     p.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep",
@@ -86,7 +89,8 @@ def _play(args, schedule, log_name: str, kind: str):
         if bus_spec is None:
             print(f"{kind}: starting the virtual bench", file=sys.stderr, flush=True)
             plant = stack.enter_context(PlantProcess(model="bench", clock=args.clock, rate=args.rate,
-                                                     config=args.config, seed=args.seed))
+                                                     config=args.config, seed=args.seed,
+                                                     channel=getattr(args, "channel", None)))
             bus_spec = plant.bus_spec
         bus = open_bus(bus_spec)
         stack.callback(bus.shutdown)

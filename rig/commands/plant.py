@@ -34,7 +34,27 @@ def register(subparsers) -> None:
     p.add_argument("--seed", type=int, default=None, metavar="N", help="sensor-noise RNG seed (default 0)")
     p.add_argument("--max-samples", type=int, default=None, metavar="N",
                    help="stop after N samples (default: run until SIGTERM/SIGINT)")
+    p.add_argument("--exit-with-stdin", action="store_true",
+                   help="end (as on SIGTERM) when stdin reaches end of file: a parent that started this plant "
+                        "holds the pipe's other end, so the plant never outlives it, even after kill -9")
     p.set_defaults(func=run)
+
+
+def exit_with_stdin() -> None:
+    """A daemon thread that reads stdin to its end, then SIGTERMs this process (the orderly
+    stop: the runner leaves the bus, and the last member to leave removes the channel)."""
+    import signal
+    import threading
+
+    def watch() -> None:
+        try:
+            while os.read(0, 4096):
+                pass
+        except OSError:
+            pass
+        os.kill(os.getpid(), signal.SIGTERM)
+
+    threading.Thread(target=watch, name="stdin-lifeline", daemon=True).start()
 
 
 def one_blas_thread() -> None:
@@ -71,6 +91,8 @@ def one_blas_thread() -> None:
 
 def run(args: argparse.Namespace) -> int:
     one_blas_thread()
+    if getattr(args, "exit_with_stdin", False):
+        exit_with_stdin()
     from rig.plant.runner import serve
     from rig.plant.settings import load_settings
     from rig.plant.sim import Plant

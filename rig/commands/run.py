@@ -30,7 +30,12 @@ def register(subparsers) -> None:
                    help="lockstep: the plant waits for each command (default); realtime: wall clock")
     p.add_argument("--bus", default=None, help="join an existing bus INTERFACE:CHANNEL instead of "
                    "starting the virtual rig (e.g. rigvbus:rig0, socketcan:can0)")
-    p.add_argument("--log", default="out/run.mcap", help="MCAP log file (default out/run.mcap)")
+    p.add_argument("--channel", default=None, metavar="NAME",
+                   help="name of the virtual rig's rigvbus channel when the rig is started here (default: a "
+                        "fresh name); `python -m can.logger -i rigvbus -c NAME` then records the run")
+    p.add_argument("--log", default="out/run.mcap",
+                   help="MCAP log file (default out/run.mcap; a run that fails never replaces an existing log: "
+                        "its log is kept as NAME.failed.mcap)")
     p.add_argument("--no-log", action="store_true", help="write no log")
     p.add_argument("--rate", type=float, default=500.0, help="loop and DAQ rate [Hz] (default 500)")
     p.add_argument("--seed", type=int, default=1, help="seed of the random drive profiles (default 1)")
@@ -55,7 +60,7 @@ def run(args) -> int:
                     log=None if args.no_log else args.log, rate=args.rate, seed=args.seed,
                     damper=args.damper, plant_config=args.plant_config,
                     amplitude_m=args.amplitude, inject=tuple(args.inject),
-                    sensor_timeout=args.sensor_timeout, lag_file=args.lag_file)
+                    sensor_timeout=args.sensor_timeout, lag_file=args.lag_file, channel=args.channel)
 
     def progress(message: str) -> None:
         if not args.json:

@@ -99,7 +99,7 @@ def test_cli_prints_json_for_every_configuration(capsys):
     parser = argparse.ArgumentParser()
     command.register(parser.add_subparsers())
     args = parser.parse_args(["busload", "--json", "--rate", "1000"])
-    assert args.func(args) == 0
+    assert args.func(args) == 1  # the 4-post rig is over the limit at 1 kHz: exit 1
     out = json.loads(capsys.readouterr().out)
     assert set(out) == set(CONFIGURATIONS)
     assert out["4-post"]["load"] > 1.0 and out["4-post"]["rate_hz"] == 1000

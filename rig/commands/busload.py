@@ -46,6 +46,6 @@ def run(args: argparse.Namespace) -> int:
     sys.stdout.flush()
     over = [name for name, load in loads.items() if name in RUN_CONFIGURATIONS and load.load > LOAD_LIMIT]
     if over:
-        print(f"rig busload: error: {', '.join(over)} over the {LOAD_LIMIT:.0%} bus-load limit", file=sys.stderr)
+        print(f"rig busload: error: {', '.join(over)} over the {LOAD_LIMIT * 100:g} % bus-load limit", file=sys.stderr)
         return 1
     return 0

@@ -127,7 +127,7 @@ class BinghamInverse:
     `inv(wanted_u, v) -> A`; same rules and results as current_for_force.
     """
 
-    __slots__ = ("params", "dead_band", "_a1", "_a2", "_a3", "_i_min", "_i_max", "_f_min", "_f_max")
+    __slots__ = ("_a1", "_a2", "_a3", "_f_max", "_f_min", "_i_max", "_i_min", "dead_band", "params")
 
     def __init__(self, params: BinghamParams, dead_band: float = DEAD_BAND) -> None:
         if not dead_band >= 0.0:

@@ -194,7 +194,7 @@ def lmi_stable(A0, A1, K=None, h: float = 0.0) -> bool:
         raise ValueError(f"lag h must be >= 0 s, got {h!r}")
     A0, A1 = _balance(A0, A1)
     n = A0.shape[0]
-    I = np.eye(n)
+    I = np.eye(n)  # noqa: E741  (the identity of the chapter's LMIs)
     P = cp.Variable((n, n), symmetric=True)
     S = cp.Variable((n, n), symmetric=True)
     R = cp.Variable((n, n), symmetric=True)
@@ -268,7 +268,7 @@ def lmi_design(A, B, h: float, eps_grid=(0.001, 0.003, 0.01, 0.03, 0.1, 0.3, 1.0
     t = np.diag(T)
     Ab = A * (1.0 / t)[:, None] * t[None, :]
     Bb = B / t[:, None]
-    I = np.eye(n)
+    I = np.eye(n)  # noqa: E741  (the identity of the chapter's LMIs)
     for e in eps_grid:
         Xb = cp.Variable((n, n), symmetric=True)
         Sb = cp.Variable((n, n), symmetric=True)
@@ -337,7 +337,7 @@ def smc_loop(gains, params=None, cs: float = 400.0, controller: str = "I", predi
       u = K x - beta_eff/GB s: returns A0 = [[A, 0], [-GB K, 0]], b = [B; GB],
       k = [K, -beta_eff/GB].
     """
-    A, B, G, K, gb, beta_eff = _smc_terms(gains, params, cs)
+    A, B, _, K, gb, beta_eff = _smc_terms(gains, params, cs)
     if predictor not in ("exact", "integral"):
         raise ValueError(f"predictor must be 'exact' or 'integral', got {predictor!r}")
     if controller == "I" and predictor == "exact":

@@ -12,6 +12,7 @@ import numpy as np
 
 from controllers.params import FullCarParams, HalfCarParams, QuarterCarParams
 
+
 def _statespace(model, inputs, outputs, states) -> control.StateSpace:
     """x' = A x + [B E] [f; w], y = C x + [D1 D2] [f; w] with named signals."""
     return control.ss(model.A, np.hstack([model.B, model.E]), model.C, np.hstack([model.D1, model.D2]),

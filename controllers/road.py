@@ -17,9 +17,10 @@ Pure math: no I/O, never imports ``rig`` or ``can``.
 """
 from __future__ import annotations
 
+import itertools
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 
@@ -233,7 +234,7 @@ def harmonic_superposition(
     n = _n_samples(fs, duration)
     g = _rng(rng)
     edges = np.geomspace(n_band[0], n_band[1], n_harmonics + 1)
-    var_i = np.array([sigma_band(gq_n0, lo, hi, w, n0) ** 2 for lo, hi in zip(edges[:-1], edges[1:])])
+    var_i = np.array([sigma_band(gq_n0, lo, hi, w, n0) ** 2 for lo, hi in itertools.pairwise(edges)])
     n_i = g.uniform(edges[:-1], edges[1:])
     phi = g.uniform(0.0, 2 * np.pi, n_harmonics)
     amp = np.sqrt(2 * var_i)
@@ -383,7 +384,7 @@ def psd_fit_error(
     ptar = np.asarray(target(np.where(f > 0, f, np.nan)), float)
     errs = []
     edges = third_octave_edges(lo, hi)
-    for a, b in zip(edges[:-1], edges[1:]):
+    for a, b in itertools.pairwise(edges):
         sel = (f >= a) & (f < b)
         if not sel.any():
             continue

@@ -14,7 +14,7 @@ after which |response| stays within 5 % of the passive peak of the same response
 from __future__ import annotations
 
 import math
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
@@ -148,7 +148,7 @@ def table_rms(controller: str, damper: str = "seed", gains: str = "designed", du
     out: dict = {}
     for act in ACTUATORS:
         rows = []
-        for lag in sorted(set(round(x, 4) for x in lags)):
+        for lag in sorted({round(x, 4) for x in lags}):
             if progress:
                 progress(f"table 4.{7 if controller == 'I' else 8} {act} lag {lag * 1000:.1f} ms")
             r = _run(name, act, damper, lag, road_input, gains)

@@ -25,12 +25,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from controllers import road
 from controllers.discrete import zoh
 from controllers.lag import LagLine
 from controllers.laws.base import ControlLaw, Measurement
 from controllers.models import quarter_car
 from controllers.params import BinghamParams, LagParams, QuarterCarParams
-from controllers import road
 
 V_EPS = 1e-3
 """Regularisation of sgn(v) in the plant [m/s]."""
@@ -97,7 +97,7 @@ class SimResult:
         """RMS of body acceleration [m/s^2], deflection [m], tyre deflection [m] and tyre
         load [N] after ``road.skip``; inf when diverged."""
         if self.diverged:
-            return {k: math.inf for k in ("body_accel", "deflection", "tyre_defl", "tyre_load")}
+            return dict.fromkeys(("body_accel", "deflection", "tyre_defl", "tyre_load"), math.inf)
         w = self._window()
         return {k: float(np.sqrt(np.mean(np.square(getattr(self, k)[w]))))
                 for k in ("body_accel", "deflection", "tyre_defl", "tyre_load")}
@@ -105,7 +105,7 @@ class SimResult:
     def peaks(self) -> dict[str, float]:
         """Peak |value| of each response (inf when diverged)."""
         if self.diverged:
-            return {k: math.inf for k in ("body_accel", "deflection", "tyre_defl", "tyre_load")}
+            return dict.fromkeys(("body_accel", "deflection", "tyre_defl", "tyre_load"), math.inf)
         return {k: float(np.max(np.abs(getattr(self, k)))) for k in ("body_accel", "deflection", "tyre_defl", "tyre_load")}
 
     def settling_time(self, name: str, band: float, final_window: float = 0.2) -> float:

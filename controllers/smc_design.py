@@ -46,7 +46,8 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import asdict, dataclass, field, replace as dc_replace
+from dataclasses import asdict, dataclass, field
+from dataclasses import replace as dc_replace
 
 import numpy as np
 
@@ -92,7 +93,7 @@ class SMCGains:
         if not (math.isfinite(self.tau) and self.tau >= 0):
             raise ValueError(f"SMC tau must be >= 0 s, got {self.tau!r}")
 
-    def replace(self, **changes) -> "SMCGains":
+    def replace(self, **changes) -> SMCGains:
         """A copy with the given fields changed; None values are ignored."""
         changes = {k: v for k, v in changes.items() if v is not None}
         return dc_replace(self, **changes) if changes else self

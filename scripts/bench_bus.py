@@ -27,8 +27,8 @@ import can
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-from rig.bus import open_bus  # noqa: E402
-from rig.errors import BusError  # noqa: E402
+from rig.bus import open_bus
+from rig.errors import BusError
 
 PING, PONG, STOP = 0x100, 0x101, 0x102
 TARGET_P50_US, TARGET_P99_US, TARGET_RATIO = 30.0, 150.0, 10.0

@@ -22,10 +22,10 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-import can  # noqa: E402
+import can
 
-from rig import DBC_PATH, e2e  # noqa: E402
-from rig.codec import COUNTER_SIGNAL, CRC_SIGNAL, UNIT_FACTORS, Codec  # noqa: E402
+from rig import DBC_PATH, e2e
+from rig.codec import COUNTER_SIGNAL, CRC_SIGNAL, UNIT_FACTORS, Codec
 
 TARGET_US = 5.0
 
@@ -98,7 +98,7 @@ def run(n: int = 20000, message: str | None = None, dbc_path: Path = DBC_PATH) -
     block = 16 * len(names)  # whole counter cycles per message: each pass replays in order
     n = max(block, -(-n // block) * block)
     seq = [names[k % len(names)] for k in range(n)]
-    visits = {name: 0 for name in names}
+    visits = dict.fromkeys(names, 0)
     rx_msgs = []
     for name in seq:
         rx_msgs.append(frames[name][visits[name] % 16])

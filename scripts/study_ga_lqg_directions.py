@@ -101,7 +101,7 @@ def weights_sweep() -> None:
             best = min((ga_lqg.index_j(ga_lqg.rms_lqg(replace(setup.base, ks=float(ks), kt=float(kt)), setup),
                                        setup), float(ks), float(kt)) for ks in KS for kt in KT)
             keff = ga_lqg.effective_stiffness(setup.base, setup)
-            print(f"{str(weights):<28} {rho:>10.0e} {keff:>15.0f} {best[1]:>8.0f} {best[2]:>8.0f}")
+            print(f"{weights!s:<28} {rho:>10.0e} {keff:>15.0f} {best[1]:>8.0f} {best[2]:>8.0f}")
 
 
 def seed_structures(setup: ga_lqg.GALQGSetup) -> dict[str, tuple[float, float, float]]:

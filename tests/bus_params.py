@@ -1,8 +1,7 @@
 """Bus parametrisation for integration tests: the virtual bus always, SocketCAN where vcan0 exists.
 
-Use in any test module::
-
-    from bus_params import BUS_SPECS, bus_spec, fresh_spec   # noqa: F401  (bus_spec is a fixture)
+The ``bus_spec`` fixture (defined in conftest.py from BUS_SPECS and fresh_spec, so every test
+module has it without an import)::
 
     def test_something(bus_spec):          # runs once per available bus
         bus = rig.bus.open_bus(bus_spec)   # "rigvbus:<fresh channel>" or "socketcan:vcan0"
@@ -47,9 +46,3 @@ def fresh_spec(kind: str = "rigvbus") -> str:
     if kind == "socketcan":
         return f"socketcan:{SOCKETCAN_CHANNEL}"
     raise ValueError(f"unknown bus kind {kind!r}")
-
-
-@pytest.fixture(params=BUS_SPECS)
-def bus_spec(request) -> str:
-    """A bus spec per available bus kind, with a fresh channel for rigvbus."""
-    return fresh_spec(request.param)

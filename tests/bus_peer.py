@@ -17,9 +17,9 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-import can  # noqa: E402
+import can
 
-from rig.bus import open_bus  # noqa: E402
+from rig.bus import open_bus
 
 
 def main(argv: list[str]) -> int:

@@ -1,4 +1,5 @@
-"""Suite-wide fixtures: fail any test that leaves a child process or a python-can bus behind."""
+"""Suite-wide fixtures: `bus_spec` (one run per available bus), and fail any test that leaves a child
+process or a python-can bus behind."""
 from __future__ import annotations
 
 import os
@@ -7,6 +8,7 @@ from pathlib import Path
 
 import can
 import pytest
+from bus_params import BUS_SPECS, fresh_spec
 
 
 def _children(pid: int) -> set[int]:
@@ -43,6 +45,12 @@ def _is_resource_tracker(pid: int) -> bool:
 
 def _leaked_since(before: set[int]) -> set[int]:
     return {pid for pid in _children(os.getpid()) - before if not _is_resource_tracker(pid)}
+
+
+@pytest.fixture(params=BUS_SPECS)
+def bus_spec(request) -> str:
+    """A bus spec per available bus kind (bus_params.BUS_SPECS), with a fresh channel for rigvbus."""
+    return fresh_spec(request.param)
 
 
 @pytest.fixture(autouse=True)

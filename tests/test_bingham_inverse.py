@@ -19,7 +19,7 @@ PRESETS = list(DAMPER_PRESETS.values())
 LINEAR = BinghamParams(cs=500.0, a1=0.0, a2=1000.0, a3=100.0, i_min=0.0, i_max=2.0)
 CONCAVE = BinghamParams(cs=500.0, a1=-100.0, a2=1000.0, a3=100.0, i_min=0.2, i_max=3.0)
 CONVEX_NEG_A2 = BinghamParams(cs=0.0, a1=500.0, a2=-200.0, a3=300.0, i_min=0.5, i_max=2.5)
-ALL = PRESETS + [LINEAR, CONCAVE, CONVEX_NEG_A2]
+ALL = [*PRESETS, LINEAR, CONCAVE, CONVEX_NEG_A2]
 
 params_st = st.sampled_from(ALL)
 speed_st = st.floats(min_value=2 * DEAD_BAND, max_value=2.0)

@@ -3,8 +3,8 @@ from __future__ import annotations
 
 import can
 import pytest
-
 from bus_params import SOCKETCAN_OK, fresh_spec
+
 from rig.bus import DEFAULT_BUS, open_bus, parse_spec, socketcan_available
 from rig.bus.vbus import VirtualRigBus
 from rig.errors import BusError, RigError
@@ -69,7 +69,7 @@ def test_socketcan_detection_matches_opening():
         open_bus("socketcan:vcan0").shutdown()
     else:
         assert reason
-        with pytest.raises(BusError, match="^cannot open bus socketcan:vcan0: "):
+        with pytest.raises(BusError, match=r"^cannot open bus socketcan:vcan0: "):
             open_bus("socketcan:vcan0")
 
 

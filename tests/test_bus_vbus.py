@@ -19,11 +19,10 @@ from pathlib import Path
 
 import can
 import pytest
+from bus_params import fresh_spec
 from can.exceptions import CanInitializationError, CanOperationError
 
-from bus_params import bus_spec, fresh_channel, fresh_spec  # noqa: F401  (fixture)
-from rig.bus import open_bus, parse_spec
-from rig.bus import vbus
+from rig.bus import open_bus, parse_spec, vbus
 from rig.errors import BusError
 
 PEER = Path(__file__).with_name("bus_peer.py")
@@ -217,11 +216,11 @@ def test_python_can_logger_records_frames_from_another_process(bus_spec, tmp_pat
         assert logger.stdout.readline().startswith("Connected to")  # it is on the bus
         sender = subprocess.run(
             [sys.executable, "-c",
-             "import sys, can; from rig.bus import open_bus\n"
-             "bus = open_bus(sys.argv[1])\n"
-             "for i in range(20): bus.send(can.Message(arbitration_id=0x300 + i, "
-             "data=bytes([i] * 8), is_extended_id=False))\n"
-             "bus.shutdown()", bus_spec],
+             ("import sys, can; from rig.bus import open_bus\n"
+              "bus = open_bus(sys.argv[1])\n"
+              "for i in range(20): bus.send(can.Message(arbitration_id=0x300 + i, "
+              "data=bytes([i] * 8), is_extended_id=False))\n"
+              "bus.shutdown()"), bus_spec],
             capture_output=True, text=True, timeout=30,
         )
         assert sender.returncode == 0, sender.stderr
@@ -450,7 +449,7 @@ def test_python_can_logger_records_a_running_rig(tmp_path):
                 logger.communicate()
     codec = Codec()
     body = codec.frame_id("DAQ_ACCEL_BODY")
-    frames = [m for m in can.LogReader(str(log))]
+    frames = list(can.LogReader(str(log)))
     decoded = [codec.decode(m) for m in frames if m.arbitration_id == body]
     assert len(decoded) >= 20 and all(f is not None for f in decoded)
     assert sum(codec.drops.values()) == 0, codec.drops
@@ -562,7 +561,7 @@ def test_spin_before_sleep_still_delivers_and_times_out(spec, buses, ring_path):
         timer.join()
         assert msg is not None and bytes(msg.data) == b"\x07"
     for bad in (-1, 1.0, "fast", float("nan")):
-        with pytest.raises(BusError, match="spin_s .* out of range"):
+        with pytest.raises(BusError, match=r"spin_s .* out of range"):
             open_bus(spec, spin_s=bad)
 
 

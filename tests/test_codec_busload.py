@@ -13,8 +13,15 @@ import pytest
 
 from rig import DBC_PATH
 from rig.busload import (
-    CONFIGURATIONS, LOAD_LIMIT, all_bus_loads, bus_load, classic_frame_bits, default_loop_rate,
-    fd_frame_bits, format_table, frame_time,
+    CONFIGURATIONS,
+    LOAD_LIMIT,
+    all_bus_loads,
+    bus_load,
+    classic_frame_bits,
+    default_loop_rate,
+    fd_frame_bits,
+    format_table,
+    frame_time,
 )
 from rig.codec import load_database
 from rig.errors import CodecError

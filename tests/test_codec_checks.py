@@ -51,7 +51,7 @@ def test_choice_names_encode_and_decode_as_raw(tx, rx):
     assert frame.values["MODE"] == 4
     assert rx.choice_name("RIG_HEARTBEAT", "MODE", frame.values["MODE"]) == "ESTOP"
     assert rx.choice_value("SHAKER_STATUS", "STATE", "INTERLOCK") == 3
-    with pytest.raises(CodecError, match="MODE.*RUNNING"):
+    with pytest.raises(CodecError, match=r"MODE.*RUNNING"):
         tx.encode("RIG_HEARTBEAT", {"MODE": "RUNNING"})
     with pytest.raises(CodecError, match="COIL_CURRENT_FL"):
         tx.encode("RIG_DAMPER_CMD", {"COIL_CURRENT_FL": "RUN"})
@@ -205,7 +205,7 @@ def test_drop_keys_and_reset(tx, rx):
 
 
 def test_nan_is_refused_naming_the_signal(tx):
-    with pytest.raises(CodecError, match="DEFLECTION_RL.*NaN"):
+    with pytest.raises(CodecError, match=r"DEFLECTION_RL.*NaN"):
         tx.encode("DAQ_DEFLECTION", {"DEFLECTION_RL": math.nan})
 
 
@@ -232,7 +232,7 @@ def test_strict_validation_names_signal_and_range(tx):
         tx.validate("RIG_DRIVE_CMD", {"POST_SETPOINT_RR": 0.3})
     text = str(info.value)
     assert "RIG_DRIVE_CMD.POST_SETPOINT_RR" in text and "0.3 m" in text and "0.20475" in text and "-0.2048" in text
-    with pytest.raises(CodecError, match="COIL_CURRENT_FR.*4.095"):
+    with pytest.raises(CodecError, match=r"COIL_CURRENT_FR.*4.095"):
         tx.encode_strict("RIG_DAMPER_CMD", {"COIL_CURRENT_FR": 4.2})
     with pytest.raises(CodecError, match="COIL_CURRENT_FL"):
         tx.validate("RIG_DAMPER_CMD", {"COIL_CURRENT_FL": -0.001})
@@ -288,12 +288,12 @@ def _dbc(tmp_path, unit="mm", crc_start=56):
 
 
 def test_dbc_with_misaligned_crc_is_refused(tmp_path):
-    with pytest.raises(CodecError, match="M.CRC.*byte-aligned"):
+    with pytest.raises(CodecError, match=r"M.CRC.*byte-aligned"):
         Codec(_dbc(tmp_path, crc_start=52))
 
 
 def test_dbc_with_unknown_unit_is_refused(tmp_path):
-    with pytest.raises(CodecError, match="M.X.*furlong"):
+    with pytest.raises(CodecError, match=r"M.X.*furlong"):
         Codec(_dbc(tmp_path, unit="furlong"))
 
 

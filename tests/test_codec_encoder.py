@@ -23,7 +23,7 @@ MESSAGE_FIELDS = ("timestamp", "arbitration_id", "is_extended_id", "is_remote_fr
 def subset_values(draw):
     """(name, signals in a random order, possibly a subset and with COUNTER/CRC, values, counter)."""
     name = draw(st.sampled_from(NAMES))
-    sigs = [s for s in CODEC.message(name).signals]
+    sigs = list(CODEC.message(name).signals)
     chosen = draw(st.permutations(sigs))
     chosen = chosen[:draw(st.integers(0, len(chosen)))]
     values = []
@@ -105,7 +105,7 @@ def groups(draw):
 
 def _draw_for(draw, name):
     """A random subset of `name`'s signals in a random order, and values for them."""
-    sigs = draw(st.permutations([s for s in CODEC.message(name).signals]))
+    sigs = draw(st.permutations(list(CODEC.message(name).signals)))
     sigs = sigs[:draw(st.integers(0, len(sigs)))]
     values = []
     for s in sigs:

@@ -151,7 +151,7 @@ def test_arbitrary_frames_never_raise(frame_id, payload, extended):
 @PROPS
 @given(st.sampled_from(NAMES), st.data())
 def test_strict_refuses_out_of_range_and_names_the_signal(name, data):
-    signal = data.draw(st.sampled_from([s for s in _payload_signals(name)]))
+    signal = data.draw(st.sampled_from(list(_payload_signals(name))))
     lo, hi = CODEC.signal_range(name, signal.name)
     span = hi - lo
     value = data.draw(st.one_of(st.floats(hi + 0.01 * span + 1e-9, hi + 10 * span + 1),

@@ -26,7 +26,7 @@ def test_ga_lqg_json_small(capsys, tmp_path):
     assert data["table_4_2"]["ours"]["before"]["kt"] == 120000.0
     assert (tmp_path / "ga_lqg_convergence.png").stat().st_size > 1000
     assert "ga-lqg:" in err                    # progress on stderr
-    rc2, out2, _ = run(["design", "ga-lqg", "--population", "8", "--generations", "3", "--executor", "serial",
+    _, out2, _ = run(["design", "ga-lqg", "--population", "8", "--generations", "3", "--executor", "serial",
                         "--seed", "4", "--json"], capsys)
     assert json.loads(out2)["table_4_2"]["ours"]["after"] == data["table_4_2"]["ours"]["after"]
 
@@ -48,10 +48,10 @@ def test_ga_lqg_on_a_local_dask_cluster_gives_the_serial_tables(capsys, monkeypa
 
     monkeypatch.setattr(_studies_common._DaskExecutor, "submit", spying_submit)
     small = ["design", "ga-lqg", "--population", "8", "--generations", "2", "--seed", "5", "--json"]
-    rc, out, _ = run(small + ["--executor", "dask", "--workers", "2"], capsys)
+    rc, out, _ = run([*small, "--executor", "dask", "--workers", "2"], capsys)
     assert workers_seen and all(addr.startswith("tcp://127.0.0.1:") for addr in workers_seen)
     assert rc == 0
-    rc2, out2, _ = run(small + ["--executor", "serial"], capsys)
+    rc2, out2, _ = run([*small, "--executor", "serial"], capsys)
     assert rc2 == 0
     dask_run, serial = json.loads(out), json.loads(out2)
     assert dask_run["table_4_2"] == serial["table_4_2"]
@@ -76,7 +76,7 @@ def test_reduce_json_order_8(capsys):
     ["design", "h2hinf", "--gamma0", "0"],
 ])
 def test_user_errors_are_one_line(argv, capsys):
-    rc, out, err = run(argv, capsys)
+    rc, _, err = run(argv, capsys)
     assert rc == 1
     lines = [ln for ln in err.splitlines() if ln.strip()]
     assert len(lines) == 1 and "error:" in lines[0] and "Traceback" not in err

@@ -2,15 +2,15 @@
 from __future__ import annotations
 
 import importlib.util
+import itertools
 import math
-from dataclasses import replace
 from concurrent.futures import ThreadPoolExecutor
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
-from controllers.design import ga
-from controllers.design import ga_lqg
+from controllers.design import ga, ga_lqg
 
 
 def test_coding_roundtrip_and_formula():
@@ -84,7 +84,7 @@ def test_mutation_rate_and_single_bit():
 def test_stagnation_rule_raises_pm_then_stops():
     rule = ga.StagnationRule(pm=0.1, patience=15, boost=0.10, extra=5)
     assert not rule.update(1.0)
-    for g in range(14):
+    for _ in range(14):
         assert not rule.update(1.0)
         assert rule.pm == pytest.approx(0.1)
     assert not rule.update(1.0)          # 15th unchanged generation: raise Pm by 10 %
@@ -121,7 +121,7 @@ def test_run_ga_finds_optimum_and_is_reproducible():
     assert np.allclose(r1.best_x, [1.0, -2.0], atol=0.3)
     np.testing.assert_array_equal(r1.best_x, r2.best_x)
     best = [h["f_max"] for h in r1.history]
-    assert all(b2 >= b1 - 1e-12 for b1, b2 in zip(best, best[1:]))   # elitism: monotone
+    assert all(b2 >= b1 - 1e-12 for b1, b2 in itertools.pairwise(best))   # elitism: monotone
     assert r1.stop_reason in {"delta_f", "stagnation", "max_generations"}
 
 
@@ -188,7 +188,7 @@ def test_rms_scales_with_sqrt_speed():
 def test_ga_lqg_small_run_lowers_kt_and_improves_j():
     cfg = ga.GAConfig(population=24, max_generations=12)
     result, setup = ga_lqg.run_ga_lqg(config=cfg, rng=3)
-    ks, kt, m1 = result.best_x
+    ks, kt, _ = result.best_x
     assert kt < SETUP.base.kt                     # the seed's direction: softer tyre
     t = ga_lqg.tables(result, setup)
     assert t["J_after"] < t["J_before"]
@@ -221,7 +221,7 @@ def test_passive_travel_does_not_depend_on_ks_or_kt(ks, kt, m1, cs):
 def test_passive_body_accel_rises_with_ks():
     W = SETUP.road_intensity()
     acc = [ga_lqg.rms_passive(ga_lqg.Structure(ks=ks), W)[0] for ks in (8000.0, 11000.0, 14000.0, 18000.0)]
-    assert all(b > a for a, b in zip(acc, acc[1:]))
+    assert all(b > a for a, b in itertools.pairwise(acc))
     assert acc[-1] / acc[0] > 1.2           # 0.89 -> 1.13 m/s^2
 
 

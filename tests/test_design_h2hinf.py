@@ -169,7 +169,7 @@ def test_dilated_lmis_hold_by_eigenvalues(dilated):
         for lmi, margin in r.closed_loop_margins.items():
             assert margin > -1e-7, (name, lmi, margin)
         # the closed loop is stable: eigenvalues of A_cl
-        CL = hh.closed_loop(P := small_plant(), r.K)
+        CL = hh.closed_loop(small_plant(), r.K)
         assert np.max(np.linalg.eigvals(np.asarray(CL.A)).real) < 0, name
     assert res["scheme1"].extra["lyapunov_distinct"] > 1e-3     # two different Lyapunov matrices
 
@@ -194,7 +194,9 @@ def test_dilated_is_less_conservative_than_common(solved, dilated):
     assert dil["hinf"].bound_hinf == pytest.approx(common["hinf"].bound_hinf, rel=1e-4)
     assert dil["h2"].bound_h2 == pytest.approx(common["h2"].bound_h2, rel=1e-4)
     assert dil["scheme1"].bound_h2 < 0.97 * common["scheme1"].bound_h2
-    obj = lambda r: 0.5 * r.bound_hinf**2 + 0.5 * r.bound_h2**2
+    def obj(r):
+        return 0.5 * r.bound_hinf**2 + 0.5 * r.bound_h2**2
+
     assert obj(dil["scheme2"]) < obj(common["scheme2"])
 
 

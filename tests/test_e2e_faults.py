@@ -14,8 +14,6 @@ import sys
 import time
 from pathlib import Path
 
-import pytest
-
 from rig.mcaplog import read_log
 from rig.report import build_report
 from rig.virtual_rig import remove_channel
@@ -48,8 +46,8 @@ def descendants(pid: int) -> dict[int, str]:
 
 def start_run(tmp_path, *extra):
     log = tmp_path / "run.mcap"
-    proc = subprocess.Popen(RIG + ["run", "--controller", "I", "--profile", "random", "--duration", "20",
-                                   "--log", str(log), "--json", *extra],
+    proc = subprocess.Popen([*RIG, "run", "--controller", "I", "--profile", "random", "--duration", "20",
+                             "--log", str(log), "--json", *extra],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     return proc, log
 
@@ -146,7 +144,7 @@ def test_sigterm_ramps_down_and_closes_the_log(tmp_path):
     try:
         wait_running(proc, log)
         proc.send_signal(signal.SIGTERM)
-        out, err = proc.communicate(timeout=GUARD_S)
+        out, _ = proc.communicate(timeout=GUARD_S)
     finally:
         if proc.poll() is None:
             proc.kill()
@@ -163,7 +161,7 @@ def test_sigterm_ramps_down_and_closes_the_log(tmp_path):
 
 
 def test_over_limit_profile_refused_with_one_line(tmp_path):
-    proc = subprocess.run(RIG + ["run", "--profile", "seed-bump", "--log", str(tmp_path / "x.mcap")],
+    proc = subprocess.run([*RIG, "run", "--profile", "seed-bump", "--log", str(tmp_path / "x.mcap")],
                           capture_output=True, text=True, timeout=GUARD_S)
     assert proc.returncode == 1
     lines = proc.stderr.strip().splitlines()

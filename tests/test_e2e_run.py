@@ -5,7 +5,6 @@ controller comparison on the random drive; corrupted frames; sensor dropout; ove
 """
 from __future__ import annotations
 
-import json
 from dataclasses import replace
 
 import pytest

@@ -184,7 +184,7 @@ def test_not_the_predictor_gain_of_dlqe():
 
 
 def test_estimate_error_against_truth_with_dbc_noise(run):
-    truth, est, deflections, forces = run
+    truth, est, deflections, _ = run
     for name in ("steady", "generic"):
         rel = rel_rms_error(truth, est[name])
         for i, key in enumerate(TOLERANCE):
@@ -264,7 +264,7 @@ def test_bad_noise_raises(field):
 
 def test_damper_force_estimate_beats_the_belief(run):
     """The accelerometer sees the true force: u + d is closer to it than the loop's belief u."""
-    truth, est, _, forces = run
+    _, est, _, forces = run
     u_true, belief = forces[SETTLE:, 0], forces[SETTLE:, 1]
     err_belief = np.sqrt(((belief - u_true) ** 2).mean())
     err_est = np.sqrt(((est["steady_force"][SETTLE:] - u_true) ** 2).mean())

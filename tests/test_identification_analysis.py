@@ -1,5 +1,4 @@
 """Step-lag analysis and Bingham least squares on synthetic bench records (no bus)."""
-import math
 
 import numpy as np
 import pytest

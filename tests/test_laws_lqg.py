@@ -45,4 +45,4 @@ def test_lqg_law_is_minus_kc_on_state_and_post():
     kc = np.array(law.describe()["Kc"])
     x = (0.001, 0.002, 0.03, -0.05)
     u = law.update(Measurement(0.0, 0.002, 0.004, 0.0), x)
-    assert u == pytest.approx(-(kc @ np.array(list(x) + [0.004])))
+    assert u == pytest.approx(-(kc @ np.array([*x, 0.004])))

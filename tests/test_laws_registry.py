@@ -198,7 +198,7 @@ def test_exact_predictor_sees_tau_ahead_on_the_nominal_model():
     pending = [0.0] * n
     predicted, actual = [], []
     w = 0.004
-    for k in range(300):
+    for _ in range(300):
         law.update(Measurement(0.0, x[1], w, 0.0), tuple(x))
         predicted.append(law._clip_velocity(tuple(x)))
         actual.append(x[3])

@@ -1,6 +1,7 @@
 """Loop core with fakes: sample assembly, the mode sequence, safety trips and the ramp-down."""
 from __future__ import annotations
 
+import itertools
 from types import SimpleNamespace
 
 import pytest
@@ -267,14 +268,14 @@ def test_current_belief_each_change_takes_its_own_dead_time():
     dt = 0.002
     belief = CurrentBelief(LagParams(0.012, 0.008, 0.006, 0.022), dt, i0=1.0)
     trace = []
-    for k in range(30):
+    for _ in range(30):
         belief.push(0.0)
         trace.append(belief.step())
     assert trace[2] == 1.0 and trace[3] < 1.0  # 3 samples = 6 ms of fall dead time
-    assert all(b <= a for a, b in zip(trace, trace[1:]))  # monotone, never back up
+    assert all(b <= a for a, b in itertools.pairwise(trace))  # monotone, never back up
     belief = CurrentBelief(LagParams(0.012, 0.008, 0.006, 0.022), dt, i0=0.0)
     up = []
-    for k in range(30):
+    for _ in range(30):
         belief.push(2.0)
         up.append(belief.step())
     assert up[5] == 0.0 and up[6] > 0.0  # 6 samples = 12 ms of rise dead time

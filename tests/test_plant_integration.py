@@ -2,6 +2,7 @@
 "How it is judged"). Each test starts its own plant on its own channel and ends it."""
 from __future__ import annotations
 
+import itertools
 import math
 import signal
 import subprocess
@@ -13,7 +14,6 @@ import numpy as np
 import pytest
 from scipy import signal as sps
 
-from bus_params import bus_spec  # noqa: F401  (fixture)
 from rig import CORNERS
 from rig.bus import open_bus
 from rig.codec import Codec
@@ -162,7 +162,7 @@ def test_realtime_sensor_frames_rate_counters_coherent(bus_spec, rate):
     assert period == pytest.approx(1.0 / rate, rel=0.25)
     per_drv, per_shk = round(0.010 * rate), round(0.020 * rate)
     body = [i for i, n in enumerate(order) if n == "DAQ_ACCEL_BODY" and i > first]
-    between = [order[a + 1:b] for a, b in zip(body, body[1:])]
+    between = [order[a + 1:b] for a, b in itertools.pairwise(body)]
     drv = sum("DRV_STATUS" in g for g in between)
     shk = sum("SHAKER_STATUS" in g for g in between)
     assert drv == pytest.approx(len(between) / per_drv, abs=2)
@@ -259,7 +259,7 @@ def run_fault(bus_spec, tmp_path, inject, n_ok=60, n_fault=60, extra_cfg=""):
     try:
         with PlantProc(bus_spec, "--model", "quarter", "--clock", "lockstep", config=cfg) as plant:
             ctl.heartbeat()
-            for n in range(n_ok):
+            for _ in range(n_ok):
                 fr = ctl.sample()
                 ctl.answer(fr["_counter"], drive=(0.01, 0, 0, 0), currents=(1.0, 1.0, 1.0, 1.0))
             ok_status = dict(ctl.status)
@@ -286,7 +286,7 @@ def test_watchdog_trips_when_commands_stop(bus_spec, tmp_path):
 
 
 def test_watchdog_trips_on_bad_crc_commands_which_are_counted(bus_spec, tmp_path):
-    ok, bad, ctl, stderr = run_fault(
+    ok, bad, _, stderr = run_fault(
         bus_spec, tmp_path, lambda c, n, k: c.answer(k, drive=(0.01, 0, 0, 0), currents=(1.0,) * 4, corrupt=True))
     assert ok["DRV_STATUS"]["WATCHDOG"] == 0
     assert bad["DRV_STATUS"]["WATCHDOG"] == 1 and bad["DRV_STATUS"]["FAILSAFE"] == 1
@@ -295,14 +295,14 @@ def test_watchdog_trips_on_bad_crc_commands_which_are_counted(bus_spec, tmp_path
 
 
 def test_interlock_on_over_stroke_setpoint(bus_spec, tmp_path):
-    ok, bad, ctl, _ = run_fault(
+    ok, bad, _, _ = run_fault(
         bus_spec, tmp_path, lambda c, n, k: c.answer(k, drive=(0.15, 0, 0, 0), currents=(1.0,) * 4))
     assert ok["SHAKER_STATUS"]["STATE"] == 2  # RUNNING
     assert bad["SHAKER_STATUS"]["STATE"] == 3 and bad["SHAKER_STATUS"]["CAUSE"] == 1  # INTERLOCK SETPOINT_STROKE
 
 
 def test_interlock_on_feedback_limit(bus_spec, tmp_path):
-    ok, bad, ctl, _ = run_fault(
+    ok, bad, _, _ = run_fault(
         bus_spec, tmp_path, lambda c, n, k: c.answer(k, drive=(0.05, 0, 0, 0), currents=(1.0,) * 4),
         extra_cfg="[shaker]\nfeedback_limit_m = 0.03\n")
     assert ok["SHAKER_STATUS"]["STATE"] == 2
@@ -310,7 +310,7 @@ def test_interlock_on_feedback_limit(bus_spec, tmp_path):
 
 
 def test_estop_interlocks_shaker_and_failsafes_driver(bus_spec, tmp_path):
-    ok, bad, ctl, _ = run_fault(
+    ok, bad, _, _ = run_fault(
         bus_spec, tmp_path, lambda c, n, k: c.answer(k, drive=(0.01, 0, 0, 0), currents=(1.0,) * 4, mode=RIG_ESTOP))
     assert ok["DRV_STATUS"]["FAILSAFE"] == 0
     assert bad["SHAKER_STATUS"]["STATE"] == 3 and bad["SHAKER_STATUS"]["CAUSE"] == 3  # INTERLOCK ESTOP
@@ -325,7 +325,7 @@ def test_drive_timeout_holds_shaker(bus_spec, tmp_path):
         c.heartbeat()
         c.bus.send(c.codec.encode("RIG_DAMPER_CMD", values))
 
-    ok, bad, ctl, _ = run_fault(bus_spec, tmp_path, no_drive)
+    _, bad, _, _ = run_fault(bus_spec, tmp_path, no_drive)
     assert bad["SHAKER_STATUS"]["STATE"] == 4 and bad["SHAKER_STATUS"]["CAUSE"] == 4  # HOLD DRIVE_TIMEOUT
     assert bad["DRV_STATUS"]["WATCHDOG"] == 0
 
@@ -352,7 +352,7 @@ def test_bad_frames_are_counted_and_ignored(bus_spec, tmp_path):
             c.bus.send(msg)  # same counter again
         c.answer(k, drive=(0.01, 0, 0, 0), currents=(1.0,) * 4)
 
-    ok, bad, ctl, stderr = run_fault(bus_spec, tmp_path, junk, n_fault=40)
+    _, bad, _, stderr = run_fault(bus_spec, tmp_path, junk, n_fault=40)
     assert bad["DRV_STATUS"]["WATCHDOG"] == 0 and bad["SHAKER_STATUS"]["STATE"] == 2
     line = counts(stderr)
     for reason in ("bad_crc 10", "wrong_length 10", "unknown_id 10", "counter_repeat 10", "counter_skip 10"):

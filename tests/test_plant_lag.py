@@ -1,6 +1,7 @@
 """Coil-current lag: pure delay then first-order lag, rising and falling apart (Table 4.4)."""
 from __future__ import annotations
 
+import itertools
 import math
 
 import pytest
@@ -115,7 +116,7 @@ def _reference(lag: LagParams, i0: float, changes, t_end: float) -> float:
                 best = item
         return best[2]
 
-    for ta, tb in zip(cuts, cuts[1:]):
+    for ta, tb in itertools.pairwise(cuts):
         e = target(0.5 * (ta + tb))
         tau = lag.time_constant_rise if e > i else lag.time_constant_fall
         i = e if tau <= 0 or e == i else e + (i - e) * math.exp(-(tb - ta) / tau)

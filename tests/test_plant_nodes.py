@@ -4,8 +4,24 @@ from __future__ import annotations
 import pytest
 
 from rig import CORNERS
-from rig.plant.nodes import (ARMED, CAUSE_ESTOP, DRIVE_TIMEOUT, ESTOP, FEEDBACK_LIMIT, HOLD, IDLE, INTERLOCK, OFF,
-                             READY, RUN, RUNNING, SAFE, SETPOINT_STROKE, Driver, Shaker)
+from rig.plant.nodes import (
+    ARMED,
+    CAUSE_ESTOP,
+    DRIVE_TIMEOUT,
+    ESTOP,
+    FEEDBACK_LIMIT,
+    HOLD,
+    IDLE,
+    INTERLOCK,
+    OFF,
+    READY,
+    RUN,
+    RUNNING,
+    SAFE,
+    SETPOINT_STROKE,
+    Driver,
+    Shaker,
+)
 from rig.plant.settings import build_settings
 from rig.plant.sim import Plant
 
@@ -115,14 +131,14 @@ def test_shaker_feedback_limit_and_estop():
 def test_plant_sample_frames_order_and_status_cadence():
     p = Plant(build_settings({}))
     names = []
-    for n in range(11):
+    for _ in range(11):
         names.append([name for name, _ in p.sample()])
         p.step()
     daq = ["DAQ_POST", "DAQ_DEFLECTION", "DAQ_ACCEL_WHEEL", "DAQ_TYRE_LOAD", "DAQ_ACCEL_BODY"]
-    assert names[0] == daq + ["DRV_STATUS", "SHAKER_STATUS"]
+    assert names[0] == [*daq, "DRV_STATUS", "SHAKER_STATUS"]
     assert names[1] == daq
-    assert names[5] == daq + ["DRV_STATUS"]
-    assert names[10] == daq + ["DRV_STATUS", "SHAKER_STATUS"]
+    assert names[5] == [*daq, "DRV_STATUS"]
+    assert names[10] == [*daq, "DRV_STATUS", "SHAKER_STATUS"]
 
 
 def test_plant_quarter_reports_fl_only_and_bench_frames():
@@ -135,7 +151,7 @@ def test_plant_quarter_reports_fl_only_and_bench_frames():
     assert all(frames[name][f"{prefix}_{c}"] == 0.0 for name, prefix in
                (("DAQ_POST", "POST_DISP"), ("DAQ_ACCEL_BODY", "BODY_ACCEL")) for c in CORNERS[1:])
     b = Plant(build_settings({"plant": {"model": "bench"}}))
-    assert [n for n, _ in b.sample()][0] == "BENCH_FORCE"
+    assert next(n for n, _ in b.sample()) == "BENCH_FORCE"
 
 
 def test_plant_watchdog_in_simulated_time_sets_flags():

@@ -8,10 +8,9 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from controllers.params import BinghamParams, QuarterCarParams
+from controllers.params import BinghamParams, FullCarParams, QuarterCarParams
 from rig.plant.models import make_model
 from rig.plant.models.full import corner_geometry, static_tyre_loads
-from controllers.params import FullCarParams
 from rig.plant.params import GRAVITY
 from rig.plant.settings import build_settings
 
@@ -107,9 +106,9 @@ def test_damper_dissipates_and_holds_spring_preload():
     q = QuarterCarParams()
     fmr = 500.0
     energy, rel = [], []
-    for n in range(3000):
+    for _ in range(3000):
         m.step([0.02], [fmr], [fmr])
-        x2, x1, v2, v1, x0, v0 = m.body_state()
+        x2, x1, v2, v1, x0, _ = m.body_state()
         energy.append(0.5 * q.m2 * v2 ** 2 + 0.5 * q.m1 * v1 ** 2 + 0.5 * q.ks * (x2 - x1) ** 2
                       + 0.5 * q.kt * (x1 - x0) ** 2)
         rel.append(v2 - v1)
@@ -141,7 +140,7 @@ def test_post_tracks_setpoint_with_second_order_and_limits():
     s = build_settings({"posts": {"velocity_limit_mps": 0.3}})
     m = make_model(s)
     pos, vel = [], []
-    for n in range(500):
+    for _ in range(500):
         m.step([0.05], [0.0], [0.0])
         p, v = m.post_state()
         pos.append(p[0])
@@ -151,7 +150,7 @@ def test_post_tracks_setpoint_with_second_order_and_limits():
     s2 = build_settings({})
     m2 = make_model(s2)
     pos2 = []
-    for n in range(200):
+    for _ in range(200):
         m2.step([0.001], [0.0], [0.0])
         pos2.append(m2.post_state()[0][0])
     overshoot = max(pos2) / 0.001 - 1
@@ -235,13 +234,13 @@ def test_bench_force_is_bingham():
     d = s.damper
     for n in range(1500):  # ramp at 4 mm/s
         m.step([0.004 * n * DT], [0.0], [0.0])
-    force, x, v = m.measure([1.0])
+    force, _, v = m.measure([1.0])
     assert v == pytest.approx(0.004, rel=0.05)  # ZOH setpoint stairs: the rod velocity ripples
     assert force == pytest.approx(d.cs * v + d.coulomb_force(1.0), rel=1e-4)
     m2 = make_model(s)
     for n in range(1500):
         m2.step([-0.004 * n * DT], [0.0], [0.0])
-    force, x, v = m2.measure([0.5])
+    force, _, v = m2.measure([0.5])
     assert v < 0 and force == pytest.approx(d.cs * v - d.coulomb_force(0.5), rel=1e-4)
 
 

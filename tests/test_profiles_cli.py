@@ -20,7 +20,7 @@ def _run(capsys, *argv):
 
 def test_profile_writes_csv_and_png_and_prints_one_line(tmp_path, capsys):
     csv_path = tmp_path / "r.csv"
-    rc, out, err = _run(capsys, "profile", "random", "--duration", "10", "--out", str(csv_path), "--seed", "2")
+    rc, out, _ = _run(capsys, "profile", "random", "--duration", "10", "--out", str(csv_path), "--seed", "2")
     assert rc == 0
     lines = out.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("random 10.00 s @ 500 Hz: FL 10.0 mm") and lines[0].endswith("[ok]")
@@ -69,7 +69,7 @@ def test_over_limit_written_only_with_no_check(tmp_path, capsys):
     (["design", "road", "--rate", "50"], "below 2.2 x the top road frequency"),
 ])
 def test_user_errors_are_one_line_exit_1(capsys, argv, match):
-    rc, out, err = _run(capsys, *argv)
+    rc, _, err = _run(capsys, *argv)
     assert rc == 1
     assert match in err and err.count("\n") == 1 and "Traceback" not in err
 

@@ -10,8 +10,16 @@ from controllers import road
 from rig import CORNERS
 from rig.errors import ConfigError, ProfileError
 from rig.profiles import (
-    DEFAULT_BUMP, SEED_WHEELBASE_M, DriveProfile, PostLimits, check_limits, load_csv, make_profile,
-    profile_names, ramp_window, save_csv,
+    DEFAULT_BUMP,
+    SEED_WHEELBASE_M,
+    DriveProfile,
+    PostLimits,
+    check_limits,
+    load_csv,
+    make_profile,
+    profile_names,
+    ramp_window,
+    save_csv,
 )
 
 RATE = 500.0
@@ -151,7 +159,7 @@ def test_bump_too_short_duration_refused():
 @pytest.mark.parametrize("name", ["random", "iso-B", "sweep", "bump"])
 def test_ramp_starts_and_ends_at_rest_with_continuous_velocity(name):
     p = make_profile(name, rate=RATE, seed=3)
-    v, a = p.derivatives()
+    v, _ = p.derivatives()
     assert np.all(p.x[0] == 0) and np.all(np.abs(p.x[-1]) < 1e-15)
     # velocity continuous from rest: the first and last steps are tiny compared with the peak
     peak_v = np.abs(v).max()
@@ -231,7 +239,7 @@ def test_iso_rms_follows_grade_between_the_ramps():
 
 
 def test_iso_high_grades_are_refused():
-    with pytest.raises(ProfileError, match="post (stroke|velocity) limit"):
+    with pytest.raises(ProfileError, match=r"post (stroke|velocity) limit"):
         make_profile("iso-E", seed=0)
 
 

@@ -1,6 +1,7 @@
 """Road inputs (seed 4.2): Table 4.1 RMS, PSD conversions, generators against their targets."""
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -21,7 +22,7 @@ def test_table_4_1_rms_matches_closed_form_within_0p1_percent(name):
 
 def test_grades_are_factor_four_apart_and_bounds_bracket_the_mean():
     names = list(road.GRADES)
-    for a, b in zip(names, names[1:]):
+    for a, b in itertools.pairwise(names):
         assert road.GRADES[b].gq_n0_m3 == pytest.approx(4 * road.GRADES[a].gq_n0_m3)
     for g in road.GRADES.values():
         assert g.lower_m3 < g.gq_n0_m3 < g.upper_m3
@@ -163,13 +164,13 @@ def test_band_limited_noise_has_its_band_and_unit_variance():
 
 
 def test_bump_eq_4_44_and_its_peaks():
-    h, l, u = 0.06, 0.1, 30 / 3.6
+    h, length, u = 0.06, 0.1, 30 / 3.6
     t = np.linspace(-0.01, 0.03, 40001)
-    x = road.bump(t, h, l, u)
+    x = road.bump(t, h, length, u)
     assert x.max() == pytest.approx(h, rel=1e-6)
-    assert x[t < 0].max() == 0 and x[t > l / u].max() == 0
-    assert road.bump(0.5 * l / u, h, l, u) == pytest.approx(h)
-    p = road.bump_peaks(h, l, u)
+    assert x[t < 0].max() == 0 and x[t > length / u].max() == 0
+    assert road.bump(0.5 * length / u, h, length, u) == pytest.approx(h)
+    p = road.bump_peaks(h, length, u)
     v = np.gradient(x, t)
     assert np.abs(v).max() == pytest.approx(p["velocity_mps"], rel=1e-3)
     assert p["velocity_mps"] == pytest.approx(15.708, rel=1e-4)  # the seed's bump: pi h u / l

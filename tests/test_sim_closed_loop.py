@@ -12,7 +12,7 @@ from controllers.laws import make_law
 from controllers.laws.base import ControlLaw
 from controllers.lqg import quarter_car_lqg_plant
 from controllers.models import quarter_car
-from controllers.params import AUTOMOTIVE_DAMPER, SEED_DAMPER
+from controllers.params import SEED_DAMPER
 from controllers.smc_design import design_smc
 
 

@@ -31,9 +31,9 @@ from controllers.models import full_car
 from controllers.params import FullCarParams
 
 __all__ = [
-    "FullCarHinf",
     "SEED_TABLE_4_10",
     "SEED_TABLE_4_11",
+    "FullCarHinf",
     "closed_loop",
     "design_fullcar_hinf",
     "generalized_plant",

@@ -23,9 +23,10 @@ Fitness evaluation goes through any ``concurrent.futures.Executor``-like object 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
 from concurrent.futures import Executor
 from dataclasses import dataclass, field
-from typing import Any, Callable, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -115,7 +116,7 @@ def three_point_crossover(a: np.ndarray, b: np.ndarray, rng: np.random.Generator
         return a.copy(), b.copy()
     cuts = np.sort(rng.choice(np.arange(1, n), size=min(points, n - 1), replace=False))
     mask = np.zeros(n, bool)
-    edges = list(cuts) + [n]
+    edges = [*cuts, n]
     for j in range(0, len(edges) - 1, 2):
         mask[edges[j]:edges[j + 1]] = True
     c, d = a.copy(), b.copy()

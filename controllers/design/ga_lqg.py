@@ -58,18 +58,18 @@ from controllers.design.ga import BinaryCoding, GAConfig, GAResult, Gene, run_ga
 from controllers.lqg import design_lqg
 
 __all__ = [
-    "GALQGSetup",
     "SEED_TABLE_4_2",
     "SEED_TABLE_4_3",
+    "GALQGSetup",
     "Structure",
+    "effective_stiffness",
     "evaluate_structure",
     "quarter_car_418",
     "rms_lqg",
     "rms_passive",
     "run_ga_lqg",
-    "simulate_lqg",
-    "effective_stiffness",
     "sensitivity",
+    "simulate_lqg",
 ]
 
 # Largest controllable force of the seed's MR damper (Table 4.5, eq. 4.32 at 2 A) [N]: the
@@ -121,7 +121,7 @@ class GALQGSetup:
     bounds: dict[str, tuple[float, float]] = field(default_factory=lambda: {
         "ks": (8000.0, 18000.0), "kt": (80000.0, 180000.0), "m1": (30.0, 40.0)})
 
-    def with_reference(self) -> "GALQGSetup":
+    def with_reference(self) -> GALQGSetup:
         return replace(self, reference=tuple(rms_passive(self.base, self.road_intensity())))
 
     def road_intensity(self, speed: float | None = None) -> float:
@@ -180,7 +180,7 @@ def rms_lqg(s: Structure, setup: GALQGSetup, speed: float | None = None) -> dict
     body_accel [m/s^2], tyre_load [N], travel [m], force [N] (controllable force U)."""
     W = setup.road_intensity(speed)
     m, d = design_for(s, setup, W)
-    A, B, C, D, G = m["A"], m["B"], m["C"], m["D"], m["G"]
+    A, B, C, G = m["A"], m["B"], m["C"], m["G"]
     Kc, Ki = d.Kc, d.Ki
     Acl = np.block([[A, -B @ Kc], [Ki @ C, A - B @ Kc - Ki @ C]])
     Bcl = np.block([[G, np.zeros((4, 1))], [np.zeros((4, 1)), Ki]])

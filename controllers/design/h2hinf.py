@@ -61,10 +61,10 @@ __all__ = [
     "SynthesisResult",
     "generalized_plant",
     "half_car_active",
+    "study",
     "synthesize",
     "synthesize_dilated",
     "synthesize_multi",
-    "study",
 ]
 
 WS_NUM, WS_DEN = (3.0, 132.0, 5800.0), (1.0, 132.0, 17400.0)          # eq. 4.49
@@ -394,7 +394,7 @@ def synthesize(plant: Plant, scheme: str, *, gamma0: float = 0.7, m1: float = 1.
     Bh = cp.Variable((n, ny))
     Ch = cp.Variable((nu, n))
     Dh = cp.Variable((nu, ny))
-    I = np.eye(n)
+    I = np.eye(n)  # noqa: E741  (the identity of the chapter's LMIs)
     cons = [cp.bmat([[X, I], [I, Y]]) >> eps * np.eye(2 * n)]
 
     def sym(M):
@@ -463,8 +463,8 @@ def synthesize(plant: Plant, scheme: str, *, gamma0: float = 0.7, m1: float = 1.
     if backoff:
         # re-solve near the optimum with a well-conditioned (X, Y) pair
         t = cp.Variable(nonneg=True)
-        cons2 = cons + [objective <= backoff * opt + 1e-9,
-                        cp.bmat([[X, I], [I, Y]]) >> t * np.eye(2 * n), t <= 1.0]
+        cons2 = [*cons, objective <= backoff * opt + 1e-9,
+                 cp.bmat([[X, I], [I, Y]]) >> t * np.eye(2 * n), t <= 1.0]
         prob2 = cp.Problem(cp.Maximize(t), cons2)
         try:
             _solve(prob2)
@@ -626,7 +626,7 @@ def synthesize_dilated(plant: Plant, scheme: str, *, eps: float, gamma0: float =
     Bh = cp.Variable((n, ny))
     Ch = cp.Variable((nu, n))
     Dh = cp.Variable((nu, ny))
-    I = np.eye(n)
+    I = np.eye(n)  # noqa: E741  (the identity of the chapter's LMIs)
     Sv = cp.bmat([[X, I], [I, Yv]])
     A2 = cp.bmat([[A @ X + B2 @ Ch, A + B2 @ Dh @ C2], [Ah, Yv @ A + Bh @ C2]])
 
@@ -659,7 +659,7 @@ def synthesize_dilated(plant: Plant, scheme: str, *, eps: float, gamma0: float =
         lmis["P_" + name] = (Pt, +1)
     objective, bounds = _scheme_goal(scheme, mu, nu2, gamma0, m1, n1, a, b)
     cons += bounds
-    for name, (L, sign) in lmis.items():
+    for L, sign in lmis.values():
         k = L.shape[0]
         cons.append(sym(L) >> margin * np.eye(k) if sign > 0 else sym(L) << -margin * np.eye(k))
     prob = cp.Problem(cp.Minimize(objective), cons)

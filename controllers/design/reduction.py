@@ -15,13 +15,14 @@ All functions accept and return ``control.StateSpace`` (continuous time).
 """
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import control
 import numpy as np
 import scipy.linalg as sla
 
 __all__ = [
+    "METHODS",
     "balanced_realization",
     "balanced_truncation",
     "hankel_norm",
@@ -31,7 +32,6 @@ __all__ = [
     "modal_truncation",
     "reduce",
     "stable_antistable",
-    "METHODS",
 ]
 
 
@@ -135,7 +135,7 @@ def hankel_norm(sys: control.StateSpace) -> float:
 
 def hinf_norm(sys: control.StateSpace) -> float:
     """H-infinity (L-infinity for a system with no imaginary-axis poles) norm."""
-    A, B, C, D = _abcd(sys)
+    A, _, _, D = _abcd(sys)
     if A.shape[0] == 0:
         return float(np.linalg.norm(D, 2))
     gpeak, _ = control.linfnorm(sys)
@@ -171,7 +171,7 @@ def _distinct_tail_sum(sigma: np.ndarray, k: int, rtol: float = 1e-9) -> float:
 
 
 def _bt_stable(Gs: control.StateSpace, order: int) -> control.StateSpace:
-    Gb, s = balanced_realization(Gs)
+    Gb, _ = balanced_realization(Gs)
     A, B, C, D = _abcd(Gb)
     k = min(order, A.shape[0])
     return _ss(A[:k, :k], B[:k], C[:, :k], D)

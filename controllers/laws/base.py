@@ -21,7 +21,8 @@ Actuator assumption (``actuator``):
 from __future__ import annotations
 
 import math
-from typing import NamedTuple, Sequence
+from collections.abc import Sequence
+from typing import NamedTuple
 
 from controllers.bingham import DEAD_BAND, BinghamInverse
 from controllers.params import BinghamParams, QuarterCarParams, damper_preset

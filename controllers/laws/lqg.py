@@ -9,7 +9,7 @@ gq_n0 (the road the filter models), plus the ControlLaw options.
 """
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 from controllers.laws.base import ControlLaw, Measurement, check_positive
 

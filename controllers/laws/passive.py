@@ -4,7 +4,7 @@ u = F_MR(I0) sgn(v) (eq. 4.32), I0 = ``current_a`` (default: the driver's minimu
 """
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 from controllers.laws.base import ControlLaw, Measurement
 

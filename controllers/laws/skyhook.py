@@ -8,7 +8,7 @@ x2' and v = x2' - x1' come from the estimate x^ = [x2, x2-x1, x2', x2'-x1'].
 """
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 from controllers.laws.base import ControlLaw, Measurement, check_positive
 

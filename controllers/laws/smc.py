@@ -52,7 +52,7 @@ model for the given tau) or the seed's printed preset (``gains='seed'``).
 from __future__ import annotations
 
 import math
-from typing import Sequence
+from collections.abc import Sequence
 
 from controllers.laws.base import ControlLaw, Measurement, check_positive
 

@@ -5,7 +5,7 @@ import json
 import os
 import sys
 
-from rig.experiment import CONTROLLERS, DRIVES, format_table, run_experiment
+from rig.experiment import format_table, run_experiment
 
 
 def register(subparsers) -> None:

@@ -38,7 +38,7 @@ def run(args) -> int:
         return 0
     print(f"{rep['controller']} on {rep['profile']} ({rep['plant']}), {rep['run_samples']} samples, "
           f"exit {rep['exit_reason']}{'' if rep['complete_log'] else ', log cut short (no footer)'}")
-    keys = [k for k in next(iter(rep["metrics"].values())).keys()] if rep["metrics"] else []
+    keys = list(next(iter(rep["metrics"].values())).keys()) if rep["metrics"] else []
     print(f"{'corner':6} " + " ".join(f"{k + ' [' + _unit(k) + ']':>24}" for k in keys))
     for c, m in rep["metrics"].items():
         print(f"{c:6} " + " ".join(f"{'-' if m[k] is None else format(m[k], '.5g'):>24}" for k in keys))

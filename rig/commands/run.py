@@ -91,8 +91,8 @@ def run(args) -> int:
 
 def format_summary(s: dict) -> str:
     """Human summary of a run."""
-    lines = [f"run: {s['controller']} on {s['profile']} ({s['plant']}, {s['clock']}, {s['rate_hz']:g} Hz): "
-             f"{s['exit_reason']} ({s['message']}), final mode {s['final_mode']}"]
+    lines = [(f"run: {s['controller']} on {s['profile']} ({s['plant']}, {s['clock']}, {s['rate_hz']:g} Hz): "
+              f"{s['exit_reason']} ({s['message']}), final mode {s['final_mode']}")]
     lines.append(f"{'corner':6} {'body acc RMS':>13} {'peak':>8} {'defl RMS':>10} {'tyre load RMS':>14} {'peak':>8}")
     for c, m in s["metrics"].items():
         lines.append(f"{c:6} {m['body_accel_rms']:>9.3f} m/s2 {m['body_accel_peak']:>8.2f} "

@@ -6,8 +6,7 @@ from __future__ import annotations
 import json
 import time
 
-from rig.commands.design._studies_common import (dump_json, make_executor, out_dir, pct,
-                                                 positive_int, progress)
+from rig.commands.design._studies_common import dump_json, make_executor, out_dir, pct, positive_int, progress
 from rig.errors import ConfigError
 
 

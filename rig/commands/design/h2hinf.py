@@ -78,22 +78,22 @@ def run(args) -> int:
 
 
 def format_table(r: dict) -> str:
-    lines = [f"Half car, mixed H2/H-inf by LMI: generalised plant order {r['plant_order']}, servo valve "
-             f"{r['servo']['f_hz']:g} Hz / zeta {r['servo']['zeta']:g} / {r['servo']['gain_n_per_a']:g} N/A, "
-             f"Sz and Sw {'as printed (eq. 4.50)' if r.get('weights', 'printed') == 'printed' else 'on squares (sqrt(Sz), sqrt(Sw))'}",
+    lines = [(f"Half car, mixed H2/H-inf by LMI: generalised plant order {r['plant_order']}, servo valve "
+              f"{r['servo']['f_hz']:g} Hz / zeta {r['servo']['zeta']:g} / {r['servo']['gain_n_per_a']:g} N/A, "
+              f"Sz and Sw {'as printed (eq. 4.50)' if r.get('weights', 'printed') == 'printed' else 'on squares (sqrt(Sz), sqrt(Sw))'}"),
              f"passive car: ||T zbar wbar||_2 = {r['passive']['Tzw_2']:.4f}"
              + ("" if "Tzw_2_by_input" not in r["passive"] else " (per input: " + ", ".join(
                  f"{k} {v:.3f}" for k, v in r["passive"]["Tzw_2_by_input"].items()) + ")"),
-             f"{'design':<18} {'||Tqp||_inf':>22} {'||Tzw||_2':>22} {'joint ||.||_inf':>16} "
-             f"{'LMI bounds inf/2':>18} {'LMI margin':>11} {'CL margin':>10}"]
+             (f"{'design':<18} {'||Tqp||_inf':>22} {'||Tzw||_2':>22} {'joint ||.||_inf':>16} "
+              f"{'LMI bounds inf/2':>18} {'LMI margin':>11} {'CL margin':>10}")]
     for s, row in r["rows"].items():
         seed = row.get("seed") or {}
         sq, sz = seed.get("Tqp_inf"), seed.get("Tzw_2")
         bh = "-" if row["bound_hinf"] is None else f"{row['bound_hinf']:.3f}"
         b2 = "-" if row["bound_h2"] is None else f"{row['bound_h2']:.3f}"
         lines.append(
-            f"{NAMES[s]:<18} {row['Tqp_inf']:>7.4f} | {('%.3f' % sq) if sq else '-':<5} {pct(row['Tqp_inf'], sq):>5} "
-            f"{row['Tzw_2']:>7.4f} | {('%.3f' % sz) if sz else '-':<5} {pct(row['Tzw_2'], sz):>5} "
+            f"{NAMES[s]:<18} {row['Tqp_inf']:>7.4f} | {f'{sq:.3f}' if sq else '-':<5} {pct(row['Tqp_inf'], sq):>5} "
+            f"{row['Tzw_2']:>7.4f} | {f'{sz:.3f}' if sz else '-':<5} {pct(row['Tzw_2'], sz):>5} "
             f"{row['Tall_inf']:>16.4f} {bh + ' / ' + b2:>18} {row['lmi_margin_min']:>11.2e} "
             f"{row['closed_loop_margin_min']:>10.2e}")
     inaccurate = [NAMES[s] for s, row in r["rows"].items() if row["status"] != "optimal"]
@@ -114,8 +114,8 @@ def plots(plant, results: dict, out) -> list[str]:
     import matplotlib
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     import control
+    import matplotlib.pyplot as plt
 
     m = plant.model
     f = np.logspace(-1, 1.7, 300)

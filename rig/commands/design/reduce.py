@@ -109,14 +109,14 @@ def format_tables(r: dict) -> str:
     f = r["full_order"]
     s = f["seed"]
     lines = [f"Full-order H-inf controller: order {f['order']} (seed 20), stable {f['K_stable']}",
-             f"  ||K||_H {f['K_hankel']:.1f} (seed ~{s['K_hankel']:.0f})  ||K||_inf {f['K_hinf']:.1f} "
-             f"(seed ~{s['K_hinf']:.0f})  gamma_20 = ||T zbar wbar||_inf {f['gamma_20']:.4f} (seed ~{s['gamma_20']:.4f})"
-             f"  eta_20 = ||T zw||_inf {f['eta_20']:.0f} (seed ~{s['eta_20']:.0f})",
+             (f"  ||K||_H {f['K_hankel']:.1f} (seed ~{s['K_hankel']:.0f})  ||K||_inf {f['K_hinf']:.1f} "
+              f"(seed ~{s['K_hinf']:.0f})  gamma_20 = ||T zbar wbar||_inf {f['gamma_20']:.4f} (seed ~{s['gamma_20']:.4f})"
+              f"  eta_20 = ||T zw||_inf {f['eta_20']:.0f} (seed ~{s['eta_20']:.0f})"),
              f"  python-control hinfsyn on the same plant: {_hinfsyn_line(f['hinfsyn_check'])}",
              "  Hankel singular values: " + " ".join(f"{v:.4g}" for v in r["hankel_singular_values"]),
              "",
-             "Table 4.10  reduced controllers (ours | seed OHNR). lambda = ||E_i||_H, beta = ||E_i||_inf, "
-             "gamma_i weighted loop, eta_i unweighted loop"]
+             ("Table 4.10  reduced controllers (ours | seed OHNR). lambda = ||E_i||_H, beta = ||E_i||_inf, "
+              "gamma_i weighted loop, eta_i unweighted loop")]
     seed = r["seed_table_4_10"]
     for m, rows in r["table_4_10"].items():
         lines.append(f"  {METHOD_NAMES[m]}")
@@ -125,7 +125,7 @@ def format_tables(r: dict) -> str:
         for k, row in rows.items():
             sd = seed.get(k) if m == "ohnr" else None
 
-            def cell(key, fmt, rel=False):
+            def cell(key, fmt, rel=False, row=row, sd=sd):
                 o = row[key]
                 o_s = ("unstable" if not np.isfinite(o) else (f"{100 * o:.1f}%" if rel else fmt.format(o)))
                 if sd is None:
@@ -160,8 +160,9 @@ def _hinfsyn_line(c: dict | None) -> str:
 
 def plots(design, reduced: dict, orders: list[int], out) -> list[str]:
     """Figures 4.40-4.44 (closed-loop |x2'' / x0A| per order and method; MSV of E8)."""
-    from controllers.design import fullcar_hinf as fh  # heavy: imported on use, keeps `rig` start-up fast
     import matplotlib
+
+    from controllers.design import fullcar_hinf as fh  # heavy: imported on use, keeps `rig` start-up fast
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt

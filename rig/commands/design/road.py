@@ -3,6 +3,7 @@ seed 4.2.2 (filtered white noise eq. 4.17, harmonic superposition, inverse FFT),
 against its target PSD over 0.011-2.83 1/m (Welch, 1/3-octave band powers)."""
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import sys
@@ -91,8 +92,9 @@ def format_report(r: dict) -> str:
 
 def plot_fit(r: dict, psds: dict, path: Path) -> None:
     """Spatial PSDs Gq(n) (Welch, mapped by eq. 4.9) of each generator against eq. 4.4 and eq. 4.14."""
-    from controllers import road  # heavy: imported on use, keeps `rig` start-up fast
     import matplotlib
+
+    from controllers import road  # heavy: imported on use, keeps `rig` start-up fast
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -101,12 +103,12 @@ def plot_fit(r: dict, psds: dict, path: Path) -> None:
     u, gq = r["speed_mps"], r["gq_n0_m3"]
     fig, ax = plt.subplots(figsize=(8, 5.5))
     edges = road.third_octave_edges(road.N_MIN, road.N_MAX)
-    for i, (name, (f, p)) in enumerate(psds.items()):
+    for name, (f, p) in psds.items():
         n, gn = road.temporal_to_spatial(f[1:], p[1:], u)
         line, = ax.loglog(n, gn, lw=0.5, alpha=0.25)
         # 1/3-octave band means: what the fit error is computed on
         mids, means = [], []
-        for a, b in zip(edges[:-1], edges[1:]):
+        for a, b in itertools.pairwise(edges):
             sel = (n >= a) & (n < b)
             if sel.any():
                 mids.append(math.sqrt(a * b))

@@ -218,7 +218,7 @@ def lmi_stable(A0, A1, K=None, h: float = 0.0) -> bool:
     vals = [v.value for v in (P, S, R, P2, P3)]
     if any(v is None for v in vals):
         return False
-    Pv, Sv, Rv, P2v, P3v = vals
+    Pv, Sv, Rv, P2v, P3v = (np.asarray(v) for v in vals)
     Mv = np.block([
         [P2v.T @ A0 + A0.T @ P2v + Sv - Rv, Pv - P2v.T + A0.T @ P3v, Rv + P2v.T @ A1],
         [(Pv - P2v.T + A0.T @ P3v).T, -P3v - P3v.T + h * h * Rv, P3v.T @ A1],

@@ -336,4 +336,5 @@ class SteadyStateEstimator:
             for r in self._prows
         )
         self._prev = (u, w)
-        return self.state[:4]
+        s = self.state
+        return s[0], s[1], s[2], s[3]

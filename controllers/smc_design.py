@@ -46,6 +46,7 @@ from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from dataclasses import replace as dc_replace
 
@@ -117,7 +118,7 @@ def surface_terms(gains: SMCGains, params: QuarterCarParams | None, cs: float) -
 
 
 def predictor_terms(params: QuarterCarParams | None, cs: float, dt: float, n: int,
-                    rows: list[tuple[float, float, float, float]]) -> list[dict]:
+                    rows: Sequence[Sequence[float]]) -> list[dict]:
     """Weights of the discrete state predictor over n samples of dt [s], per output row c.
 
     With the plant x' = A x + B u(t - tau) + E w and tau = n dt, the forces u_{k-n} ..

@@ -160,10 +160,10 @@ def _validate(data: Any, schema: Mapping[str, Any], prefix: str, path: tuple[str
     for key in data:
         if key not in schema:
             known = ", ".join(sorted(schema))
-            raise ConfigError(f"{_key_text(prefix, path + (key,))}: unknown key (known: {known})")
+            raise ConfigError(f"{_key_text(prefix, (*path, key))}: unknown key (known: {known})")
     out: dict[str, Any] = {}
     for key, spec in schema.items():
-        sub = path + (key,)
+        sub = (*path, key)
         if isinstance(spec, Mapping):
             out[key] = _validate(data.get(key, {}), spec, prefix, sub)
             continue
@@ -184,8 +184,8 @@ def schema_doc(schema: Mapping[str, Any], path: tuple[str, ...] = ()) -> list[st
     lines: list[str] = []
     for key, spec in schema.items():
         if isinstance(spec, Mapping):
-            lines.extend(schema_doc(spec, path + (key,)))
+            lines.extend(schema_doc(spec, (*path, key)))
         else:
             default = "(required)" if spec.required else repr(spec.default)
-            lines.append(f"{'.'.join(path + (key,))} = {default}  # {spec.doc}")
+            lines.append(f"{'.'.join((*path, key))} = {default}  # {spec.doc}")
     return lines

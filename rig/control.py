@@ -12,15 +12,16 @@ corner of the Table 4.12 car (sprung mass share m2 b/(a+b)/2 front, m2 a/(a+b)/2
 """
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 from controllers.estimator import SteadyStateEstimator
 from controllers.lag import LagLine
+from controllers.laws.base import ControlLaw
+from controllers.laws.base import Measurement as _Meas
 from controllers.models import quarter_car
 from controllers.params import BinghamParams, FullCarParams, LagParams, QuarterCarParams, damper_preset
-
 from rig import CORNERS
-
 
 LAW_NAMES = {"passive": "passive", "skyhook": "skyhook", "II": "controller_ii",
              "I": "controller_i", "lqg": "lqg"}
@@ -55,7 +56,7 @@ class CurrentBelief(LagLine):
 class CornerController:
     """One corner: estimator + law + inverse (rig.core.CornerControl)."""
 
-    law: object
+    law: ControlLaw
     estimator: SteadyStateEstimator
     damper: BinghamParams
     belief: CurrentBelief
@@ -88,13 +89,6 @@ class CornerController:
         return est
 
 
-try:  # the laws' Measurement when available (a NamedTuple with the same field order)
-    from controllers.laws.base import Measurement as _Meas
-except ImportError:  # pragma: no cover
-    from collections import namedtuple
-    _Meas = namedtuple("_Meas", "body_accel deflection post_disp tyre_load")
-
-
 def build_controls(controller: str, plant: str = "quarter", rate: float = 500.0,
                    damper: str = "automotive", lag: LagParams | None = None,
                    law_options: dict | None = None, failsafe_current: float = 0.5
@@ -117,12 +111,12 @@ def build_controls(controller: str, plant: str = "quarter", rate: float = 500.0,
     return controls
 
 
-def fingerprint(controls) -> dict:
+def fingerprint(controls: Sequence[CornerController | None]) -> list[dict | None]:
     """Everything the commands of a run depend on besides the frames: law parameters, damper,
     lag belief and estimator gain per corner (logged; the golden replay test compares it)."""
     from dataclasses import asdict
 
-    out = []
+    out: list[dict | None] = []
     for c in controls:
         if c is None:
             out.append(None)

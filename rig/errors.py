@@ -19,11 +19,3 @@ class CodecError(RigError, ValueError):
 
 class ProfileError(RigError, ValueError):
     """A drive profile is malformed or breaks a post limit."""
-
-
-class RunAborted(RigError):
-    """A closed-loop run ended early (lost plant, lost driver, interlock, timeout)."""
-
-    def __init__(self, message: str, reason: str = "aborted"):
-        super().__init__(message)
-        self.reason = reason

@@ -8,7 +8,7 @@ rig.report), sampled at ``rate`` [Hz]. Pure functions, numpy/scipy only.
 from __future__ import annotations
 
 import math
-from typing import Mapping, Sequence
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 from scipy import signal as sps

@@ -7,8 +7,8 @@ Works on a log cut by kill -9 (everything up to the last complete chunk).
 """
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Mapping, Sequence
 
 import numpy as np
 

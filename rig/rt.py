@@ -8,9 +8,9 @@ from __future__ import annotations
 import gc
 import os
 import time
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
-from typing import Callable, Iterator
 
 monotonic: Callable[[], float] = time.monotonic
 """The loop's clock [s]. Only rig.loop calls it; everything below the loop gets times passed in."""

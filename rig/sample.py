@@ -13,8 +13,12 @@ No clock is read here: times come from the caller.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 from rig import CORNERS
+
+if TYPE_CHECKING:
+    from rig.codec import Frame
 
 DAQ_FRAMES = ("DAQ_POST", "DAQ_DEFLECTION", "DAQ_ACCEL_WHEEL", "DAQ_TYRE_LOAD", "DAQ_ACCEL_BODY")
 LAST_FRAME = "DAQ_ACCEL_BODY"
@@ -65,7 +69,7 @@ class SampleAssembler:
     skipped: int = 0
     late: int = 0
     _counter: int | None = None
-    _seen: set = field(default_factory=set)
+    _seen: set[str] = field(default_factory=set)
     _last_counter: int | None = None
     _index: int = -1
 
@@ -79,7 +83,7 @@ class SampleAssembler:
         """True while a sample has some but not all of its frames."""
         return self._counter is not None
 
-    def add(self, frame, t: float) -> Sample | None:
+    def add(self, frame: Frame, t: float) -> Sample | None:
         """Feed one decoded frame at loop time t [s]. Returns a Sample when one completes:
         the body frame closes the current sample; a DAQ frame of a new counter closes the
         previous (incomplete) one first and returns it."""
@@ -108,6 +112,7 @@ class SampleAssembler:
 
     def _close(self, t: float) -> Sample:
         counter = self._counter
+        assert counter is not None  # called with a sample open
         missing = tuple(name for name in DAQ_FRAMES if name not in self._seen)
         if self._last_counter is None:
             gap = 1

@@ -53,7 +53,7 @@ class PlantProcess:
         self._stopped = False
         self._stderr_tail: list[str] = []
 
-    def start(self) -> "PlantProcess":
+    def start(self) -> PlantProcess:
         """Spawn the plant and wait for ``ready``; RigError with its last stderr line if it
         exits or stays silent."""
         # stdin: the lifeline pipe (see the module doc); close_fds keeps its write end out of
@@ -165,7 +165,7 @@ class PlantProcess:
             remove_channel(self.channel)  # a named channel others still use (a logger) stays
         return code
 
-    def __enter__(self) -> "PlantProcess":
+    def __enter__(self) -> PlantProcess:
         return self.start()
 
     def __exit__(self, *exc) -> None:

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from concurrent.futures import Executor
+from concurrent.futures import Executor, Future
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -210,9 +210,7 @@ def evaluate_chunk(evaluate: Callable[[tuple[float, ...], Any], tuple[float, Any
 
 
 class _SerialExecutor(Executor):
-    def submit(self, fn, /, *args, **kwargs):  # type: ignore[override]
-        from concurrent.futures import Future
-
+    def submit(self, fn, /, *args, **kwargs) -> Future:  # type: ignore[override]
         fut: Future = Future()
         try:
             fut.set_result(fn(*args, **kwargs))

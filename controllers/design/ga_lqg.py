@@ -264,7 +264,7 @@ def index_j(rms: dict[str, float], setup: GALQGSetup) -> float:
     return float(math.sqrt(np.sum(w * Ji**2) / np.sum(w)))
 
 
-def evaluate_structure(x: tuple[float, float, float], setup: GALQGSetup) -> tuple[float, dict[str, Any]]:
+def evaluate_structure(x: tuple[float, ...], setup: GALQGSetup) -> tuple[float, dict[str, Any]]:
     """GA fitness (top level, picklable): x = (ks, kt, m1) -> (f = 1/J, info)."""
     ks, kt, m1 = x
     s = replace(setup.base, ks=ks, kt=kt, m1=m1)

@@ -102,11 +102,12 @@ class ServoValve:
 
 
 def half_car_active(params: HalfCarParams | None = None, servo: ServoValve = ServoValve(),
-                    torque_tau: float = 1.0 / (2 * np.pi * 2.0)) -> dict[str, np.ndarray]:
+                    torque_tau: float = 1.0 / (2 * np.pi * 2.0)) -> dict[str, Any]:
     """Eq. 4.45-4.48 plus the torque filter state (13 states: STATES + ['tp']).
 
     Returns A, Bu (currents), Bw (w = [x0f', x0r', w_t] with tp = w_t / (tau s + 1)),
-    Cz, Dzw, Cy and the passive-car matrices A0, Bw0 (no actuator: forces removed)."""
+    Cz, Dzw, Cy and the passive-car matrices A0, Bw0 (no actuator: forces removed), and ``keep``
+    (list of the passive car's state indices)."""
     p = params or HalfCarParams()
     m2, ip = p.m2, p.i_pitch
     T = np.array([[1.0, -p.a], [1.0, p.b]])      # corner body points: x2f = x2 - a theta
@@ -357,6 +358,21 @@ def _solve(prob, **options) -> None:
         prob.solve(solver=cp.CLARABEL, **options)
 
 
+def _solved(v) -> np.ndarray:
+    """The value of a cvxpy variable of a solved problem (None only when the solve failed)."""
+    value = v.value
+    if value is None:
+        raise ValueError(f"the LMI variable {v.name()} has no value: the problem was not solved")
+    return np.asarray(value)
+
+
+def _mu(res: SynthesisResult) -> float:
+    """mu = gamma^2, the solved H-inf bound squared, of a result that solved an H-inf LMI."""
+    if res.bound_hinf is None:
+        raise ValueError(f"{res.scheme}: an H-inf LMI was solved without its bound")
+    return res.bound_hinf**2
+
+
 def _scheme_goal(scheme: str, mu, nu2, gamma0: float, m1: float, n1: float | None, a: float, b: float):
     """(objective, bound constraints) of a scheme on mu = ||.||_inf^2 and nu2 = ||.||_2^2."""
     objective = {"hinf": mu, "h2": nu2, "scheme1": nu2}.get(scheme, a * mu + b * nu2)
@@ -485,9 +501,10 @@ def synthesize(plant: Plant, scheme: str, *, gamma0: float = 0.7, m1: float = 1.
         ev = np.linalg.eigvalsh(Lv)
         scale = max(1.0, float(np.abs(ev).max()))
         margins[name] = (float(ev.min()) if name == "h2_b" else float(-ev.max())) / scale
-    XY = np.block([[X.value, I], [I, Y.value]])
+    Xs, Ys = _solved(X), _solved(Y)
+    XY = np.block([[Xs, I], [I, Ys]])
     margins["XY"] = float(np.linalg.eigvalsh(0.5 * (XY + XY.T)).min())
-    K = _recover(A, B2, C2, X.value, Y.value, Ah.value, Bh.value, Ch.value, Dh.value)
+    K = _recover(A, B2, C2, Xs, Ys, Ah.value, Bh.value, Ch.value, Dh.value)
     CL = closed_loop(plant, K)
     npq, npw = plant.n_p, plant.n_w
     Tqp = CL[0:plant.n_q, 0:npq]
@@ -499,9 +516,9 @@ def synthesize(plant: Plant, scheme: str, *, gamma0: float = 0.7, m1: float = 1.
         Tqp_inf=hinf_norm(Tqp), Tzw_2=h2_norm(Tzw), Tall_inf=hinf_norm(_physical_joint(plant, CL)),
         lmi_margins=margins, closed_loop_margins={}, status=str(status),
         extra={"objective": opt, "plant_order": n, "controller_order": K.nstates,
-               "X_eig": (float(np.linalg.eigvalsh(X.value).min()), float(np.linalg.eigvalsh(X.value).max())),
-               "Y_eig": (float(np.linalg.eigvalsh(Y.value).min()), float(np.linalg.eigvalsh(Y.value).max()))})
-    res.closed_loop_margins = closed_loop_lmi_margins(plant, K, res, lmis, X.value, Y.value)
+               "X_eig": (float(np.linalg.eigvalsh(Xs).min()), float(np.linalg.eigvalsh(Xs).max())),
+               "Y_eig": (float(np.linalg.eigvalsh(Ys).min()), float(np.linalg.eigvalsh(Ys).max()))})
+    res.closed_loop_margins = closed_loop_lmi_margins(plant, K, res, lmis, Xs, Ys)
     return res
 
 
@@ -556,9 +573,9 @@ def closed_loop_lmi_margins(plant: Plant, K: control.StateSpace, res: SynthesisR
     out["P"] = rel(P, +1.0)
     if "hinf_all" in lmis:
         joint = _physical_joint(plant, CL)
-        out["hinf_all"] = brl(np.asarray(joint.B), np.asarray(joint.C), np.asarray(joint.D), res.bound_hinf**2)
+        out["hinf_all"] = brl(np.asarray(joint.B), np.asarray(joint.C), np.asarray(joint.D), _mu(res))
     if "hinf_qp" in lmis:
-        out["hinf_qp"] = brl(Bcl[:, :npp], Ccl[:nq], Dcl[:nq, :npp], res.bound_hinf**2)
+        out["hinf_qp"] = brl(Bcl[:, :npp], Ccl[:nq], Dcl[:nq, :npp], _mu(res))
     if "h2_a" in lmis:
         Bw = Bcl[:, npp:npp + nw]
         out["h2_lyap"] = rel(Acl.T @ P + P @ Acl + P @ Bw @ Bw.T @ P)
@@ -630,7 +647,7 @@ def synthesize_dilated(plant: Plant, scheme: str, *, eps: float, gamma0: float =
     Sv = cp.bmat([[X, I], [I, Yv]])
     A2 = cp.bmat([[A @ X + B2 @ Ch, A + B2 @ Dh @ C2], [Ah, Yv @ A + Bh @ C2]])
 
-    def chan(B1, C1, D11, D12, D21):
+    def chan(B1, C1, D11, D12, D21) -> tuple[Any, Any, Any]:  # (B2c, C2c, D2c) of one channel
         B2c = cp.bmat([[B1 + B2 @ Dh @ D21], [Yv @ B1 + Bh @ D21]])
         C2c = None if C1 is None else cp.hstack([C1 @ X + D12 @ Ch, C1 + D12 @ Dh @ C2])
         D2c = None if D11 is None else D11 + D12 @ Dh @ D21
@@ -683,8 +700,8 @@ def synthesize_dilated(plant: Plant, scheme: str, *, eps: float, gamma0: float =
     has_inf = "hinf_all" in lmis or "hinf_qp" in lmis
     res = SynthesisResult(
         scheme=scheme, K=K,
-        bound_hinf=float(np.sqrt(mu.value)) if has_inf else None,
-        bound_h2=float(np.sqrt(nu2.value)) if "h2_a" in lmis else None,
+        bound_hinf=float(np.sqrt(_solved(mu))) if has_inf else None,
+        bound_h2=float(np.sqrt(_solved(nu2))) if "h2_a" in lmis else None,
         Tqp_inf=hinf_norm(Tqp), Tzw_2=h2_norm(Tzw), Tall_inf=hinf_norm(_physical_joint(plant, CL)),
         lmi_margins=margins, closed_loop_margins={}, status=str(prob.status),
         extra={"objective": float(prob.value), "eps": eps, "formulation": "dilated",
@@ -744,9 +761,9 @@ def _closed_loop_checks(plant: Plant, CL: control.StateSpace, res: SynthesisResu
         out["P_" + k] = rel(P, +1.0)
         if k == "hinf_all":
             j = _physical_joint(plant, CL)
-            out[k] = brl(P, np.asarray(j.B), np.asarray(j.C), np.asarray(j.D), res.bound_hinf**2)
+            out[k] = brl(P, np.asarray(j.B), np.asarray(j.C), np.asarray(j.D), _mu(res))
         elif k == "hinf_qp":
-            out[k] = brl(P, Bcl[:, :npp], Ccl[:nq], Dcl[:nq, :npp], res.bound_hinf**2)
+            out[k] = brl(P, Bcl[:, :npp], Ccl[:nq], Dcl[:nq, :npp], _mu(res))
         elif k == "h2":
             Bw = Bcl[:, npp:npp + nw]
             out["h2_lyap"] = rel(Acl.T @ P + P @ Acl + P @ Bw @ Bw.T @ P)
@@ -800,8 +817,9 @@ def synthesize_multi(plant: Plant, scheme: str, *, eps_grid=(1e-4, 1e-3, 3e-3, 1
     return r
 
 
-def passive_norms(plant: Plant) -> dict[str, float]:
-    """||T_zbar w_bar||_2 of the passive car (no actuator, same weights), also per input."""
+def passive_norms(plant: Plant) -> dict[str, Any]:
+    """||T_zbar w_bar||_2 of the passive car (no actuator, same weights) as "Tzw_2", and per
+    input as "Tzw_2_by_input" (input name -> norm)."""
     m = plant.model
     car = control.ss(m["A0"], m["Bw0"] @ np.diag(plant.sw), m["Cz0"], m["Dzw0"] @ np.diag(plant.sw))
     W1 = _append(_tf_ss(W11_NUM, W11_DEN), _tf_ss(W12_NUM, W12_DEN), *[_static([[1.0]]) for _ in range(4)])

@@ -32,7 +32,8 @@ class LQGLaw(ControlLaw):
 
         if len(tuple(weights)) != 3:
             raise ValueError(f"lqg weights must be 3 numbers (q_acc, q_def, q_tyre), got {weights!r}")
-        w = tuple(check_positive("lqg weight", v, allow_zero=True) for v in weights)
+        q_acc, q_def, q_tyre = (check_positive("lqg weight", v, allow_zero=True) for v in weights)
+        w = (q_acc, q_def, q_tyre)
         self.r = check_positive("lqg r", r)
         plant = quarter_car_lqg_plant(
             self.params, cs=self.damper.cs, speed_m_s=check_positive("lqg speed_m_s", speed_m_s),

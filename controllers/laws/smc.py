@@ -104,7 +104,7 @@ class SMCLaw(ControlLaw):
             raise ValueError(f"smc predictor must be 'exact' or 'integral', got {predictor!r}")
         self.predictor = predictor
         self._wdot_gain = self.dt / (self.dt + check_positive("smc wdot_filter_s", wdot_filter_s, allow_zero=True))
-        self._pred = None
+        self._pred: tuple[tuple, tuple, tuple, tuple] | None = None  # set for the exact predictor
         if predictor == "exact" and self._n:
             rows = [self._G, self._K, (0.0, 0.0, 0.0, 1.0), self._h]
             terms = smc_design.predictor_terms(self.params, self.damper.cs, self.dt, self._n, rows)
@@ -124,12 +124,13 @@ class SMCLaw(ControlLaw):
         self._sum = 0.0
         self._gamma = 0.0
         self.last_s = 0.0
-        self._w_prev = None
+        self._w_prev: float | None = None
         self._wdot = 0.0
 
     def _predict(self, measurement: Measurement, estimate: Sequence[float]) -> tuple[float, float, float, float]:
         """(G z, K z, v(t + tau), h z) of the predicted state z (exact predictor)."""
         x0, x1, x2, x3 = estimate
+        assert self._pred is not None  # called for the exact predictor only
         wx, wu, ww, wwd = self._pred
         w = measurement.post_disp
         if self._w_prev is not None:

@@ -55,7 +55,7 @@ import struct
 import threading
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import can
 from can import BusABC, CanProtocol, Message
@@ -63,6 +63,12 @@ from can.exceptions import CanInitializationError, CanOperationError
 
 from rig.native import native_wanted
 
+if TYPE_CHECKING:
+    import types
+
+    from rig.bus._ring import Ring
+
+_native: types.ModuleType | None
 try:
     from rig.bus import _ring as _native
 except ImportError:  # not built (no compiler at install time): the Python path does it all
@@ -162,7 +168,7 @@ def sweep_dead_channels(base: Path, keep: str = "", min_age_s: float = 10.0) -> 
     no doorbell socket answers; a member joining meanwhile notices and starts afresh.
     Returns the names removed.
     """
-    removed = []
+    removed: list[str] = []
     now = time.time()
     try:
         entries = list(os.scandir(base))
@@ -262,7 +268,7 @@ class VirtualRigBus(BusABC):
         self._bells: dict[str, socket.socket] = {}  # member socket name -> connected socket
         self._bell_names: tuple[str, ...] = ()  # the same, as tuples for the native path
         self._bell_fds: tuple[int, ...] = ()
-        self._ring = None  # the native fast path (rig.bus._ring.Ring), if used
+        self._ring: Ring | None = None  # the native fast path, if used
         self._rx: socket.socket | None = None
         self._own_bell: socket.socket | None = None
         self._rcvtimeo: float | None = -1.0  # SO_RCVTIMEO now set on self._rx (None: forever)
@@ -272,6 +278,7 @@ class VirtualRigBus(BusABC):
         try:
             self._open(int(nslots))
             if native_wanted(native, "RIGVBUS_NATIVE", _native):
+                assert _native is not None and self._mm is not None and self._rx is not None  # joined
                 self._ring = _native.Ring(
                     self._mm, self._fd, self._rx.fileno(), self._nslots, self._id, self._next,
                     name, self.receive_own_messages, Message, _FAST_MESSAGE,
@@ -359,7 +366,9 @@ class VirtualRigBus(BusABC):
             for sock in self._bells.values():
                 sock.close()
             self._bells.clear()
-        self._gen = U64.unpack_from(self._mm, GEN_OFF)[0]
+        mm = self._mm
+        assert mm is not None  # joined
+        self._gen = U64.unpack_from(mm, GEN_OFF)[0]
         names = {n for n in os.listdir(self._dir) if n.endswith(".sock")}
         names.discard(self._sock_name)
         for gone in set(self._bells) - names:
@@ -410,6 +419,7 @@ class VirtualRigBus(BusABC):
         fcntl.flock(self._fd, fcntl.LOCK_EX)
         try:
             mm = self._mm
+            assert mm is not None  # joined
             os.unlink(self._dir / self._sock_name)
             U64.pack_into(mm, GEN_OFF, U64.unpack_from(mm, GEN_OFF)[0] + 1)
             self._rescan_locked(fresh=True)  # finds members that died
@@ -436,9 +446,9 @@ class VirtualRigBus(BusABC):
             sock.close()
         self._bells.clear()
         self._bells_changed()
-        for sock in (self._rx, self._own_bell):
-            if sock is not None:
-                sock.close()
+        for own in (self._rx, self._own_bell):
+            if own is not None:
+                own.close()
         self._rx = self._own_bell = None
         if self._mm is not None:
             try:
@@ -461,7 +471,7 @@ class VirtualRigBus(BusABC):
     def _fields(self, msg: Message) -> tuple:
         """(arbitration id, flags, dlc, length, data) of a frame for its ring slot."""
         arb = msg.arbitration_id
-        data = msg.data
+        data: bytes | bytearray = msg.data
         length = dlc = len(data)
         if msg.is_fd or msg.is_remote_frame or msg.is_error_frame or length > 8 or arb > 0x7FF:
             flags = (
@@ -482,6 +492,7 @@ class VirtualRigBus(BusABC):
         """Write the frames into consecutive ring slots under the channel lock, with one
         timestamp, then ring every other member's doorbell once."""
         mm = self._mm
+        assert mm is not None  # _usable() passed
         fd = self._fd
         with self._send_lock:
             try:
@@ -524,7 +535,8 @@ class VirtualRigBus(BusABC):
         """``send``/``send_many``: the native path where it takes the frames, else Python."""
         ring = self._ring
         if ring is not None and not self._closed and _getpid() == self._pid:
-            own_fd = self._own_bell.fileno() if self.receive_own_messages else -1
+            own_bell = self._own_bell
+            own_fd = own_bell.fileno() if self.receive_own_messages and own_bell is not None else -1
             with self._send_lock:
                 done = ring.publish(msgs, self._bell_fds, self._gen, own_fd)
             if done is None or self._published(done):
@@ -593,9 +605,10 @@ class VirtualRigBus(BusABC):
             except OSError:  # ECONNREFUSED: the member died (or left and closed)
                 stale = stale or []
                 stale.append(name)
-        if self.receive_own_messages:
+        own_bell = self._own_bell
+        if self.receive_own_messages and own_bell is not None:
             try:
-                self._own_bell.send(b"\x01")
+                own_bell.send(b"\x01")
             except BlockingIOError:
                 pass
         if stale:
@@ -618,6 +631,7 @@ class VirtualRigBus(BusABC):
         (the writer starts overwriting slot r only when the head reaches r + nslots).
         """
         mm = self._mm
+        assert mm is not None  # _recv_internal checked _closed
         nslots = self._nslots
         while True:
             r = self._next
@@ -672,7 +686,9 @@ class VirtualRigBus(BusABC):
 
     def _accepts(self, arb: int, flags: int) -> bool:
         ext = bool(flags & FLAG_EXTENDED)
-        for can_id, mask, want_ext in self._id_filters:
+        filters = self._id_filters
+        assert filters is not None  # called only when filtering
+        for can_id, mask, want_ext in filters:
             if want_ext is not None and want_ext != ext:
                 continue
             if not (arb ^ can_id) & mask:
@@ -702,6 +718,7 @@ class VirtualRigBus(BusABC):
         if msg is not None:
             return msg, True
         rx = self._rx
+        assert rx is not None  # not closed
         if timeout is not None and timeout <= 0:
             while True:  # no waiting: drain the doorbells and look once more
                 try:
@@ -743,11 +760,14 @@ class VirtualRigBus(BusABC):
         t = 0.0 if timeout is None else max(timeout, 1e-3)
         sec = int(t)
         usec = int(round((t - sec) * 1e6))
+        assert self._rx is not None  # not closed
         self._rx.setsockopt(socket.SOL_SOCKET, socket.SO_RCVTIMEO, struct.pack("@ll", sec, usec))
         self._rcvtimeo = timeout
 
     def fileno(self) -> int:
         """The doorbell socket: readable when frames may be waiting (for select/Notifier)."""
+        if self._rx is None:
+            raise CanOperationError("rigvbus: bus is shut down")
         return self._rx.fileno()
 
     @property
@@ -783,7 +803,7 @@ class VirtualRigBus(BusABC):
         return len(self._bells) + 1
 
     @staticmethod
-    def _detect_available_configs() -> list[dict[str, Any]]:
+    def _detect_available_configs() -> list[can.typechecking.AutoDetectedConfig]:
         """Channels that exist now on this machine, plus the default ``rig0``."""
         names = {"rig0"}
         try:

@@ -120,7 +120,7 @@ def plot_fit(r: dict, psds: dict, path: Path) -> None:
     for edge in (road.N_MIN, road.N_MAX):
         ax.axvline(edge, color="grey", ls=":")
     ax.set_xlim(road.N_MIN / 3, road.N_MAX * 2)
-    ax.set_ylim(road.gq_spatial(road.N_MAX * 2, gq) / 30, road.gq_spatial(road.N_MIN / 3, gq) * 10)
+    ax.set_ylim(float(road.gq_spatial(road.N_MAX * 2, gq)) / 30, float(road.gq_spatial(road.N_MIN / 3, gq)) * 10)
     ax.set_xlabel("spatial frequency n [1/m]")
     ax.set_ylabel("Gq(n) [m^3]")
     ax.set_title(f"grade {r['grade']} at {u:g} m/s: generators vs target (band 0.011-2.83 1/m)")

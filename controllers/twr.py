@@ -84,7 +84,7 @@ class Frf:
         num = np.real(np.einsum("fpm,fpm->fp", self.H, np.conj(self.Gyu)))
         return np.clip(np.where(self.Gyy > 0, num / np.where(self.Gyy > 0, self.Gyy, 1.0), 0.0), 0.0, 1.0)
 
-    def merged(self, u: np.ndarray, y: np.ndarray) -> "Frf":
+    def merged(self, u: np.ndarray, y: np.ndarray) -> Frf:
         """This estimate with the segments of another record (u, y) added to its sums."""
         Guu, Gyu, Gyy, k = _spectral_sums(u, y, self.nperseg)
         return _from_sums(self.f, self.Guu + Guu, self.Gyu + Gyu, self.Gyy + Gyy, self.averages + k,

@@ -28,9 +28,9 @@ allocated.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 
@@ -42,7 +42,7 @@ KEY_LEN = 32
 VALUE_LEN = 96
 INT_FULL_SCALE = 32752
 """Full-scale int16 count (MTS convention: 2^15 - 16), the largest |count| written."""
-DATA_TYPES = {"SHORT_INTEGER": np.dtype("<i2"), "FLOATING_POINT": np.dtype("<f4")}
+DATA_TYPES: dict[str, np.dtype] = {"SHORT_INTEGER": np.dtype("<i2"), "FLOATING_POINT": np.dtype("<f4")}
 MAX_CHANNELS = 1024
 MAX_HEADER_BLOCKS = 4096
 MAX_PTS = 1 << 20

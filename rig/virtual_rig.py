@@ -92,17 +92,21 @@ class PlantProcess:
         return self._stderr_tail[-1] if self._stderr_tail else None
 
     def _read_stdout(self, ready: threading.Event) -> None:
-        for line in self.proc.stdout:
+        proc = self.proc
+        assert proc is not None and proc.stdout is not None  # started, with a pipe
+        for line in proc.stdout:
             if line.strip() == "ready":
                 self._ready_seen = True
                 ready.set()
         ready.set()  # EOF: let start() see the exit
 
     def _read_stderr(self) -> None:
-        for line in self.proc.stderr:
+        proc = self.proc
+        assert proc is not None and proc.stderr is not None  # started, with a pipe
+        for line in proc.stderr:
             line = line.rstrip()
             if line:
-                self._stderr_tail = (self._stderr_tail + [line])[-20:]
+                self._stderr_tail = [*self._stderr_tail, line][-20:]
 
     def alive(self) -> str | None:
         """None while the plant runs, else a one-line reason (for the loop)."""
@@ -158,7 +162,8 @@ class PlantProcess:
                 th.join(1.0)
             for stream in (proc.stdout, proc.stderr):
                 try:
-                    stream.close()
+                    if stream is not None:
+                        stream.close()
                 except Exception:
                     pass
         if cleanup and not (self.named and channel_in_use(self.channel)):

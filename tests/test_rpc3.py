@@ -11,8 +11,7 @@ import numpy as np
 import pytest
 
 from rig.profiles import make_profile
-from rig.rpc3 import (INT_FULL_SCALE, Rpc3Error, load_drive_rsp, read_rpc3, save_drive_rsp,
-                      write_rpc3)
+from rig.rpc3 import INT_FULL_SCALE, Rpc3Error, load_drive_rsp, read_rpc3, save_drive_rsp, write_rpc3
 
 
 def _rng(seed=3):
@@ -81,16 +80,16 @@ def independent_writer(path, channels, dt, *, kind="SHORT_INTEGER", ppf=256, ppg
     cols = [np.asarray(channels[k], float) for k in names]
     n = len(cols[0])
     frames = (n + ppf - 1) // ppf
-    recs = {"CHANNELS": str(len(cols)), "DELTA_T": "%.6E" % dt, "FILE_TYPE": "TIME_HISTORY",
+    recs = {"CHANNELS": str(len(cols)), "DELTA_T": f"{dt:.6E}", "FILE_TYPE": "TIME_HISTORY",
             "TIME_TYPE": "RESPONSE", "PTS_PER_FRAME": str(ppf), "PTS_PER_GROUP": str(ppg),
             "FRAMES": str(frames), "DATA_TYPE": kind}
     scales = []
     for i, (nm, c) in enumerate(zip(names, cols), start=1):
         s = (np.abs(c).max() / 32767.0) if kind == "SHORT_INTEGER" else 1.0
         scales.append(s)
-        recs["DESC.CHAN_%d" % i] = nm
-        recs["UNITS.CHAN_%d" % i] = "m/s**2"
-        recs["SCALE.CHAN_%d" % i] = "%.8E" % s
+        recs[f"DESC.CHAN_{i}"] = nm
+        recs[f"UNITS.CHAN_{i}"] = "m/s**2"
+        recs[f"SCALE.CHAN_{i}"] = f"{s:.8E}"
     items = list(recs.items())
     if header_order == "reversed":
         items.reverse()
@@ -102,7 +101,7 @@ def independent_writer(path, channels, dt, *, kind="SHORT_INTEGER", ppf=256, ppg
         raw += k.encode().ljust(32, b"\0") + v.encode().ljust(96, b"\0")
     raw += b"\0" * (nblocks * 512 - len(raw))
     total = frames * ppf
-    fmt, size = ("<h", 2) if kind == "SHORT_INTEGER" else ("<f", 4)
+    fmt = "<h" if kind == "SHORT_INTEGER" else "<f"
     fpg = ppg // ppf
     g0 = 0
     while g0 < total:

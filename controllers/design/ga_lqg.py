@@ -53,8 +53,8 @@ import numpy as np
 import scipy.linalg as sla
 
 from controllers import road
-from controllers.discrete import zoh
 from controllers.design.ga import BinaryCoding, GAConfig, GAResult, Gene, run_ga
+from controllers.discrete import zoh
 from controllers.lqg import design_lqg
 
 __all__ = [

@@ -16,13 +16,26 @@ from rig.runner import RunConfig, _jsonable, build_core
 GOLDEN = Path(__file__).parent / "golden" / "replay_I_random.mcap"
 
 
+def _same(a, b) -> bool:
+    """Equal, with floats to 1e-9 relative."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        return a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
+    if isinstance(a, list) and isinstance(b, list):
+        return len(a) == len(b) and all(map(_same, a, b))
+    if isinstance(a, float) and isinstance(b, float):
+        return a == pytest.approx(b, rel=1e-9, abs=1e-300)
+    return a == b
+
+
 @pytest.fixture(scope="module")
 def golden():
     data = read_log(GOLDEN)
     cfg = dict(data.config["config"])
     cfg["inject"] = tuple(cfg.get("inject", ()))
     _core, _profile, controls = build_core(RunConfig(**cfg))
-    if _jsonable(fingerprint(controls)) != data.config.get("fingerprint"):
+    # floats compared to 1e-9 relative: the estimator gain's last digits move with the BLAS and
+    # scipy build (1e-12 here), which no command frame can see
+    if not _same(_jsonable(fingerprint(controls)), data.config.get("fingerprint")):
         pytest.skip("a law, the damper, the lag or the estimator changed since the golden log was "
                     "recorded: re-record it with scripts/make_golden_log.py")
     return data

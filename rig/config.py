@@ -43,14 +43,12 @@ class Field:
 
 def load_toml(path: str | Path) -> dict[str, Any]:
     """Read a TOML file; a missing file or a syntax error is a one-line ConfigError."""
+    from rig.inputs import read_text  # bounded, regular file, UTF-8 (binary content: one line)
+
     p = Path(path)
+    text = read_text(p, "config")
     try:
-        with p.open("rb") as fh:
-            return tomllib.load(fh)
-    except FileNotFoundError:
-        raise ConfigError(f"config {p}: no such file") from None
-    except OSError as exc:
-        raise ConfigError(f"config {p}: cannot read: {exc.strerror or exc}") from None
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"config {p}: TOML syntax error: {exc}") from None
 

@@ -5,12 +5,17 @@
   ``corrupt:P`` with 0 < P < 1: of each frame with probability P (seeded, reproducible);
 - ``dropout:K:N`` swallow every DAQ frame of samples K .. K+N-1 (counted in DAQ_ACCEL_BODY
   frames seen by the wrapper, so the window is in samples, not wall time);
-- ``silence:K`` swallow every frame after the K-th DAQ sample (a plant that went quiet).
+- ``silence:K`` swallow every frame after the K-th DAQ sample (a plant that went quiet);
+- ``txfail:K`` every send fails (python-can ``CanOperationError``) from the K-th DAQ sample on
+  (a bus that went off or a full TX queue).
+
+K and N are whole numbers of samples, K >= 0 and N >= 1.
 
 The wrapper is not a python-can bus; it forwards send/shutdown to the real one.
 """
 from __future__ import annotations
 
+import math
 import random
 import time
 
@@ -28,13 +33,22 @@ def parse_inject(spec: str) -> tuple[str, tuple[float, ...]]:
         args = tuple(float(a) for a in rest.split(":")) if rest else ()
     except ValueError:
         raise RigError(f"bad --inject {spec!r}: numbers expected after the kind") from None
-    need = {"corrupt": 1, "dropout": 2, "silence": 1}
+    need = {"corrupt": 1, "dropout": 2, "silence": 1, "txfail": 1}
     if kind not in need:
         raise RigError(f"bad --inject {spec!r}: kind must be one of {', '.join(need)}")
     if len(args) != need[kind]:
         raise RigError(f"bad --inject {spec!r}: {kind} takes {need[kind]} number(s)")
-    if kind == "corrupt" and not args[0] > 0:
-        raise RigError(f"bad --inject {spec!r}: corrupt needs N >= 1 or 0 < P < 1")
+    if not all(math.isfinite(a) for a in args):
+        raise RigError(f"bad --inject {spec!r}: numbers must be finite")
+    if kind == "corrupt":
+        n = args[0]
+        if not (0 < n < 1 or (n >= 1 and n == int(n))):
+            raise RigError(f"bad --inject {spec!r}: corrupt needs a whole N >= 1 or 0 < P < 1")
+    else:
+        if args[0] < 0 or args[0] != int(args[0]):
+            raise RigError(f"bad --inject {spec!r}: K must be a whole number of samples >= 0, got {args[0]:g}")
+        if kind == "dropout" and (args[1] < 1 or args[1] != int(args[1])):
+            raise RigError(f"bad --inject {spec!r}: N must be a whole number of samples >= 1, got {args[1]:g}")
     return kind, args
 
 
@@ -51,6 +65,10 @@ class FaultyBus:
         self.channel_info = getattr(bus, "channel_info", "")
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        for kind, args in self.faults:
+            if kind == "txfail" and self.samples >= args[0]:
+                self.injected["send_failed"] = self.injected.get("send_failed", 0) + 1
+                raise can.CanOperationError("injected send failure (txfail)")
         self.bus.send(msg, timeout)
 
     def shutdown(self) -> None:

@@ -229,10 +229,10 @@ def lag_result(steps: list[StepLag], rate: float, repeats: int) -> dict:
 
 def load_lag_result(path: str | Path) -> dict:
     """Read a `rig identify-lag` result file; RigError with one line when it is not one."""
+    from rig.inputs import read_text  # bounded, regular file, UTF-8
+
     try:
-        data = json.loads(Path(path).read_text())
-    except OSError as exc:
-        raise RigError(f"cannot read lag file {path}: {exc.strerror}") from None
+        data = json.loads(read_text(path, "lag file"))
     except json.JSONDecodeError as exc:
         raise RigError(f"lag file {path} is not JSON: {exc.msg} at line {exc.lineno}") from None
     if not isinstance(data, dict) or data.get("kind") != "rig.identify-lag":

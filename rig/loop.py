@@ -24,6 +24,7 @@ from __future__ import annotations
 import math
 import signal
 import time
+from array import array
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -72,8 +73,8 @@ class LoopStats:
     samples: int = 0
     missed_periods: int = 0
     deadline_misses: int = 0
-    latencies: list[float] = field(default_factory=list)
-    bus_latencies: list[float] = field(default_factory=list)
+    latencies: array = field(default_factory=lambda: array("d"))
+    bus_latencies: array = field(default_factory=lambda: array("d"))
     wall_time: float = 0.0
     discarded_at_start: int = 0
     send_errors: int = 0
@@ -486,12 +487,14 @@ class SignalStop:
 
 def latency_stats(latencies: list[float]) -> dict:
     """p50, p99, max of the sample-to-command latencies [us]."""
-    if not latencies:
+    if not len(latencies):
         return {"p50_us": None, "p99_us": None, "max_us": None, "n": 0}
-    xs = sorted(latencies)
+    import numpy as np
+
+    xs = np.sort(np.asarray(latencies, dtype=float))  # an array("d") of a long run: 8 bytes a sample
     n = len(xs)
 
     def q(p: float) -> float:
-        return xs[min(n - 1, max(0, math.ceil(p * n) - 1))] * 1e6
+        return float(xs[min(n - 1, max(0, math.ceil(p * n) - 1))]) * 1e6
 
-    return {"p50_us": round(q(0.50), 1), "p99_us": round(q(0.99), 1), "max_us": round(xs[-1] * 1e6, 1), "n": n}
+    return {"p50_us": round(q(0.50), 1), "p99_us": round(q(0.99), 1), "max_us": round(float(xs[-1]) * 1e6, 1), "n": n}

@@ -277,6 +277,10 @@ def read_log(path: str | Path) -> LogData:
     path = Path(path)
     if not path.exists():
         raise RigError(f"log {path} does not exist")
+    if not path.is_file():
+        raise RigError(f"log {path} is not a regular file (a directory or a device): give an MCAP log file")
+    if path.stat().st_size < 8:
+        raise RigError(f"{path} is not an MCAP log ({path.stat().st_size} bytes, shorter than the MCAP magic)")
     data = LogData(complete=_has_footer(path))
     for topic, t, payload in iter_log(path):
         if topic.startswith("/can/"):

@@ -450,6 +450,7 @@ def make_profile(name_or_path: str | Path, duration: float | None = None, rate: 
         ``height_m``, ``length_m``, ``coherence``, ``ramp_s``, ``f_start_hz``.
     Raises ProfileError (a RigError) with a one-line message for anything wrong.
     """
+    _check_size(duration, rate)
     key = str(name_or_path)
     if key in PROFILES:
         builder = PROFILES[key]
@@ -462,6 +463,9 @@ def make_profile(name_or_path: str | Path, duration: float | None = None, rate: 
         if options:
             raise ProfileError(f"options {sorted(options)} do not apply to a drive file")
         prof = load_drive_file(key)
+        _check_size(prof.duration_s, rate)  # before a resample allocates
+        if duration is None:
+            _check_at_rest(prof, key)  # on the file's own samples, before a resample allocates
         if rate is not None and rate != prof.rate_hz:
             prof = prof.resample(rate)
         if duration is not None:
@@ -497,6 +501,23 @@ def save_drive_file(profile: DriveProfile, path: str | Path) -> Path:
 
         return save_drive_rsp(profile, path)
     return save_csv(profile, path)
+
+
+def _check_size(duration: float | None, rate: float | None) -> None:
+    """Duration and rate within rig.inputs' bounds, before any array is built."""
+    from rig.errors import ConfigError
+    from rig.inputs import MAX_DURATION_S, MAX_PROFILE_SAMPLES, MAX_RATE_HZ, MIN_RATE_HZ, check_number
+
+    try:
+        if rate is not None:
+            check_number("rate", rate, MIN_RATE_HZ, MAX_RATE_HZ, "Hz")
+        if duration is not None:
+            check_number("duration", duration, 0.0, MAX_DURATION_S, "s", lo_open=True)
+            if duration * (rate or DEFAULT_RATE_HZ) + 1 > MAX_PROFILE_SAMPLES:
+                raise ConfigError(f"duration {duration:g} s at {rate or DEFAULT_RATE_HZ:g} Hz is more than "
+                                  f"{MAX_PROFILE_SAMPLES} samples")
+    except ConfigError as exc:
+        raise ProfileError(str(exc)) from None
 
 
 def _fit_duration(prof: DriveProfile, duration: float) -> DriveProfile:
@@ -559,16 +580,19 @@ def load_csv(path: str | Path) -> DriveProfile:
     (FL FR RL RR, any order). Time must start at 0 (within one sample), increase uniformly
     (within 1e-6 of a sample period plus 1e-9 s), and every value must be a finite number.
     Any fault raises ProfileError naming the file and the line."""
+    from array import array
+
+    from rig.inputs import MAX_CSV_BYTES, MAX_PROFILE_SAMPLES, iter_text_lines
+
     path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise ProfileError(f"cannot read drive file {path}: {exc.strerror or exc}") from None
     meta: dict[str, Any] = {}
     header: list[str] | None = None
-    rows: list[list[float]] = []
-    lines: list[int] = []
-    for lineno, line in enumerate(text.splitlines(), start=1):
+    # rows as flat doubles (8 bytes a value), read line by line: a large file costs about
+    # its values, not a copy of its text plus a Python list per row
+    flat = array("d")
+    lines = array("q")
+    n_rows = 0
+    for lineno, line in _lines_of(iter_text_lines(path, "drive file", MAX_CSV_BYTES)):
         stripped = line.strip()
         if not stripped:
             continue
@@ -593,30 +617,59 @@ def load_csv(path: str | Path) -> DriveProfile:
         bad = [header[i] for i, v in enumerate(vals) if not math.isfinite(v)]
         if bad:
             raise ProfileError(f"{path} line {lineno}: {bad[0]} is {vals[header.index(bad[0])]} (NaN/inf not allowed)")
-        rows.append(vals)
+        if n_rows >= MAX_PROFILE_SAMPLES:
+            raise ProfileError(f"{path}: more than {MAX_PROFILE_SAMPLES} samples (rig.inputs.MAX_PROFILE_SAMPLES)")
+        flat.extend(vals)
         lines.append(lineno)
+        n_rows += 1
     if header is None:
         raise ProfileError(f"{path}: no header line (expected t_s,FL_m,FR_m,RL_m,RR_m)")
-    if len(rows) < 2:
-        raise ProfileError(f"{path}: needs at least 2 samples, has {len(rows)}")
-    data = np.array(rows)
+    if n_rows < 2:
+        raise ProfileError(f"{path}: needs at least 2 samples, has {n_rows}")
+    data = np.frombuffer(flat, dtype=float).reshape(n_rows, len(header))
     t = data[:, cols[0]]
     dt = np.diff(t)
     if dt[0] <= 0:
-        raise ProfileError(f"{path} line {lines[1]}: time does not increase ({t[1]!r} after {t[0]!r})")
+        raise ProfileError(f"{path} line {lines[1]}: time does not increase ({float(t[1])!r} after {float(t[0])!r})")
     period = (t[-1] - t[0]) / (len(t) - 1)
     tol = 1e-6 * period + 1e-9
-    off = np.abs(dt - period) > tol
+    dt -= period
+    np.abs(dt, out=dt)
+    off = dt > tol  # (dt now holds |dt - period|: the sign is read from t below)
     if off.any():
         k = int(np.argmax(off))
-        what = "does not increase" if dt[k] <= 0 else "is not uniform"
-        raise ProfileError(f"{path} line {lines[k + 1]}: time {what} ({t[k + 1]!r} after {t[k]!r}, "
-                           f"sample period {period!r} s)")
+        what = "does not increase" if t[k + 1] <= t[k] else "is not uniform"
+        raise ProfileError(f"{path} line {lines[k + 1]}: time {what} ({float(t[k + 1])!r} after {float(t[k])!r}, "
+                           f"sample period {float(period)!r} s)")
     if abs(t[0]) > tol:
-        raise ProfileError(f"{path} line {lines[0]}: time must start at 0, starts at {t[0]!r} s")
-    x = np.column_stack([data[:, cols[1 + i]] * scales[i] for i in range(len(CORNERS))])
+        raise ProfileError(f"{path} line {lines[0]}: time must start at 0, starts at {float(t[0])!r} s")
+    rate = 1.0 / float(period)
+    duration = float(t[-1] - t[0])
+    from rig.inputs import MAX_DURATION_S, MAX_RATE_HZ, MIN_RATE_HZ
+
+    if not MIN_RATE_HZ <= rate <= MAX_RATE_HZ:
+        raise ProfileError(f"{path}: sample period {float(period):g} s ({rate:g} Hz) is outside "
+                           f"{MIN_RATE_HZ:g}..{MAX_RATE_HZ:g} Hz")
+    if duration > MAX_DURATION_S:
+        raise ProfileError(f"{path}: {duration:g} s long, over the {MAX_DURATION_S:g} s limit")
+    x = np.empty((n_rows, len(CORNERS)))
+    for i in range(len(CORNERS)):  # in place: no temporary column per corner
+        np.multiply(data[:, cols[1 + i]], scales[i], out=x[:, i])
+    del data, t, dt, off, flat
     meta = dict(meta, source=str(path), rate_hz=1.0 / period)
     return DriveProfile(1.0 / period, x, meta)
+
+
+def _lines_of(numbered):
+    """(line number, line) without the line ends (as str.splitlines gives them); a file
+    fault (rig.inputs: not a regular file, too big, binary) as a ProfileError."""
+    from rig.errors import ConfigError
+
+    try:
+        for lineno, line in numbered:
+            yield lineno, line.rstrip("\r\n")
+    except ConfigError as exc:
+        raise ProfileError(str(exc)) from None
 
 
 def _parse_header(header: list[str], path: Path, lineno: int) -> tuple[list[int], list[float]]:

@@ -54,6 +54,10 @@ def build_report(log_path: str | Path, out_dir: str | Path | None = None, plots:
     cfg = data.config
     if not cfg:
         raise RigError(f"{log_path}: no run configuration record; not a rig run log")
+    kind = cfg.get("command")
+    if isinstance(kind, str) and kind.startswith("identify"):
+        raise RigError(f"{log_path} is the raw log of `rig {kind}`, not a run log: its results are in the "
+                       f"{'lag' if kind == 'identify-lag' else 'damper'}.json and PNGs that command wrote")
     rate = float(cfg.get("rate_hz", 500.0))
     h = history_from_log(data)
     if not h["t"]:

@@ -98,6 +98,25 @@ def lag_settings(cfg: RunConfig):
     return options, lag
 
 
+def check_inputs(cfg: RunConfig) -> None:
+    """Everything a run reads, checked with bounds before any big allocation or process
+    (rig.inputs): options that size the run, fault-injection specs, the plant config (TOML)
+    and the lag file (JSON). The drive CSV is checked as it is read (rig.profiles.load_csv).
+    RigError (one line) for the first fault."""
+    from rig.faults import parse_inject
+    from rig.inputs import check_run_options, read_text
+
+    check_run_options(duration=cfg.duration, rate=cfg.rate, sensor_timeout=cfg.sensor_timeout)
+    for spec in cfg.inject:
+        parse_inject(spec)
+    if cfg.plant_config is not None:
+        from rig.config import load_toml
+
+        load_toml(cfg.plant_config)  # the plant checks its keys; the file itself is checked here
+    if cfg.lag_file is not None:
+        read_text(cfg.lag_file, "lag file")
+
+
 def build_core(cfg: RunConfig):
     """(LoopCore, DriveProfile, controls) for a run config. Deterministic: the same config
     gives the same core (rig.replay relies on it). ProfileError / RigError when refused."""
@@ -148,7 +167,8 @@ def execute(cfg: RunConfig, progress: Callable[[str], None] | None = None,
         raise RigError(f"unknown clock {cfg.clock!r}; expected realtime or lockstep")
     from rig.logfile import LogTarget
 
-    target = LogTarget(cfg.log) if cfg.log else None  # a --log that cannot be written: refused now
+    check_inputs(cfg)  # bounds on every option and input file: refused before anything is built
+    target = LogTarget(cfg.log) if cfg.log is not None else None  # a --log that cannot be written: refused now
     core, profile, controls = build_core(cfg)  # a bad profile is refused here, before any process starts
 
     plant = None
@@ -165,8 +185,12 @@ def execute(cfg: RunConfig, progress: Callable[[str], None] | None = None,
             if cfg.bus is None:
                 say(f"starting virtual plant ({cfg.plant}, {cfg.clock})")
                 plant = PlantProcess(cfg.plant, cfg.clock, rate=cfg.rate, config=cfg.plant_config,
-                                     seed=cfg.plant_seed, channel=cfg.channel).start()
+                                     seed=cfg.plant_seed, channel=cfg.channel)
                 bus_spec = plant.bus_spec
+                # on the bus before the plant: every frame it sends is ours to count (those
+                # before the loop starts are discarded_at_start), none is lost unseen
+                bus = open_bus(bus_spec)
+                plant.start()
                 if cfg.plant_rt:  # benchmark: plant on its own CPU at a FIFO priority below the loop's
                     cpus = sorted(os.sched_getaffinity(0))
                     prep = rt.setup_process(plant.pid, cpus[0] if len(cpus) > 1 else None, 40)
@@ -175,7 +199,7 @@ def execute(cfg: RunConfig, progress: Callable[[str], None] | None = None,
                         print(f"rig run: notice: {notice}", file=sys.stderr)
             else:
                 bus_spec = cfg.bus
-            bus = open_bus(bus_spec)
+                bus = open_bus(bus_spec)
             if cfg.clock == "lockstep":
                 tune_for_lockstep(bus)
             if cfg.inject:

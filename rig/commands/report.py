@@ -30,8 +30,14 @@ def _unit(key: str) -> str:
 
 
 def run(args) -> int:
-    if not args.json:
-        print(f"rig report: reading {args.log}", file=sys.stderr)
+    import os
+
+    try:
+        size = os.stat(args.log).st_size if os.path.isfile(args.log) else 0
+    except OSError:
+        size = 0
+    if not args.json and size > 50e6:  # progress for a long read only: a bad file is one line
+        print(f"rig report: reading {args.log} ({size / 1e6:.0f} MB)", file=sys.stderr)
     rep = build_report(args.log, args.out, plots=not args.no_plots)
     if args.json:
         print(json.dumps(rep))

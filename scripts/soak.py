@@ -1,0 +1,124 @@
+"""Soak: one long real-time run at the default 500 Hz with the plant beside the loop.
+
+    .venv/bin/python scripts/soak.py --duration 600 [--json] [--log FILE] [--controller I]
+
+Runs `rig run`'s own code path (rig.runner.execute: a real-time `rig plant` process on a
+fresh rigvbus channel, the loop, an MCAP log) without the per-sample history (a long run keeps
+running figures, not a list per sample), then reads the log back. Reports:
+
+- frames the plant reports it sent against the frames the loop saw: those queued before the
+  loop started (``discarded_at_start``) plus those it received; ``lost_after_join`` is the
+  difference (the loop's bus is on the channel before the plant starts, so nothing the plant
+  sends goes unseen); and the raw rx frames in the log against the loop's count;
+- loop latency p50/p99/max (sample's last frame read -> damper command sent), deadline misses
+  (latency over the period) and missed periods (no sample within 1.5 periods), per 10^4 periods;
+- RSS of this process (the loop) at start and end, and its peak;
+- log size (MB and MB per second of run) and the time to read it back (rig.mcaplog.read_log)
+  and to build `rig report`'s figures from it (no plots).
+
+Targets (issue 13): 0 frames lost after join; p99 <= 250 us; <= 1 deadline miss in 10^4
+periods; RSS growth <= 50 MB; log <= 0.35 MB/s; `rig report` of an hour's log <= 120 s.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+
+def rss_mb() -> float:
+    with open("/proc/self/statm") as f:
+        pages = int(f.read().split()[1])
+    return pages * os.sysconf("SC_PAGE_SIZE") / 1e6
+
+
+def soak(duration: float, controller: str = "I", log: str | None = None, progress=None) -> dict:
+    from rig.mcaplog import read_log
+    from rig.report import build_report
+    from rig.runner import RunConfig, execute
+
+    tmpdir = None
+    if log is None:
+        tmpdir = tempfile.TemporaryDirectory(prefix="soak-")
+        log = os.path.join(tmpdir.name, "soak.mcap")
+    cfg = RunConfig(controller=controller, profile="random", duration=duration, clock="realtime",
+                    log=log, keep_history=False)
+    rss_start = rss_mb()
+    t0 = time.monotonic()
+    summary = execute(cfg, progress=progress)
+    wall = time.monotonic() - t0
+    rss_end = rss_mb()
+    size = Path(summary.get("log") or log).stat().st_size
+    t1 = time.monotonic()
+    data = read_log(summary.get("log") or log)
+    read_s = time.monotonic() - t1
+    rx_logged = sum(1 for f in data.frames if f.direction == "rx")
+    del data
+    t2 = time.monotonic()
+    try:
+        build_report(summary.get("log") or log, plots=False)
+        report_s = round(time.monotonic() - t2, 2)
+    except Exception as exc:  # a short run may have too little for some figure
+        report_s = f"failed: {exc}"
+    frames = summary["frames"]
+    plant_sent = (summary.get("plant_process") or {}).get("frames_sent")
+    seen = frames["discarded_at_start"] + frames["received"]["total"]
+    periods = max(1, summary["samples"] + summary["missed_periods"])
+    out = {
+        "duration_s": duration, "wall_s": round(wall, 2), "exit_reason": summary["exit_reason"],
+        "message": summary["message"],
+        "plant_frames_sent": plant_sent, "discarded_at_start": frames["discarded_at_start"],
+        "frames_received": frames["received"]["total"], "rx_frames_logged": rx_logged,
+        "lost_after_join": None if plant_sent is None else plant_sent - seen,
+        "log_missing_rx": frames["received"]["total"] - rx_logged,
+        "dropped": frames["dropped"],
+        "samples": summary["samples"], "latency_us": summary["latency"],
+        "deadline_misses": summary["deadline_misses"], "missed_periods": summary["missed_periods"],
+        "deadline_misses_per_1e4": round(1e4 * summary["deadline_misses"] / periods, 3),
+        "missed_periods_per_1e4": round(1e4 * summary["missed_periods"] / periods, 3),
+        "rss_start_mb": round(rss_start, 1), "rss_end_mb": round(rss_end, 1),
+        "rss_growth_mb": round(rss_end - rss_start, 1),
+        "rss_peak_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, 1),
+        "log_mb": round(size / 1e6, 2), "log_mb_per_s": round(size / 1e6 / duration, 3),
+        "read_log_s": round(read_s, 2), "report_s": report_s,
+        "load_average": os.getloadavg(),
+    }
+    if tmpdir is not None:
+        tmpdir.cleanup()
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--duration", type=float, default=60.0, help="run length [s] (default 60)")
+    ap.add_argument("--controller", default="I", help="control law (default I)")
+    ap.add_argument("--log", default=None, help="keep the log here (default: a temporary file, removed)")
+    ap.add_argument("--json", action="store_true", help="print one JSON object")
+    args = ap.parse_args(argv)
+    from rig.errors import RigError
+
+    def progress(msg: str) -> None:
+        print(f"soak: {msg}", file=sys.stderr, flush=True)
+
+    try:
+        out = soak(args.duration, args.controller, args.log, progress)
+    except RigError as exc:
+        print(f"soak: error: {exc}", file=sys.stderr)
+        return 1
+    if args.json:
+        print(json.dumps(out))
+    else:
+        for k, v in out.items():
+            print(f"{k:24} {v}")
+    return 0 if out["lost_after_join"] == 0 and out["log_missing_rx"] == 0 else 3
+
+
+if __name__ == "__main__":
+    sys.exit(main())

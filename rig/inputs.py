@@ -101,7 +101,8 @@ def check_number(name: str, value, lo: float, hi: float, unit: str = "", integer
     if integer and not bad and v != int(v):
         bad = True
     if bad:
-        rng = f"{'>' if lo_open else '>='} {lo:g}{u} and <= {hi:g}{u}"
+        rng = (f"positive and <= {hi:g}{u}" if lo_open and lo == 0
+               else f"{'>' if lo_open else '>='} {lo:g}{u} and <= {hi:g}{u}")
         raise ConfigError(f"{name} must be {'a whole number ' if integer else ''}{rng}, got {value:g}{u}"
                           if isinstance(value, (int, float)) else f"{name} must be {rng}, got {value!r}")
 

@@ -17,6 +17,13 @@ from rig.errors import RigError
 
 PLANT_CORNERS = {"quarter": ("FL",), "full": CORNERS}
 
+POST_DISP_MARGIN_M = 0.003
+"""The loop's post displacement trip sits this far above the profile stroke (rig.profiles.
+PostLimits.stroke_m, 100 mm): 60x the post LVDT noise (0.05 mm std) plus the servo's tracking
+error on a legal drive, so a profile exactly at the stroke never trips on noise; and below the
+shaker's own feedback interlock (105 mm), so the loop ramps down before the shaker latches."""
+POST_DISP_LIMIT_M = 0.100 + POST_DISP_MARGIN_M
+
 
 @dataclass
 class RunConfig:
@@ -141,7 +148,7 @@ def build_core(cfg: RunConfig):
 
     limits = SafetyLimits(sensor_timeout=cfg.sensor_timeout, status_timeout=periods(0.1),
                           arm_periods=periods(0.05), ramp_periods=periods(0.5),
-                          post_disp_max=0.1)
+                          post_disp_max=POST_DISP_LIMIT_M)
     core = LoopCore(profile.x, controls, CoreConfig(rate=cfg.rate, limits=limits), idle_current=0.0)
     return core, profile, controls
 

@@ -288,3 +288,92 @@ def test_readme_recording_example_records_every_frame_of_the_run(tmp_path):
     own = read_log(tmp_path / summary["log"])
     mine = sorted((f.arbitration_id, f.data) for f in own.frames)
     assert sorted(logged) == mine
+
+
+def test_a_legal_profile_exactly_at_the_stroke_does_not_trip(tmp_path):
+    """Issue 13 point 7: the loop's displacement limit sits above the stroke with a margin
+    (rig.runner.POST_DISP_MARGIN_M), so a drive that holds every post at exactly +100 mm (the
+    stroke) plays to the end on a noisy post sensor."""
+    import numpy as np
+
+    from rig.profiles import PostLimits, check_limits, DriveProfile, save_csv
+    from rig.runner import POST_DISP_LIMIT_M
+
+    rate = 500.0
+    stroke = PostLimits().stroke_m
+    assert POST_DISP_LIMIT_M > stroke
+    t = np.arange(int(4.0 * rate) + 1) / rate
+    up = 0.5 - 0.5 * np.cos(np.pi * np.clip(t / 1.0, 0, 1))          # 0 -> 1 over 1 s
+    down = 0.5 - 0.5 * np.cos(np.pi * np.clip((4.0 - t) / 1.0, 0, 1))  # 1 -> 0 over the last 1 s
+    x = stroke * np.minimum(up, down)
+    prof = DriveProfile(rate, np.column_stack([x] * 4))
+    assert float(np.max(np.abs(prof.x))) == stroke
+    check_limits(prof)
+    path = save_csv(prof, tmp_path / "at_stroke.csv")
+    log = tmp_path / "at_stroke.mcap"
+    proc = subprocess.run(RIG + ["run", "--controller", "passive", "--profile", str(path), "--log", str(log),
+                                 "--json"], capture_output=True, text=True, timeout=GUARD_S)
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads(proc.stdout)["exit_reason"] == "completed"
+    measured = max(r["POST_DISP_FL"] for _, r in read_log(log).topic("sample"))
+    assert measured >= stroke - 0.5e-3  # the post did reach the stroke (and the noise went past it)
+
+
+def _limit_file_size(limit: int):
+    import resource
+
+    def preexec():  # a disk that fills: writes past `limit` bytes fail with EFBIG
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+    return preexec
+
+
+def test_a_log_write_error_mid_run_is_a_trip_with_everything_released(tmp_path):
+    """Issue 13 point 2: the log's disk fills mid-run (RLIMIT_FSIZE, as a full disk: EFBIG on
+    write). The run trips (SAFE, ramp-down), ends with one line and exit 3, its plant ends and
+    its channel goes, and what was logged before the error stays readable."""
+    channel = fresh_channel("full")
+    log = tmp_path / "full.mcap"
+    proc = subprocess.run(RIG + ["run", "--channel", channel, "--duration", "20", "--log", str(log), "--json"],
+                          capture_output=True, text=True, timeout=GUARD_S, preexec_fn=_limit_file_size(3_000_000))
+    errors = [ln for ln in proc.stderr.splitlines() if "error" in ln]
+    assert proc.returncode == 3, proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert len(errors) == 1 and errors[0].startswith("rig run: error: log write error: cannot write log"), errors
+    s = json.loads(proc.stdout)
+    assert s["exit_reason"] == "log_error" and s["final_mode"] == "SAFE"
+    assert s["plant_process"]["exit_code"] == 0
+    assert not channel_dir(channel).exists()
+    data = read_log(log)  # footer-less, cut where the disk filled: still readable
+    assert not data.complete and len(data.frames) > 1000
+    assert data.config["controller"] == "I"
+
+
+def test_a_bus_send_error_is_a_trip(tmp_path):
+    """A bus whose sends fail from sample 300 on (--inject txfail:300): SAFE, one line, exit 3,
+    a closed log that says why."""
+    log = tmp_path / "tx.mcap"
+    proc = subprocess.run(RIG + ["run", "--duration", "3", "--inject", "txfail:300", "--log", str(log)],
+                          capture_output=True, text=True, timeout=GUARD_S)
+    errors = [ln for ln in proc.stderr.splitlines() if "error" in ln]
+    assert proc.returncode == 3, proc.stderr
+    assert len(errors) == 1 and errors[0].startswith("rig run: error: bus send error: cannot send"), errors
+    data = read_log(log)
+    assert data.complete and data.summary["exit_reason"] == "bus_error"
+    assert any(r.get("reason") == "bus_error" for _, r in data.topic("event"))
+
+
+def test_a_failed_run_never_replaces_an_existing_log(tmp_path):
+    log = tmp_path / "keep.mcap"
+    log.write_bytes(b"the log of an earlier run")
+    proc = subprocess.run(RIG + ["run", "--duration", "3", "--inject", "txfail:300", "--log", str(log)],
+                          capture_output=True, text=True, timeout=GUARD_S)
+    assert proc.returncode == 3
+    assert log.read_bytes() == b"the log of an earlier run"
+    failed = tmp_path / "keep.failed.mcap"
+    assert read_log(failed).summary["exit_reason"] == "bus_error"
+    assert str(failed) in proc.stderr.splitlines()[-1]
+    # refused before the start: the existing log is untouched and nothing else is written
+    proc = subprocess.run(RIG + ["run", "--rate", "1e6", "--log", str(log)], capture_output=True, text=True,
+                          timeout=GUARD_S)
+    assert proc.returncode == 1 and log.read_bytes() == b"the log of an earlier run"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["keep.failed.mcap", "keep.mcap"]

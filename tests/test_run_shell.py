@@ -296,7 +296,7 @@ def test_a_legal_profile_exactly_at_the_stroke_does_not_trip(tmp_path):
     stroke) plays to the end on a noisy post sensor."""
     import numpy as np
 
-    from rig.profiles import PostLimits, check_limits, DriveProfile, save_csv
+    from rig.profiles import DriveProfile, PostLimits, check_limits, save_csv
     from rig.runner import POST_DISP_LIMIT_M
 
     rate = 500.0

@@ -24,7 +24,7 @@ from controllers.params import BinghamParams, FullCarParams, LagParams, QuarterC
 from rig import CORNERS
 
 LAW_NAMES = {"passive": "passive", "skyhook": "skyhook", "II": "controller_ii",
-             "I": "controller_i", "lqg": "lqg"}
+             "I": "controller_i", "lqg": "lqg", "smc": "smc"}
 """CLI controller name -> controllers.laws registry name."""
 
 
@@ -93,7 +93,8 @@ def build_controls(controller: str, plant: str = "quarter", rate: float = 500.0,
                    damper: str = "automotive", lag: LagParams | None = None,
                    law_options: dict | None = None, failsafe_current: float = 0.5
                    ) -> list[CornerController]:
-    """Four CornerControllers for a CLI controller name (passive, skyhook, II, I, lqg)."""
+    """Four CornerControllers for a CLI controller name (passive, skyhook, II, I, lqg, smc: the
+    registry's SMC law, as controller I designed for its own tau option, default 28 ms)."""
     from controllers.laws import make_law
 
     if controller not in LAW_NAMES:

@@ -546,6 +546,10 @@ def _check_at_rest(prof: DriveProfile, where: str) -> None:
 # CSV
 # ---------------------------------------------------------------------------------------
 
+DRIVE_SEED = 1
+"""The one default seed of the random drives, in every command that builds one (`rig run`,
+`rig profile`, `rig experiment`): the profile previewed is the one played."""
+
 CSV_MAGIC = "# rig drive profile v1"
 _UNIT_SCALE = {"m": 1.0, "mm": 1e-3}
 

@@ -100,7 +100,7 @@ def lag_settings(cfg: RunConfig):
     except (TypeError, ValueError) as exc:
         raise RigError(f"lag file {cfg.lag_file}: bad lag_model: {exc}") from None
     options = dict(cfg.law_options)
-    if cfg.controller == "I":
+    if cfg.controller in ("I", "smc"):
         options.setdefault("tau", float(data["tau_s"]))
     return options, lag
 

@@ -48,3 +48,35 @@ def test_busload_into_a_closed_pipe_has_no_traceback():
     proc = subprocess.run(" ".join(RIG) + " busload --json | true", shell=True,
                           capture_output=True, text=True, timeout=120)
     assert "Traceback" not in proc.stderr and "BrokenPipe" not in proc.stderr, proc.stderr
+
+
+def _defaults(command: str) -> dict:
+    from rig.cli import build_parser
+
+    parser = build_parser()
+    args = parser.parse_args([command] + (["random"] if command == "profile" else []))
+    return vars(args)
+
+
+def test_one_drive_seed_default_across_commands():
+    """The previewed profile (`rig profile`) is the one played (`rig run`, `rig experiment`)."""
+    from rig.profiles import DRIVE_SEED
+
+    assert _defaults("profile")["seed"] == _defaults("run")["seed"] == _defaults("experiment")["seed"] == DRIVE_SEED
+
+
+def test_damper_defaults_that_differ_say_why():
+    run_help = " ".join(rig("run", "--help").stdout.split())
+    assert "default automotive" in run_help and "Table 4.5" in run_help
+    for study in ("delay-margin", "seed-tables"):
+        text = " ".join(rig("design", study, "--help").stdout.split())
+        assert "reproduces the chapter" in text and "rig run` defaults to automotive" in text
+
+
+def test_smc_is_a_controller_of_rig_run(tmp_path):
+    proc = rig("run", "--controller", "smc", "--duration", "1", "--no-log", "--json", timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    import json
+
+    s = json.loads(proc.stdout)
+    assert s["controller"] == "smc" and s["exit_reason"] == "completed"

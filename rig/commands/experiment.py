@@ -6,6 +6,7 @@ import os
 import sys
 
 from rig.experiment import format_table, run_experiment
+from rig.profiles import DRIVE_SEED
 
 
 def register(subparsers) -> None:
@@ -20,7 +21,7 @@ def register(subparsers) -> None:
     p.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep", help="plant clock (default lockstep)")
     p.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1),
                    help="runs in parallel, each with its own plant (default: 2, or 1 on one CPU)")
-    p.add_argument("--seed", type=int, default=1, help="random drive seed (default 1)")
+    p.add_argument("--seed", type=int, default=DRIVE_SEED, help=f"random drive seed (default {DRIVE_SEED}, as in `rig run` and `rig profile`)")
     p.add_argument("--out", default="out/experiment", metavar="DIR", help="plots (and logs) directory (default out/experiment)")
     p.add_argument("--logs", action="store_true", help="also write an MCAP log per run into DIR")
     p.add_argument("--json", action="store_true", help="print one JSON object at the end")

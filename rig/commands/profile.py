@@ -10,7 +10,15 @@ from pathlib import Path
 
 from rig import CORNERS
 from rig.errors import ConfigError, ProfileError
-from rig.profiles import DEFAULT_RATE_HZ, PROFILES, PostLimits, check_limits, make_profile, save_drive_file
+from rig.profiles import (
+    DEFAULT_RATE_HZ,
+    DRIVE_SEED,
+    PROFILES,
+    PostLimits,
+    check_limits,
+    make_profile,
+    save_drive_file,
+)
 
 
 def register(subparsers) -> None:
@@ -31,7 +39,9 @@ def register(subparsers) -> None:
     p.add_argument("--wheelbase", type=float, default=None, metavar="M", help="wheelbase [m] (default 3.1, seed Table 4.12)")
     p.add_argument("--coherence", type=float, default=None, help="iso-*: left/right correlation 0..1 (default 0)")
     p.add_argument("--ramp", type=float, default=None, metavar="S", help="raised-cosine ramp in/out [s] (default 1)")
-    p.add_argument("--seed", type=int, default=0, help="RNG seed (default 0)")
+    p.add_argument("--seed", type=int, default=DRIVE_SEED,
+                   help=f"RNG seed (default {DRIVE_SEED}, as in `rig run` and `rig experiment`: the profile "
+                        "previewed here is the one a run with the same options plays)")
     p.add_argument("--stroke", type=float, default=None, metavar="M", help="post stroke limit [m] (default 0.100)")
     p.add_argument("--max-velocity", type=float, default=None, metavar="MPS", help="post velocity limit [m/s] (default 1.5)")
     p.add_argument("--max-acceleration", type=float, default=None, metavar="MPS2",

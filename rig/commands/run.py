@@ -5,9 +5,10 @@ import json
 import sys
 
 from rig.errors import RigError
+from rig.profiles import DRIVE_SEED
 from rig.runner import RunConfig, execute
 
-CONTROLLERS = ("passive", "skyhook", "II", "I", "lqg")
+CONTROLLERS = ("passive", "skyhook", "II", "I", "lqg", "smc")
 EXIT_TRIPPED = 3
 EXIT_INTERRUPTED = 130
 
@@ -18,7 +19,9 @@ def register(subparsers) -> None:
         description="Closed-loop rig run. Without --bus it starts the virtual rig (a `rig plant` "
                     "on a fresh rigvbus channel) and ends it afterwards; with --bus it joins an "
                     "existing bus and plant (e.g. socketcan:can0 on a bench).")
-    p.add_argument("--controller", choices=CONTROLLERS, default="I", help="control law (default I)")
+    p.add_argument("--controller", choices=CONTROLLERS, default="I",
+                   help="control law (default I; smc is the registry's SMC law, the same design as I at its "
+                        "default 28 ms lag; with --lag-file both take tau from the file)")
     p.add_argument("--profile", default="random",
                    help="bump, seed-bump, random, iso-A..iso-H, sweep, or a drive FILE.csv / FILE.rsp (RPC III) (default random)")
     p.add_argument("--duration", type=float, default=None,
@@ -38,10 +41,15 @@ def register(subparsers) -> None:
                         "its log is kept as NAME.failed.mcap)")
     p.add_argument("--no-log", action="store_true", help="write no log")
     p.add_argument("--rate", type=float, default=500.0, help="loop and DAQ rate [Hz] (default 500)")
-    p.add_argument("--seed", type=int, default=1, help="seed of the random drive profiles (default 1)")
+    p.add_argument("--seed", type=int, default=DRIVE_SEED,
+                   help=f"seed of the random drive profiles (default {DRIVE_SEED}, as in `rig profile` and "
+                        "`rig experiment`: the profile previewed is the one played)")
     p.add_argument("--amplitude", type=float, default=None, metavar="M",
                    help="random/sweep drive amplitude [m] (profile default: 10 mm)")
-    p.add_argument("--damper", default="automotive", help="damper preset the controller assumes (default automotive)")
+    p.add_argument("--damper", default="automotive",
+                   help="damper preset the controller assumes (default automotive, the realistic damper the "
+                        "virtual plant has; the design studies `delay-margin` and `seed-tables` default to seed, "
+                        "the chapter's Table 4.5 damper, because they reproduce the chapter's figures)")
     p.add_argument("--lag-file", default=None, metavar="FILE",
                    help="result of `rig identify-lag` (lag.json): controller I's tau and the loop's coil-lag "
                         "model come from it (default: tau 28 ms and controllers.params.LagParams: 7+12 ms rising, 12+18 ms falling)")

@@ -52,7 +52,7 @@ def register(subparsers) -> None:
     p.add_argument("--predictor", choices=("exact", "integral"), default="exact",
                    help="controller I's lag compensation: exact state predictor (the law's default) or "
                         "eq. 4.35's first-order integral; default exact")
-    p.add_argument("--damper", default="seed", help="damper preset for cs in A: seed (Table 4.5, default) or automotive")
+    p.add_argument("--damper", default="seed", help="damper preset for cs in A: seed (Table 4.5, default: this study reproduces the chapter, whose damper it is; `rig run` defaults to automotive, the virtual plant's) or automotive")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=run)
 

@@ -25,7 +25,7 @@ The seed's numbers are printed beside ours (Table 4.7's 30 ms deflection 0.225 i
 def register(subparsers) -> None:
     p = subparsers.add_parser("seed-tables", help="our Tables 4.6-4.8 beside the seed's",
                               description=DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--damper", default="seed", help="damper preset: seed (Table 4.5, default) or automotive")
+    p.add_argument("--damper", default="seed", help="damper preset: seed (Table 4.5, default: this study reproduces the chapter, whose damper it is; `rig run` defaults to automotive, the virtual plant's) or automotive")
     p.add_argument("--gains", choices=("designed", "seed"), default="designed", help="SMC gains; default designed")
     p.add_argument("--duration", type=float, default=20.0, help="random-road length [s] (first 2 s skipped); default 20")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of tables")

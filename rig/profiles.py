@@ -5,7 +5,9 @@ Entry point for ``rig run`` and ``rig profile``::
     make_profile(name_or_path, duration=None, rate=500.0, seed=None, **options) -> DriveProfile
 
 names: ``bump`` (the rig's default bump), ``seed-bump`` (the seed's 0.06 m x 0.1 m at 30 km/h,
-which no post can play), ``random`` (band-limited 0.1-20 Hz, seed 4.4.4), ``iso-A`` ..
+which no post can play), ``random`` (band-limited 0.1-20 Hz, seed 4.4.4, flat displacement
+PSD, 10 mm peak), ``random-road`` (the same band with a road's spectrum: ISO 8608 grade B,
+n^-2, at 72 km/h), ``iso-A`` ..
 ``iso-H`` (ISO 8608 grades, Table 4.1), ``sweep`` (log sine sweep), or a path to a drive file
 (CSV, or RPC III .rsp/.drv/.tim: rig.rpc3).
 Every generated profile gets a raised-cosine ramp in and out and is checked against the post
@@ -374,6 +376,28 @@ def iso_profile(duration: float | None, rate: float, rng: np.random.Generator, *
     return DriveProfile(rate, x, _meta(name or f"iso-{g.name}", duration, rate, ramp_s, meta))
 
 
+ROAD_RANDOM = {"grade": "B", "speed_mps": 20.0, "f_band_hz": (0.1, 20.0)}
+"""The road-like random drive ``random-road``: ISO 8608 grade B (Gq(n0) = 64e-6 m^3, Table 4.1)
+at 72 km/h, displacement PSD Gq(f) = Gq(n0) n0^2 u / f^2 over the whole rig band 0.1-20 Hz."""
+
+
+def road_random_profile(duration: float | None, rate: float, rng: np.random.Generator, *,
+                        grade: str = ROAD_RANDOM["grade"], speed_mps: float = ROAD_RANDOM["speed_mps"],
+                        f_band_hz: tuple[float, float] = ROAD_RANDOM["f_band_hz"], **options) -> DriveProfile:
+    """The road-like reading of the seed's "random 0.1-20 Hz" rig drive (4.4.4): the ISO 8608
+    n^-2 displacement spectrum of a grade-B road at 72 km/h, band-limited (brick wall) to the
+    rig band 0.1-20 Hz, i.e. the spatial band is f_band / speed (0.005-1 1/m at 20 m/s) instead
+    of Table 4.1's 0.011-2.83 1/m. Left and right tracks independent, rear posts a wheelbase
+    behind the front ones, played at the road's own amplitude (RMS 11.3 mm per post at the
+    defaults, most of it below 1 Hz). Unlike the flat-displacement ``random`` drive it puts
+    the body-mode band (about 1.2 Hz) 13 dB higher and the wheel-hop band (about 11 Hz) 6 dB
+    lower, as a road does."""
+    speed_mps = _positive("speed", speed_mps)
+    lo, hi = f_band_hz
+    return iso_profile(duration, rate, rng, grade=grade, speed_mps=speed_mps, f_band_hz=(lo, hi),
+                       n_band=(lo / speed_mps, hi / speed_mps), name="random-road", **options)
+
+
 def sweep_profile(duration: float | None, rate: float, rng: np.random.Generator, *,
                   amplitude_m: float = 0.010, f_start_hz: float = 0.5, f_end_hz: float = 20.0,
                   max_velocity_mps: float | None = 0.5, max_acceleration_mps2: float | None = 75.0,
@@ -422,6 +446,7 @@ PROFILES: dict[str, Builder] = {
     "bump": bump_profile,
     "seed-bump": seed_bump_profile,
     "random": random_profile,
+    "random-road": road_random_profile,
     "sweep": sweep_profile,
     **{f"iso-{g}": (lambda g: (lambda d, r, rng, **o: iso_profile(d, r, rng, grade=g, **o)))(g) for g in road.GRADES},
 }

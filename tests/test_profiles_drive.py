@@ -336,7 +336,7 @@ def test_resample_keeps_span_and_shape(tmp_path):
 
 
 def test_names_and_sample_accessor():
-    assert {"bump", "seed-bump", "random", "sweep", *(f"iso-{g}" for g in "ABCDEFGH")} == set(profile_names())
+    assert {"bump", "seed-bump", "random", "random-road", "sweep", *(f"iso-{g}" for g in "ABCDEFGH")} == set(profile_names())
     p = make_profile("bump")
     assert np.array_equal(p.sample(-1), np.zeros(4)) and np.array_equal(p.sample(p.n), np.zeros(4))
     k = int(round((p.metadata["t_front_s"] + 0.5 * 0.5 / (5 / 3.6)) * p.rate_hz))

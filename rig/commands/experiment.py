@@ -1,53 +1,109 @@
-"""`rig experiment`: passive, skyhook, II and I under bump and random drives (Table 4.9)."""
+"""`rig experiment`: passive, skyhook, II and I under the bump and both random drives, on the
+quarter and the full plant, over several drive seeds (Table 4.9 side by side)."""
 from __future__ import annotations
 
 import json
+import math
 import os
 import sys
 
-from rig.experiment import format_table, run_experiment
+from rig.errors import ConfigError
 from rig.profiles import DRIVE_SEED
+from rig.experiment import (CONTROLLERS, DEFAULT_SEEDS, DRIVES, EXECUTORS, _jsonable, format_tables,
+                            run_experiment)
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser("experiment", help="the seed's rig comparison: 4 controllers x bump/random, table + plots",
-                              description="Runs passive, skyhook, controller II and controller I under the "
-                                          "rig's bump and the random 0.1-20 Hz drive, each a closed-loop run "
-                                          "on its own virtual plant, then prints a table like Table 4.9 and "
-                                          "writes plots.")
-    p.add_argument("--plant", choices=("quarter", "full", "both"), default="quarter",
-                   help="plant model (default quarter; both: quarter then full)")
+    p = subparsers.add_parser(
+        "experiment", help="the chapter's rig comparison: 4 controllers x bump/random/random-road x seeds, "
+                           "quarter and full plant, Table 4.9 beside ours, CSV/JSON + plots",
+        description="Runs passive, skyhook, controller II and controller I on the quarter and the full "
+                    "(4-post) plant under the rig's bump and the two readings of the chapter's "
+                    "'random 0.1-20 Hz' drive: 'random' (flat displacement PSD over 0.1-20 Hz, 10 mm "
+                    "peak, mostly wheel-hop excitation) and 'random-road' (a road's displacement PSD, "
+                    "ISO 8608 grade B, n^-2, at 72 km/h, band-limited to 0.1-20 Hz: excites the body "
+                    "mode as a road does). Each random drive runs over --seeds drive seeds (the bump "
+                    "once). Every run is a closed-loop `rig run` on its own virtual plant process and "
+                    "channel (CAN frames, lockstep by default). Prints one table per plant and drive "
+                    "(mean +- std over seeds, change against passive, the chapter's Table 4.9 change "
+                    "beside it), writes DIR/experiment_table.csv, DIR/experiment.json and the plots.")
+    p.add_argument("--plant", choices=("quarter", "full", "both"), default="both",
+                   help="plant model (default both: quarter and full)")
+    p.add_argument("--drives", default=",".join(DRIVES), metavar="LIST",
+                   help=f"comma-separated drives (default {','.join(DRIVES)}; any `rig run --profile` name)")
+    p.add_argument("--controllers", default=",".join(CONTROLLERS), metavar="LIST",
+                   help=f"comma-separated controllers (default {','.join(CONTROLLERS)})")
+    p.add_argument("--seeds", type=int, default=DEFAULT_SEEDS, metavar="N",
+                   help=f"drive seeds 1..N for each random drive (default {DEFAULT_SEEDS})")
+    p.add_argument("--first-seed", type=int, default=DRIVE_SEED, metavar="K",
+                   help=f"first drive seed (default {DRIVE_SEED}, as in `rig run` and `rig profile`: seeds K..K+N-1)")
     p.add_argument("--duration", type=float, default=20.0, help="seconds per run (default 20)")
     p.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep", help="plant clock (default lockstep)")
+    p.add_argument("--executor", choices=EXECUTORS, default="process",
+                   help="where the runs go: process (a local pool, default), serial (this process), "
+                        "dask (a Dask cluster: a local one of --workers processes, or --scheduler)")
+    p.add_argument("--scheduler", default=None, metavar="ADDR",
+                   help="with --executor dask: a running scheduler (e.g. tcp://127.0.0.1:8786); each of its "
+                        "workers brings up its own virtual rig per run (needs this package installed there)")
     p.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1),
                    help="runs in parallel, each with its own plant (default: 2, or 1 on one CPU)")
-    p.add_argument("--seed", type=int, default=DRIVE_SEED, help=f"random drive seed (default {DRIVE_SEED}, as in `rig run` and `rig profile`)")
-    p.add_argument("--out", default="out/experiment", metavar="DIR", help="plots (and logs) directory (default out/experiment)")
+    p.add_argument("--out", default="out/experiment", metavar="DIR",
+                   help="tables, plots (and logs) directory (default out/experiment)")
+    p.add_argument("--no-plots", action="store_true", help="write the tables only")
     p.add_argument("--logs", action="store_true", help="also write an MCAP log per run into DIR")
     p.add_argument("--json", action="store_true", help="print one JSON object at the end")
     p.set_defaults(func=run)
+
+
+def _list(text: str, what: str) -> tuple[str, ...]:
+    items = tuple(s.strip() for s in text.split(",") if s.strip())
+    if not items:
+        raise ConfigError(f"--{what} needs at least one name")
+    return items
 
 
 def run(args) -> int:
     def say(msg: str) -> None:
         print(f"rig experiment: {msg}", file=sys.stderr, flush=True)
 
+    if args.seeds < 1:
+        raise ConfigError(f"--seeds must be >= 1, got {args.seeds}")
+    if args.workers < 1:
+        raise ConfigError(f"--workers must be >= 1, got {args.workers}")
+    if not (math.isfinite(args.duration) and args.duration > 0):
+        raise ConfigError(f"--duration must be positive, got {args.duration}")
+    if args.scheduler and args.executor != "dask":
+        raise ConfigError("--scheduler goes with --executor dask")
+    controllers = _list(args.controllers, "controllers")
+    from rig.control import LAW_NAMES
+
+    bad = [c for c in controllers if c not in LAW_NAMES]
+    if bad:
+        raise ConfigError(f"unknown controller {bad[0]!r}; known: {', '.join(LAW_NAMES)}")
+    drives = _list(args.drives, "drives")
+    from rig.profiles import make_profile
+
+    for d in drives:  # refuse a bad drive before any process starts
+        make_profile(d, duration=args.duration, seed=args.first_seed)
     plants = ("quarter", "full") if args.plant == "both" else (args.plant,)
-    results = []
-    for plant in plants:
-        res = run_experiment(plant=plant, duration=args.duration, clock=args.clock, workers=args.workers,
-                             out=args.out, logs=args.logs, seed=args.seed, progress=say)
-        results.append(res)
-        if not args.json:
-            print(f"\n{plant} plant, {args.clock}, {args.duration:g} s per run:")
-            print(format_table(res["table"]))
-            for p in res["plots"]:
-                print(f"wrote {p}")
-            print(f"wall time: {res['wall_time_s']:.1f} s ({res['runs_wall_time_s']:.1f} s for the "
-                  f"{len(res['runs'])} runs)")
+    seeds = list(range(args.first_seed, args.first_seed + args.seeds))
+    res = run_experiment(plants=plants, drives=drives, controllers=controllers, seeds=seeds,
+                         duration=args.duration, clock=args.clock, workers=args.workers,
+                         executor=args.executor, scheduler=args.scheduler, out=args.out, logs=args.logs,
+                         plots=not args.no_plots, progress=say)
     if args.json:
-        print(json.dumps(results[0] if len(results) == 1 else {"experiments": results}))
-    bad = [r for res in results for r in res["runs"] if r["exit_reason"] != "completed"]
-    for r in bad:
-        print(f"rig experiment: error: {r['controller']} on {r['drive']} ended with {r['exit_reason']}", file=sys.stderr)
-    return 1 if bad else 0
+        print(json.dumps(res, default=_jsonable))
+    else:
+        print(f"{len(res['runs'])} runs, {args.clock}, {args.duration:g} s each, executor {args.executor}:")
+        print(format_tables(res["tables"]))
+        for key in ("csv", "json"):
+            if res.get(key):
+                print(f"wrote {res[key]}")
+        for p in res["plots"]:
+            print(f"wrote {p}")
+        print(f"wall time: {res['wall_time_s']:.1f} s ({res['runs_wall_time_s']:.1f} s for the "
+              f"{len(res['runs'])} runs)")
+    bad_runs = [r for r in res["runs"] if r["exit_reason"] != "completed"]
+    for r in bad_runs:
+        say(f"error: {r['controller']} on {r['plant']}/{r['drive']} seed {r['seed']} ended with {r['exit_reason']}")
+    return 1 if bad_runs else 0

@@ -23,10 +23,16 @@ from rig.profiles import (
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
-        "profile", help="build, check and save a post drive profile (bump, random, iso-A..H, sweep)",
+        "profile", help="build, check and save a post drive profile (bump, random, random-road, iso-A..H, sweep)",
         description="Build a drive profile (or load FILE.csv), check it against the post stroke, velocity "
                     "and acceleration limits, write CSV + PNG and print peak disp/vel/acc per corner. "
-                    f"Names: {', '.join(PROFILES)}.")
+                    f"Names: {', '.join(PROFILES)}. "
+                    "The seed's rig drive \"random 0.1-20 Hz\" (4.4.4) gives no spectrum; it is read two ways: "
+                    "'random' = flat displacement PSD over 0.1-20 Hz, four independent posts, scaled to "
+                    "10 mm peak (mostly wheel-hop excitation); 'random-road' = a road's displacement PSD "
+                    "(ISO 8608 grade B, Gq ~ n^-2, at 72 km/h; --speed changes it) band-limited to the same "
+                    "0.1-20 Hz, at the road's own amplitude (about 11 mm RMS per post), rear posts a wheelbase "
+                    "behind the front ones (excites the 1.2 Hz body mode as a road does).")
     p.add_argument("name", metavar="NAME|FILE", help="profile name or a drive file (.csv or RPC III .rsp) to check")
     p.add_argument("--duration", type=float, default=None, metavar="S",
                    help="length [s] (default: bump auto, random/iso 20, sweep 30)")
@@ -58,7 +64,7 @@ def register(subparsers) -> None:
 def _options(args) -> dict:
     name = args.name
     opts: dict = {}
-    kind = name.split("-")[0] if name in PROFILES else "file"
+    kind = ("iso" if name == "random-road" else name.split("-")[0]) if name in PROFILES else "file"
     def need(flag: str, allowed: tuple[str, ...]) -> None:
         if kind not in allowed:
             raise ConfigError(f"{flag} does not apply to profile {name}")

@@ -1,0 +1,95 @@
+"""`rig experiment` campaigns: tables per plant and drive over seeds, CSV/JSON, and the same
+table from a two-process Dask LocalCluster as from the local process pool (each worker
+brings up its own virtual rig per run)."""
+from __future__ import annotations
+
+import csv
+import importlib.util
+import json
+
+import numpy as np
+import pytest
+
+from rig.cli import main
+from rig.experiment import make_tables, run_experiment
+
+SMALL = dict(plants=("quarter",), drives=("random-road",), controllers=("passive", "I"), seeds=2,
+             duration=4.0, workers=2, plots=False)
+
+
+def _strip(tables):
+    return json.loads(json.dumps(tables))
+
+
+@pytest.fixture(scope="module")
+def local_campaign(tmp_path_factory):
+    return run_experiment(**SMALL, executor="process", out=tmp_path_factory.mktemp("campaign"))
+
+
+def test_campaign_tables_csv_and_json(local_campaign):
+    res = local_campaign
+    runs = res["runs"]
+    assert len(runs) == 4 and {r["seed"] for r in runs} == {1, 2}
+    assert all(r["exit_reason"] == "completed" and r["dropped"] == 0 for r in runs)
+    assert all(set(r) >= {"plant", "drive", "controller", "seed", "metrics"} for r in runs)
+    (table,) = res["tables"]
+    assert (table["plant"], table["drive"], table["seeds"]) == ("quarter", "random-road", [1, 2])
+    rows = {r["controller"]: r for r in table["rows"]}
+    # the table is the mean and std over seeds of the per-run metrics
+    for c in ("passive", "I"):
+        vals = [r["metrics"]["FL"]["body_accel_rms"] for r in runs if r["controller"] == c]
+        assert rows[c]["body_accel_rms"] == pytest.approx(np.mean(vals))
+        assert rows[c]["body_accel_rms_std"] == pytest.approx(np.std(vals, ddof=1))
+    assert rows["I"]["body_accel_rms_vs_passive_pct"] == pytest.approx(
+        100 * (rows["I"]["body_accel_rms"] / rows["passive"]["body_accel_rms"] - 1), abs=0.051)
+    assert rows["passive"]["body_accel_rms_vs_passive_pct"] == 0.0
+    assert rows["I"]["chapter_body_accel_rms_vs_passive_pct"] == pytest.approx(-48.3)
+    with open(res["csv"]) as fh:
+        csv_rows = list(csv.DictReader(fh))
+    assert [r["controller"] for r in csv_rows] == ["passive", "I"]
+    assert float(csv_rows[1]["body_accel_rms"]) == pytest.approx(rows["I"]["body_accel_rms"])
+    on_disk = json.loads(open(res["json"]).read())
+    assert on_disk["tables"] == _strip(res["tables"])
+
+
+@pytest.mark.skipif(importlib.util.find_spec("distributed") is None, reason="dask.distributed not installed")
+def test_dask_local_cluster_gives_the_local_table(local_campaign):
+    local = local_campaign
+    dask_run = run_experiment(**SMALL, executor="dask", out=None)
+    workers = {r["worker"] for r in dask_run["runs"]}
+    assert all(w.startswith("tcp://127.0.0.1:") for w in workers), workers
+    assert _strip(dask_run["tables"]) == _strip(local["tables"])  # lockstep: bit for bit
+
+
+def test_cli_json_keeps_runs_and_adds_tables(tmp_path, capsys):
+    rc = main(["experiment", "--plant", "quarter", "--drives", "bump", "--controllers", "passive,II",
+               "--duration", "6", "--json", "--out", str(tmp_path), "--no-plots"])
+    out, err = capsys.readouterr()
+    assert rc == 0
+    data = json.loads(out)
+    assert [r["controller"] for r in data["runs"]] == ["passive", "II"]
+    assert data["tables"][0]["drive"] == "bump" and "rig experiment:" in err
+    assert (tmp_path / "experiment_table.csv").exists()
+
+
+@pytest.mark.parametrize("argv", [["--seeds", "0"], ["--drives", "nosuch"], ["--controllers", "X"],
+                                  ["--scheduler", "tcp://127.0.0.1:1"], ["--workers", "0"]])
+def test_bad_input_is_one_line(argv, capsys):
+    rc = main(["experiment", "--out", "", *argv])
+    _, err = capsys.readouterr()
+    assert rc != 0 and "Traceback" not in err and len(err.strip().splitlines()) == 1
+
+
+def test_make_tables_spread_from_records():
+    def rec(c, seed, v):
+        return {"plant": "quarter", "drive": "random", "controller": c, "seed": seed,
+                "summary": {"exit_reason": "completed", "metrics": {"FL": {"body_accel_rms": v, "tyre_load_rms": 100.0}}}}
+
+    recs = [rec("passive", 1, 1.0), rec("passive", 2, 2.0), rec("II", 1, 0.8), rec("II", 2, 1.8),
+            rec("I", 1, 0.5), rec("I", 2, 1.0)]
+    (t,) = make_tables(recs, plants=("quarter",), drives=("random",))
+    rows = {r["controller"]: r for r in t["rows"]}
+    assert rows["I"]["body_accel_rms"] == 0.75 and rows["I"]["body_accel_rms_vs_passive_pct"] == -50.0
+    assert rows["I"]["body_accel_rms_vs_passive_pct_std"] == 0.0  # -50 % on both seeds
+    assert rows["I"]["body_accel_rms_vs_II_pct"] == pytest.approx(-42.3, abs=0.05)
+    assert rows["I"]["saturated_samples"] is None  # the summaries carry no saturation counts

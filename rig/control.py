@@ -8,7 +8,15 @@ i_b[k] = that lag model run on the commanded currents, and u = F_MR(i_b) sgn(v^)
 with v^ the estimator's predicted relative velocity. Deterministic: no clock.
 
 Corner models: ``quarter`` uses Table 4.5; ``full`` uses an equivalent quarter car per
-corner of the Table 4.12 car (sprung mass share m2 b/(a+b)/2 front, m2 a/(a+b)/2 rear).
+corner of the Table 4.12 car (sprung mass share m2 b/(a+b)/2 front, m2 a/(a+b)/2 rear) for
+the laws' gains. On the full plant controllers I and II estimate and predict with the coupled
+7-DOF car instead (controllers.vehicle, :class:`FullCarController`: one Kalman filter for the
+car, one predictor with all four dampers' command histories); passive, skyhook and lqg keep
+a quarter-car estimator per corner.
+
+Two shapes, one interface for rig.core.LoopCore: a list of four per-corner controllers
+(``step(meas)`` each), or one whole-car controller (``step_all(meas_list)``, iterable as four
+per-corner views for logging and the fingerprint).
 """
 from __future__ import annotations
 
@@ -89,12 +97,57 @@ class CornerController:
         return est
 
 
+FULL_CAR_CONTROLLERS = ("I", "II")
+"""Controllers that predict and estimate with the coupled full car on the full plant."""
+
+
+@dataclass
+class CornerView:
+    """One corner of a whole-car controller, for logging and the fingerprint."""
+
+    law: object
+    estimator: object
+    damper: BinghamParams
+    belief: CurrentBelief
+
+
+class FullCarController:
+    """Controllers I / II on the full plant: controllers.vehicle.FullCarControl behind the
+    LoopCore interface (``step_all`` / ``passive_all`` on the four corners' measurement dicts),
+    iterable as four :class:`CornerView`."""
+
+    def __init__(self, control) -> None:
+        self.control = control
+        self.views = [CornerView(law, control.estimator, control.damper, belief)
+                      for law, belief in zip(control.laws, control.beliefs)]
+
+    def __iter__(self):
+        return iter(self.views)
+
+    def __len__(self) -> int:
+        return len(self.views)
+
+    def __getitem__(self, i):
+        return self.views[i]
+
+    @staticmethod
+    def _rows(meas):
+        return [(m["body_accel"], m["deflection"], m["tyre_load"], m["post_disp"]) for m in meas]
+
+    def step_all(self, meas: list[dict[str, float]]):
+        """One RUN sample: (currents, commanded forces, corner estimates), FL FR RL RR."""
+        return self.control.step(self._rows(meas))
+
+    def passive_all(self, meas: list[dict[str, float]] | None, currents) -> list[tuple[float, ...]]:
+        return self.control.passive(None if meas is None else self._rows(meas), currents)
+
+
 def build_controls(controller: str, plant: str = "quarter", rate: float = 500.0,
                    damper: str = "automotive", lag: LagParams | None = None,
-                   law_options: dict | None = None, failsafe_current: float = 0.5
-                   ) -> list[CornerController]:
-    """Four CornerControllers for a CLI controller name (passive, skyhook, II, I, lqg, smc: the
-    registry's SMC law, as controller I designed for its own tau option, default 28 ms)."""
+                   law_options: dict | None = None, failsafe_current: float = 0.5):
+    """The controller for a CLI controller name (passive, skyhook, II, I, lqg, smc: the
+    registry's SMC law, as controller I designed for its own tau option, default 28 ms): four
+    CornerControllers, or on the full plant for I and II one FullCarController."""
     from controllers.laws import make_law
 
     if controller not in LAW_NAMES:
@@ -102,6 +155,18 @@ def build_controls(controller: str, plant: str = "quarter", rate: float = 500.0,
     dt = 1.0 / rate
     bingham = damper_preset(damper)
     lag = lag or LagParams()
+    options = dict(law_options or {})
+    if plant == "full" and controller in FULL_CAR_CONTROLLERS and options.get("predictor") != "quarter":
+        from controllers.vehicle import FullCarControl
+
+        options.pop("predictor", None)
+        laws = [make_law(LAW_NAMES[controller], damper=bingham, dt=dt, params=corner_params(plant, c),
+                         predictor="external", **options) for c in CORNERS]
+        beliefs = [CurrentBelief(lag, dt, failsafe_current) for _ in CORNERS]
+        return FullCarController(FullCarControl(laws, bingham, beliefs, FullCarParams(), dt=dt))
+    if options.get("predictor") == "quarter":
+        options.pop("predictor")
+    law_options = options
     controls = []
     for corner in CORNERS:
         params = corner_params(plant, corner)
@@ -124,4 +189,7 @@ def fingerprint(controls: Sequence[CornerController | None]) -> list[dict | None
             continue
         out.append({"law": c.law.describe(), "damper": asdict(c.damper), "lag": asdict(c.belief.lag),
                     "estimator_gain": [[float(f"{v:.12g}") for v in row] for row in c.estimator.K]})
+    if isinstance(controls, FullCarController):
+        out = [{**out[0], "estimator": "full car (controllers.vehicle)"}] + [
+            {k: v for k, v in o.items() if k != "estimator_gain"} for o in out[1:]]
     return out

@@ -35,6 +35,15 @@ class CornerControl(Protocol):
     def passive(self, meas: dict[str, float] | None, current: float) -> tuple[float, ...]: ...
 
 
+class VehicleControl(Protocol):
+    """A whole-car controller (rig.control.FullCarController): the four corners' measurements
+    at once, FL FR RL RR; iterable as four per-corner views."""
+
+    def step_all(self, meas: list[dict[str, float]]) -> tuple[list[float], list[float], list[tuple[float, ...]]]: ...
+
+    def passive_all(self, meas: list[dict[str, float]] | None, currents) -> list[tuple[float, ...]]: ...
+
+
 @dataclass
 class Command:
     """What the loop sends for one tick."""
@@ -61,11 +70,13 @@ class CoreConfig:
 class LoopCore:
     """Deterministic controller core (module doc). ``profile`` is a sequence of post setpoint
     rows (4 values [m], one per sample); ``controls`` one CornerControl per corner, or None
-    for a corner the plant does not drive (it gets ``idle_current`` [A] while running)."""
+    for a corner the plant does not drive (it gets ``idle_current`` [A] while running), or
+    one VehicleControl for the whole car."""
 
-    def __init__(self, profile: Sequence[Sequence[float]], controls: Sequence[CornerControl | None],
+    def __init__(self, profile: Sequence[Sequence[float]], controls: Sequence[CornerControl | None] | VehicleControl,
                  config: CoreConfig | None = None, idle_current: float = 0.0):
         self.config = config or CoreConfig()
+        self.vehicle = controls if hasattr(controls, "step_all") else None
         if len(controls) != len(CORNERS):
             raise ValueError(f"need {len(CORNERS)} corner controls, got {len(controls)}")
         if len(profile) == 0:
@@ -121,6 +132,11 @@ class LoopCore:
                 mode = Mode.IDLE
                 return self._passive_command(sample, mode)
             drive = self.profile[self.step_index]
+            if self.vehicle is not None:
+                currents, forces, estimates = self.vehicle.step_all([sample.corner(c) for c in CORNERS])
+                self.last_drive = drive
+                return Command(mode, drive, tuple(currents), sample.counter, sample.index,
+                               self.step_index, tuple(forces), tuple(estimates))
             currents, forces, estimates = [], [], []
             for corner, control in zip(CORNERS, self.controls):
                 if control is None:  # corner not driven by this plant (quarter: FL only)
@@ -191,6 +207,9 @@ class LoopCore:
 
     def _passive_command(self, sample: Sample, mode: Mode) -> Command:
         drive, currents = self._outputs(mode, sample)
+        if self.vehicle is not None:
+            estimates = tuple(self.vehicle.passive_all([sample.corner(c) for c in CORNERS], currents))
+            return Command(mode, drive, currents, sample.counter, sample.index, -1, (), estimates)
         estimates = tuple(() if control is None else control.passive(sample.corner(corner), currents[i])
                           for i, (corner, control) in enumerate(zip(CORNERS, self.controls)))
         return Command(mode, drive, currents, sample.counter, sample.index, -1, (), estimates)

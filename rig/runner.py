@@ -141,7 +141,8 @@ def build_core(cfg: RunConfig):
     except ValueError as exc:
         raise RigError(str(exc)) from None
     active = PLANT_CORNERS[cfg.plant]
-    controls = [c if corner in active else None for corner, c in zip(CORNERS, controls)]
+    if not hasattr(controls, "step_all"):  # a whole-car controller drives all four corners
+        controls = [c if corner in active else None for corner, c in zip(CORNERS, controls)]
 
     def periods(seconds: float) -> int:
         return max(1, int(round(seconds * cfg.rate)))

@@ -12,6 +12,8 @@ and, in the same run, filterpy's generic KalmanFilter predict + update on the sa
 
 Prints p50 and p99 in microseconds (timer overhead, measured and printed, is not subtracted).
 Targets (issue 4): step p50 <= 15 us; estimator >= 3x faster than the generic filter step.
+Full car (issue 15): controller I's step on the full car (7-DOF estimator + coupled predictor
++ four laws + four inverses, rig.control.FullCarController.step_all) p50 <= 60 us.
 The measurement stream is a synthetic random-road-like signal (deterministic seed), so the
 sign branches of the laws and the inverse are exercised.
 
@@ -137,6 +139,39 @@ def bench_generic(data, damper) -> dict[str, dict[str, float]]:
     return {"filterpy_predict_update": percentiles(t_raw), "corner_kalman_step": percentiles(t_wrap)}
 
 
+def bench_fullcar(data, damper_name: str) -> dict[str, dict[str, float]]:
+    """Full-car controllers I and II (rig.control.FullCarController: the 7-DOF estimator, the
+    coupled predictor over all four dampers' command histories, the four laws and inverses,
+    the current beliefs), one step_all per sample for the four corners; and the estimator
+    alone. Corners get the stream shifted by a quarter of it each, so they differ."""
+    from rig.control import build_controls
+
+    n = len(data)
+    out = {}
+    for name in ("I", "II"):
+        ctl = build_controls(name, plant="full", damper=damper_name)
+        est = ctl.control.estimator
+        clock = time.perf_counter_ns
+        t_step, t_est = [], []
+        keys = ("body_accel", "deflection", "tyre_load", "post_disp")
+        for k in range(n):
+            meas = [dict(zip(keys, data[(k + i * n // 4) % n])) for i in range(4)]
+            # the stream is (accel, defl, load, x0): the dict keys follow it
+            t0 = clock()
+            ctl.step_all(meas)
+            t1 = clock()
+            t_step.append(t1 - t0)
+        z = np.zeros(12)
+        w = np.zeros(4)
+        u = np.zeros(4)
+        for k in range(n):
+            t0 = clock()
+            est.step(z, w, u)
+            t_est.append(clock() - t0)
+        out[name] = {"step_4_corners": percentiles(t_step), "estimator": percentiles(t_est)}
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--law", action="append", help="law name (repeatable; default: every registered law)")
@@ -173,6 +208,8 @@ def main(argv: list[str] | None = None) -> int:
         if hasattr(law, "reset"):
             law.reset()
         results[name] = bench_law(law, data, damper)
+    print(f"full-car controllers I and II (4 corners), {args.samples} samples ...", file=sys.stderr)
+    fullcar = bench_fullcar(data, args.damper)
     gc.enable()
     g50 = generic["filterpy_predict_update"]["p50_us"]
     out = {
@@ -181,10 +218,12 @@ def main(argv: list[str] | None = None) -> int:
         "timer_overhead_us": overhead,
         "generic": generic,
         "laws": results,
+        "fullcar": fullcar,
         "estimator_speedup_vs_filterpy_p50": {n: g50 / r["estimator"]["p50_us"] for n, r in results.items()},
         "targets": {
             "step_p50_le_15us": all(r["step"]["p50_us"] <= 15.0 for r in results.values()),
             "estimator_3x_faster": all(g50 / r["estimator"]["p50_us"] >= 3.0 for r in results.values()),
+            "fullcar_I_step_p50_le_60us": fullcar["I"]["step_4_corners"]["p50_us"] <= 60.0,
         },
         "note": note,
     }
@@ -201,8 +240,13 @@ def main(argv: list[str] | None = None) -> int:
         for part in ("estimator", "law", "inverse", "step"):
             print(f"  {part:26s}{r[part]['p50_us']:8.2f}{r[part]['p99_us']:8.2f}")
         print(f"  estimator speedup vs filterpy (p50): {g50 / r['estimator']['p50_us']:.1f}x")
+    for name, r in fullcar.items():
+        print(f"-- full-car controller {name} (7-DOF estimator + coupled predictor + 4 laws + 4 inverses)")
+        print(f"  {'step, 4 corners':26s}{r['step_4_corners']['p50_us']:8.2f}{r['step_4_corners']['p99_us']:8.2f}")
+        print(f"  {'estimator (18 states)':26s}{r['estimator']['p50_us']:8.2f}{r['estimator']['p99_us']:8.2f}")
     print(f"targets: step p50 <= 15 us: {'met' if out['targets']['step_p50_le_15us'] else 'MISSED'}; "
-          f"estimator >= 3x faster: {'met' if out['targets']['estimator_3x_faster'] else 'MISSED'}")
+          f"estimator >= 3x faster: {'met' if out['targets']['estimator_3x_faster'] else 'MISSED'}; "
+          f"full-car I step p50 <= 60 us: {'met' if out['targets']['fullcar_I_step_p50_le_60us'] else 'MISSED'}")
     if note:
         print(f"note: {note}")
     return 0

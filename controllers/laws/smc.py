@@ -44,7 +44,10 @@ bump and made the body-acceleration peak worse than passive.
 
 so that on the nominal model the sliding motion is the delay-free x' = (A + B K) x.
 ``predictor='integral'`` keeps the seed's literal eq. 4.35 (above); with tau = 0 both are
-the same law (controller II).
+the same law (controller II). ``predictor='external'``: the caller predicts and passes the
+predicted state z as the estimate (the full car, controllers.vehicle: one coupled predictor
+with all four dampers' command histories); the law then runs the lines above on z with no
+ring buffer of its own, its gains still designed for tau.
 
 Gains come from controllers.smc_design (``gains='designed'``, the default: designed from the
 model for the given tau) or the seed's printed preset (``gains='seed'``).
@@ -55,6 +58,9 @@ import math
 from collections.abc import Sequence
 
 from controllers.laws.base import ControlLaw, Measurement, check_positive
+
+
+PREDICTORS = ("exact", "integral", "external")
 
 
 class SMCLaw(ControlLaw):
@@ -97,12 +103,14 @@ class SMCLaw(ControlLaw):
         self._gb = float(mats["GB"])
         self._ge = float(mats["GE"])
         self._alpha, self._beta, self._phi = float(g.alpha), float(g.beta), float(g.phi)
-        self._n = int(round(self.tau / self.dt))
+        if predictor not in PREDICTORS:
+            raise ValueError(f"smc predictor must be one of {', '.join(PREDICTORS)}, got {predictor!r}")
+        self.predictor = predictor
+        # 'external': the caller predicts (controllers.vehicle, the full car) and passes the
+        # predicted state as the estimate; the law keeps no ring of its own
+        self._n = 0 if predictor == "external" else int(round(self.tau / self.dt))
         self._gb_dt = self._gb * self.dt
         self.anti_windup = bool(anti_windup)
-        if predictor not in ("exact", "integral"):
-            raise ValueError(f"smc predictor must be 'exact' or 'integral', got {predictor!r}")
-        self.predictor = predictor
         self._wdot_gain = self.dt / (self.dt + check_positive("smc wdot_filter_s", wdot_filter_s, allow_zero=True))
         self._pred: tuple[tuple, tuple, tuple, tuple] | None = None  # set for the exact predictor
         if predictor == "exact" and self._n:

@@ -80,3 +80,22 @@ def test_user_errors_are_one_line(argv, capsys):
     assert rc == 1
     lines = [ln for ln in err.splitlines() if ln.strip()]
     assert len(lines) == 1 and "error:" in lines[0] and "Traceback" not in err
+
+
+def test_h2hinf_solver_notes_say_what_a_status_means():
+    from rig.commands.design.h2hinf import solver_notes
+
+    rows = {"hinf": {"status": "optimal", "lmi_margin_min": 1e-6, "closed_loop_margin_min": 1e-6},
+            "scheme1": {"status": "optimal_inaccurate", "lmi_margin_min": 2e-7, "closed_loop_margin_min": 1e-5},
+            "scheme2": {"status": "optimal_inaccurate", "lmi_margin_min": -1e-4, "closed_loop_margin_min": 1e-5}}
+    notes = solver_notes(rows)
+    assert len(notes) == 2
+    assert "still certified" in notes[0] and "NOT certified" in notes[1] and "--weights squares" in notes[1]
+
+
+def test_reduce_mt_note_only_when_the_mt_rows_are_equal():
+    from rig.commands.design.reduce import mt_note
+
+    same = {"table_4_10": {"mt": {10: {"lambda": 1349.3, "beta": 2736.1}, 9: {"lambda": 1349.3, "beta": 2736.1}}}}
+    differ = {"table_4_10": {"mt": {10: {"lambda": 1349.3, "beta": 2736.1}, 9: {"lambda": 900.0, "beta": 2736.1}}}}
+    assert "python-control" in " ".join(mt_note(same)) and mt_note(differ) == []

@@ -471,7 +471,10 @@ def synthesize(plant: Plant, scheme: str, *, gamma0: float = 0.7, m1: float = 1.
     try:
         _solve(prob)
     except cp.error.SolverError:
-        raise ValueError(f"LMIs of {scheme} not solved (Clarabel failed)") from None
+        raise ValueError(f"LMIs of {scheme} not solved: Clarabel stopped on a numerical failure, which "
+                         "proves neither feasibility nor infeasibility (no result for this scheme); try the "
+                         "squares reading (--weights squares, better scaled), a looser scheme I bound "
+                         "(--gamma0), or the dilated LMIs (--dilated-eps 0.01)") from None
     if prob.status not in ("optimal", "optimal_inaccurate"):
         raise ValueError(f"LMIs of {scheme} infeasible ({prob.status})")
     opt = float(prob.value)
@@ -683,7 +686,9 @@ def synthesize_dilated(plant: Plant, scheme: str, *, eps: float, gamma0: float =
     try:
         _solve(prob, tol_gap_abs=solver_eps, tol_gap_rel=solver_eps)
     except cp.error.SolverError:
-        raise ValueError(f"dilated LMIs of {scheme} not solved at eps {eps:g} (Clarabel failed)") from None
+        raise ValueError(f"dilated LMIs of {scheme} not solved at eps {eps:g}: Clarabel stopped on a "
+                         "numerical failure, which proves neither feasibility nor infeasibility; try a larger "
+                         "--dilated-eps (e.g. 10x) or --weights squares") from None
     if prob.status not in ("optimal", "optimal_inaccurate"):
         raise ValueError(f"dilated LMIs of {scheme} infeasible at eps {eps:g} ({prob.status})")
     margins = {}

@@ -8,6 +8,8 @@ import sys
 from dataclasses import asdict
 from pathlib import Path
 
+import numpy as np
+
 from rig import CORNERS
 from rig.errors import ConfigError, ProfileError
 from rig.profiles import (
@@ -123,7 +125,7 @@ def run(args) -> int:
         out = Path(args.out) if args.out else Path(f"{prof.metadata.get('name', 'profile')}.csv")
         png = Path(args.plot) if args.plot else out.with_suffix(".png")
         save_drive_file(prof, out)
-        plot_profile(prof, png)
+        plot_profile(prof, png, limits)
         result.update(csv=str(out), plot=str(png))
         print(f"profile: wrote {out} and {png}", file=sys.stderr)
     if args.json:
@@ -133,24 +135,54 @@ def run(args) -> int:
     return 0
 
 
-def plot_profile(prof, path: Path) -> None:
-    """Time history (mm) and Welch PSD (m^2/Hz) of each post."""
+def plot_profile(prof, path: Path, limits: PostLimits | None = None) -> None:
+    """Displacement, velocity and acceleration the setpoints ask of each post, each against its
+    post limit (dashed red), and the Welch PSD (m^2/Hz, log-log). Long profiles get their
+    time panels as the whole record (thin lines) plus a 2 s zoom on the busiest moment."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from scipy import signal
 
-    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(9, 7))
+    limits = limits or PostLimits()
+    v, a = prof.derivatives()
     t = prof.t
-    for i, c in enumerate(CORNERS):
-        ax1.plot(t, prof.x[:, i] * 1e3, lw=0.8, label=c)
-    ax1.set_xlabel("t [s]")
-    ax1.set_ylabel("post displacement [mm]")
-    ax1.set_title(prof.summary()[:110], fontsize=8)
-    ax1.grid(True, alpha=0.3)
-    ax1.legend(fontsize=8, ncol=4)
+    fig = plt.figure(figsize=(12, 10))
+    gs = fig.add_gridspec(4, 2, width_ratios=[2.2, 1])
+    panels = ((prof.x * 1e3, "displacement [mm]", limits.stroke_m * 1e3),
+              (v, "velocity [m/s]", limits.velocity_mps),
+              (a, "acceleration [m/s$^2$]", limits.acceleration_mps2))
+    # zoom: 2 s around the largest acceleration demand
+    k_peak = int(np.argmax(np.abs(a).max(axis=1)))
+    half = min(1.0, prof.duration_s / 2)
+    z0 = max(0.0, min(t[k_peak] - half, prof.duration_s - 2 * half))
+    zoom = (t >= z0) & (t <= z0 + 2 * half)
+    for row, (data, label, lim) in enumerate(panels):
+        ax = fig.add_subplot(gs[row, 0])
+        axz = fig.add_subplot(gs[row, 1])
+        for i, c in enumerate(CORNERS):
+            ax.plot(t, data[:, i], lw=0.5, label=c)
+            axz.plot(t[zoom], data[zoom, i], lw=0.9)
+        peak = float(np.abs(data).max())
+        for axx in (ax, axz):
+            for sgn in (1, -1):
+                axx.axhline(sgn * lim, color="red", ls="--", lw=1.0)
+            axx.set_ylim(-1.15 * max(lim, peak), 1.15 * max(lim, peak))
+            axx.grid(True, alpha=0.3)
+        ax.set_ylabel(label)
+        ax.text(0.01, 0.92, f"peak {peak:.3g} of limit {lim:g} ({100 * peak / lim:.0f} %)", transform=ax.transAxes,
+                fontsize=8, va="top", bbox=dict(facecolor="white", alpha=0.7, lw=0))
+        if row == 0:
+            ax.set_title(prof.summary()[:110], fontsize=8)
+            ax.legend(fontsize=7, ncol=4, loc="lower right")
+            axz.set_title(f"zoom {z0:.1f}-{z0 + 2 * half:.1f} s (largest acceleration)", fontsize=8)
+        if row == 2:
+            ax.set_xlabel("t [s]")
+            axz.set_xlabel("t [s]")
+    ax2 = fig.add_subplot(gs[3, :])
     nper = int(min(prof.n, 2 ** int(math.ceil(math.log2(max(prof.rate_hz * 10, 16))))))
+    top = 0.0
     for i, c in enumerate(CORNERS):
         if prof.metadata.get("kind") == "bump":  # a transient: one periodogram of the whole record
             f, p = signal.periodogram(prof.x[:, i], fs=prof.rate_hz)
@@ -159,8 +191,12 @@ def plot_profile(prof, path: Path) -> None:
         ok = (f > 0) & (p > 0)
         if ok.any():
             ax2.loglog(f[ok], p[ok], lw=0.8, label=c)
+            top = max(top, float(p[ok].max()))
+    if top > 0:
+        ax2.set_ylim(top * 1e-7, top * 10)  # 7 decades: the band's slope, not the FFT's floor
     ax2.set_xlabel("f [Hz]")
-    ax2.set_ylabel("PSD [m^2/Hz]")
+    ax2.set_ylabel("displacement PSD [m$^2$/Hz]")
+    ax2.set_xlim(0.05, min(100.0, prof.rate_hz / 2))
     ax2.grid(True, which="both", alpha=0.3)
     ax2.legend(fontsize=8, ncol=4)
     fig.tight_layout()

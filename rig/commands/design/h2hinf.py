@@ -96,9 +96,7 @@ def format_table(r: dict) -> str:
             f"{row['Tzw_2']:>7.4f} | {f'{sz:.3f}' if sz else '-':<5} {pct(row['Tzw_2'], sz):>5} "
             f"{row['Tall_inf']:>16.4f} {bh + ' / ' + b2:>18} {row['lmi_margin_min']:>11.2e} "
             f"{row['closed_loop_margin_min']:>10.2e}")
-    inaccurate = [NAMES[s] for s, row in r["rows"].items() if row["status"] != "optimal"]
-    if inaccurate:
-        lines.append(f"solver status 'optimal_inaccurate' or worse (judge them by the margins above): {', '.join(inaccurate)}")
+    lines += solver_notes(r["rows"])
     for s, row in r["rows"].items():
         if row.get("relaxed"):
             lines.append(f"{NAMES[s]}: {row['relaxed']}")
@@ -107,6 +105,32 @@ def format_table(r: dict) -> str:
                  "the plain inequalities rebuilt in closed-loop coordinates (each channel's own Lyapunov "
                  "matrix for the dilated rows), relative. Common rows: one shared Lyapunov pair.")
     return "\n".join(lines)
+
+
+def solver_notes(rows: dict) -> list[str]:
+    """What a solver status other than 'optimal' means for each row, and what to try."""
+    out = []
+    for s, row in rows.items():
+        status = row.get("status", "optimal")
+        if status == "optimal":
+            continue
+        lmi, cl = row.get("lmi_margin_min"), row.get("closed_loop_margin_min")
+        verified = lmi is not None and cl is not None and lmi > 0 and cl > 0
+        if status == "optimal_inaccurate":
+            what = ("Clarabel met only its reduced tolerances (status optimal_inaccurate): the LMI optimum "
+                    "is known to a few digits, not to full accuracy. ")
+        else:
+            what = f"solver status {status}. "
+        if verified:
+            what += ("The controller is still certified: the solved LMIs hold (LMI margin > 0) and its own "
+                     "closed loop satisfies them (CL margin > 0), so its achieved norms above are exact; only "
+                     "the optimality of the bound is uncertain in the last digits.")
+        else:
+            what += ("The controller is NOT certified (a margin above is <= 0): do not use its bounds; its "
+                     "achieved norms are still computed from the closed loop. Try --weights squares (better "
+                     "scaled), a looser --gamma0 for scheme I, or --dilated-eps 0.01.")
+        out.append(f"{NAMES[s]}: {what}")
+    return out
 
 
 def plots(plant, results: dict, out) -> list[str]:

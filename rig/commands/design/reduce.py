@@ -146,7 +146,22 @@ def format_tables(r: dict) -> str:
         lines.append(f"  ranking at order 8 by ||E8||_H: {' < '.join(METHOD_NAMES[m] for m in rk['by_hankel_error'])}; "
                      f"by ||E8||_inf: {' < '.join(METHOD_NAMES[m] for m in rk['by_hinf_error'])} "
                      f"(seed: OHNR < BT < MT on both)")
+    lines += mt_note(r)
     return "\n".join(lines)
+
+
+def mt_note(r: dict) -> list[str]:
+    """Why the MT rows are the same at every order (when they are), and the cross-check."""
+    mt = r["table_4_10"].get("mt") or {}
+    vals = {(round(row["lambda"], 6), round(row["beta"], 6)) for row in mt.values()}
+    if len(mt) < 2 or len(vals) != 1:
+        return []
+    return ["", "MT note: the MT rows are the same for every order: modal truncation keeps the slowest modes, "
+            "and one fast real mode (|lambda| ~21 rad/s, DC gain ~2900 of the controller's, the 11th slowest "
+            "state) is dropped at every order <= 10, so its gain is the error at every order. BT and MT agree "
+            "with python-control's balred and modred (truncate) to the printed digits; modred with DC matching "
+            "keeps that gain and gives a loop norm within 4-10 % of gamma_20 (the chapter's MT row is closer to "
+            "that). Figures and table: scripts/check_reduction.py, docs/experiments.md."]
 
 
 def _hinfsyn_line(c: dict | None) -> str:

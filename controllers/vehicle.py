@@ -28,12 +28,13 @@ Pure math (numpy/scipy), deterministic, no I/O.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 import scipy.linalg
 
+from controllers import discrete
 from controllers.estimator import EstimatorNoise
 from controllers.models import full_car
 from controllers.params import FullCarParams
@@ -105,15 +106,8 @@ def full_car_matrices(params: FullCarParams | None = None, cs: float = 1000.0) -
 
 
 def _discretise(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(Phi, G0, G1): ZOH/FOH discretisation of x' = A x + B v, v linear over the sample:
-    x[k+1] = Phi x[k] + G0 v[k] + G1 (v[k+1] - v[k])."""
-    n, m = B.shape
-    big = np.zeros((n + 2 * m, n + 2 * m))
-    big[:n, :n] = A * dt
-    big[:n, n:n + m] = B * dt
-    big[n:n + m, n + m:] = np.eye(m)
-    e = scipy.linalg.expm(big)
-    return e[:n, :n], e[:n, n:n + m], e[:n, n + m:]
+    """(Phi, G0, G1) of controllers.discrete.foh: x[k+1] = Phi x[k] + G0 v[k] + G1 (v[k+1] - v[k])."""
+    return discrete.foh(A, B, dt)
 
 
 class FullCarEstimator:
@@ -295,7 +289,7 @@ class FullCarControl:
         self.dt = dt
         self.estimator = FullCarEstimator(params, cs=damper.cs, dt=dt, noise=noise)
         tau = float(getattr(self.laws[0], "tau", 0.0))
-        self.predictor = FullCarPredictor(self.estimator.mats, dt, int(round(tau / dt)), wdot_filter_s)
+        self.predictor = FullCarPredictor(self.estimator.mats, dt, round(tau / dt), wdot_filter_s)
         self.n = self.predictor.n
         self._wdot_gain = dt / (dt + wdot_filter_s)
         self.fused = self._fuse()

@@ -18,9 +18,9 @@ import csv
 import json
 import math
 import time
+from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
-from typing import Callable, Sequence
 
 import numpy as np
 
@@ -300,7 +300,7 @@ def _paired_changes(recs, controller, key) -> list[float]:
     by_seed = {}
     for r in recs:
         by_seed.setdefault(r["seed"], {})[r["controller"]] = _mean_over_corners(r["summary"]["metrics"]).get(key)
-    for s, d in by_seed.items():
+    for _s, d in by_seed.items():
         a, p = d.get(controller), d.get("passive")
         if a is not None and p:
             out.append(100.0 * (a / p - 1.0))

@@ -13,21 +13,21 @@ Per plant and drive (controllers overlaid, passive always drawn in black):
 """
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 from scipy import signal as sps
 
 COLORS = {"passive": "black", "skyhook": "tab:green", "II": "tab:orange", "I": "tab:blue", "lqg": "tab:purple"}
-STYLE = {"passive": dict(lw=1.6, ls="-"), "skyhook": dict(lw=1.0, ls="--"), "II": dict(lw=1.2, ls="-"),
-         "I": dict(lw=1.2, ls="-")}
+STYLE = {"passive": {"lw": 1.6, "ls": "-"}, "skyhook": {"lw": 1.0, "ls": "--"}, "II": {"lw": 1.2, "ls": "-"},
+         "I": {"lw": 1.2, "ls": "-"}}
 F_MIN, F_MAX = 0.3, 20.0
 """Frequency axis of the transmissibility: the drives carry no energy above 20 Hz."""
 
 
 def _style(c: str) -> dict:
-    return {"color": COLORS.get(c, None), **STYLE.get(c, dict(lw=1.0))}
+    return {"color": COLORS.get(c, None), **STYLE.get(c, {"lw": 1.0})}
 
 
 def transmissibility(records: Sequence[dict], corners: Sequence[str], rate: float):

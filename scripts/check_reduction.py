@@ -27,7 +27,6 @@ import numpy as np
 def modal_basis(K: control.StateSpace) -> tuple[control.StateSpace, np.ndarray]:
     """K in a real block-diagonal modal basis, states sorted by |lambda| ascending (pairs kept
     together); returns (Km, |lambda| per state)."""
-    import scipy.linalg as sla
 
     A, B, C, D = (np.asarray(M, float) for M in (K.A, K.B, K.C, K.D))
     lam, V = np.linalg.eig(A)
@@ -101,8 +100,9 @@ def main(argv=None) -> int:
         import matplotlib
 
         matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
         from pathlib import Path
+
+        import matplotlib.pyplot as plt
 
         f = np.logspace(-1, 3, 400)
         fig, ax = plt.subplots(figsize=(8, 4.5))

@@ -13,8 +13,8 @@ import pytest
 from rig.cli import main
 from rig.experiment import make_tables, run_experiment
 
-SMALL = dict(plants=("quarter",), drives=("random-road",), controllers=("passive", "I"), seeds=2,
-             duration=4.0, workers=2, plots=False)
+SMALL = {"plants": ("quarter",), "drives": ("random-road",), "controllers": ("passive", "I"), "seeds": 2,
+             "duration": 4.0, "workers": 2, "plots": False}
 
 
 def _strip(tables):

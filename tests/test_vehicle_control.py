@@ -4,13 +4,17 @@ per-sample product equals estimator + predictor, and the rig builds it on the fu
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
 from controllers.lag import LagLine
 from controllers.laws import make_law
 from controllers.params import FullCarParams, LagParams, damper_preset
-from controllers.vehicle import (FullCarControl, FullCarEstimator, FullCarPredictor, _discretise,
-                                 full_car_matrices)
+from controllers.vehicle import (
+    FullCarControl,
+    FullCarEstimator,
+    FullCarPredictor,
+    _discretise,
+    full_car_matrices,
+)
 from rig.control import FullCarController, build_controls, corner_params, fingerprint
 
 DT = 0.002
@@ -106,7 +110,7 @@ def test_fused_step_equals_estimator_then_predictor():
     est = FullCarEstimator(FullCarParams(), cs=DAMPER.cs, dt=DT)
     pred = FullCarPredictor(est.mats, DT, ctl.n)
     rng = np.random.default_rng(3)
-    for k in range(300):
+    for _k in range(300):
         meas = [tuple(rng.normal(0, [0.5, 0.005, 200.0, 0.01])) for _ in range(4)]
         currents, forces, estimates = ctl.step(meas)
         # reference: the same believed forces the control used this sample

@@ -8,9 +8,16 @@ import os
 import sys
 
 from rig.errors import ConfigError
+from rig.experiment import (
+    CONTROLLERS,
+    DEFAULT_SEEDS,
+    DRIVES,
+    EXECUTORS,
+    _jsonable,
+    format_tables,
+    run_experiment,
+)
 from rig.profiles import DRIVE_SEED
-from rig.experiment import (CONTROLLERS, DEFAULT_SEEDS, DRIVES, EXECUTORS, _jsonable, format_tables,
-                            run_experiment)
 
 
 def register(subparsers) -> None:

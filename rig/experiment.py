@@ -215,15 +215,15 @@ def _run_record(r: dict) -> dict:
            "exit_reason": s["exit_reason"], "metrics": s["metrics"],
            "deadline_misses": s["deadline_misses"], "dropped": s["frames"]["dropped"]["total"],
            "wall_time_s": s["wall_time_s"], "worker": r.get("worker")}
-    if "saturation" in s:
-        rec["saturation"] = s["saturation"]
+    if "saturated" in s:
+        rec["saturated"] = s["saturated"]
     return rec
 
 
 def saturated_count(summary: dict) -> int | None:
-    """Samples with a saturated signal in a run summary (the bench issue's counts), None when
-    the summary has no such counts."""
-    sat = summary.get("saturation")
+    """Frames with a signal at an end of its DBC range in a run summary (``saturated``: counts
+    per signal, the bench issue's codec counts), summed; None when the summary has none."""
+    sat = summary.get("saturated", summary.get("saturation"))
     if sat is None:
         return None
     if isinstance(sat, dict):
@@ -267,7 +267,7 @@ def make_tables(records: Sequence[dict], plants=PLANTS, drives=DRIVES, controlle
                     row[key] = float(np.mean(vals))
                     row[f"{key}_std"] = float(np.std(vals, ddof=1)) if len(vals) > 1 else 0.0
                 sats = [saturated_count(r["summary"]) for r in rr]
-                row["saturated_samples"] = None if any(s is None for s in sats) else int(sum(sats))
+                row["saturated_frames"] = None if any(s is None for s in sats) else int(sum(sats))
                 row["exit_reasons"] = sorted({r["summary"]["exit_reason"] for r in rr})
                 rows.append(row)
             base = next((r for r in rows if r["controller"] == "passive"), None)
@@ -347,7 +347,7 @@ def format_tables(tables: Sequence[dict]) -> str:
                            f" {_f(r.get('body_accel_settling_s'), '.2f'):>6}s"
                            f" {_f(_k(r.get('tyre_load_peak')), '.2f'):>12} kN"
                            f" {_f(r.get('tyre_load_peak_vs_passive_pct'), '+.1f'):>8}%"
-                           f" {_f(r.get('body_accel_rms'), '.3f'):>8} m/s2 {_f(r.get('saturated_samples'), 'd'):>5}")
+                           f" {_f(r.get('body_accel_rms'), '.3f'):>8} m/s2 {_f(r.get('saturated_frames'), 'd'):>5}")
             continue
         head = (f"  {'controller':10} {'body acc RMS [m/s2]':>20} {'vs pass.':>14} {'Table 4.9':>9} |"
                 f" {'tyre load RMS [kN]':>19} {'vs pass.':>9} {'Table 4.9':>9} | {'I vs II':>7} {'sat.':>5}")
@@ -360,10 +360,11 @@ def format_tables(tables: Sequence[dict]) -> str:
                        f" {chg_txt:>14} {_pct(r.get('chapter_body_accel_rms_vs_passive_pct')):>9} |"
                        f" {_f(_k(r.get('tyre_load_rms')), '.3f'):>10} +-{_f(_k(r.get('tyre_load_rms_std')), '.3f'):<5}"
                        f" {_pct(r.get('tyre_load_rms_vs_passive_pct')):>9} {_pct(r.get('chapter_tyre_load_rms_vs_passive_pct')):>9} |"
-                       f" {_pct(r.get('body_accel_rms_vs_II_pct')):>7} {_f(r.get('saturated_samples'), 'd'):>5}")
+                       f" {_pct(r.get('body_accel_rms_vs_II_pct')):>7} {_f(r.get('saturated_frames'), 'd'):>5}")
     out.append("\n(vs pass.: change of the mean against passive, +- std of the per-seed changes; Table 4.9: the "
                "chapter's experiment column as a change against its passive (0.89 m/s^2, 0.584 kN); "
-               "sat.: samples with a saturated signal, summed over the runs)")
+               "sat.: frames with a signal at an end of its DBC range, summed over signals and runs; - where the "
+               "run summaries carry no counts)")
     return "\n".join(out)
 
 
@@ -381,7 +382,7 @@ TABLE_COLUMNS = ("plant", "drive", "controller", "n_seeds", "body_accel_rms", "b
                  "tyre_load_rms_vs_passive_pct", "chapter_tyre_load_rms_vs_passive_pct",
                  "body_accel_rms_vs_II_pct", "deflection_rms", "body_accel_peak",
                  "body_accel_peak_vs_passive_pct", "tyre_load_peak", "body_accel_settling_s",
-                 "saturated_samples")
+                 "saturated_frames")
 
 
 def write_tables_csv(tables: Sequence[dict], path: Path) -> Path:

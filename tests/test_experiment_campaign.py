@@ -92,4 +92,9 @@ def test_make_tables_spread_from_records():
     assert rows["I"]["body_accel_rms"] == 0.75 and rows["I"]["body_accel_rms_vs_passive_pct"] == -50.0
     assert rows["I"]["body_accel_rms_vs_passive_pct_std"] == 0.0  # -50 % on both seeds
     assert rows["I"]["body_accel_rms_vs_II_pct"] == pytest.approx(-42.3, abs=0.05)
-    assert rows["I"]["saturated_samples"] is None  # the summaries carry no saturation counts
+    assert rows["I"]["saturated_frames"] is None  # the summaries carry no saturation counts
+    for r in recs:
+        r["summary"]["saturated"] = {"TYRE_LOAD_FL": 2} if r["controller"] == "I" else {}
+    (t,) = make_tables(recs, plants=("quarter",), drives=("random",))
+    rows = {r["controller"]: r for r in t["rows"]}
+    assert rows["I"]["saturated_frames"] == 4 and rows["passive"]["saturated_frames"] == 0

@@ -242,8 +242,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  estimator speedup vs filterpy (p50): {g50 / r['estimator']['p50_us']:.1f}x")
     for name, r in fullcar.items():
         print(f"-- full-car controller {name} (7-DOF estimator + coupled predictor + 4 laws + 4 inverses)")
-        print(f"  {'step, 4 corners':26s}{r['step_4_corners']['p50_us']:8.2f}{r['step_4_corners']['p99_us']:8.2f}")
-        print(f"  {'estimator (18 states)':26s}{r['estimator']['p50_us']:8.2f}{r['estimator']['p99_us']:8.2f}")
+        print(f"  {'step, 4 corners':26s}{r['step_4_corners']['p50_us']:8.2f} {r['step_4_corners']['p99_us']:8.2f}")
+        print(f"  {'estimator alone (18 st.)':26s}{r['estimator']['p50_us']:8.2f} {r['estimator']['p99_us']:8.2f}")
     print(f"targets: step p50 <= 15 us: {'met' if out['targets']['step_p50_le_15us'] else 'MISSED'}; "
           f"estimator >= 3x faster: {'met' if out['targets']['estimator_3x_faster'] else 'MISSED'}; "
           f"full-car I step p50 <= 60 us: {'met' if out['targets']['fullcar_I_step_p50_le_60us'] else 'MISSED'}")

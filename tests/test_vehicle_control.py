@@ -147,3 +147,16 @@ def test_rig_builds_the_full_car_controller_for_i_and_ii_on_the_full_plant_only(
     fp = fingerprint(full_i)
     assert len(fp) == 4 and fp[0]["estimator"].startswith("full car")
     assert np.array(fp[0]["estimator_gain"]).shape == (18, 12)
+
+
+def test_full_plant_run_through_the_rig_uses_the_full_car_controller(tmp_path):
+    """A real run (plant process, CAN frames, lockstep) of controller I on the full plant."""
+    from rig.mcaplog import read_log
+    from rig.runner import RunConfig, execute
+
+    log = tmp_path / "full_I.mcap"
+    s = execute(RunConfig(controller="I", plant="full", profile="random-road", duration=3.0, seed=4, log=str(log)))
+    assert s["exit_reason"] == "completed" and s["frames"]["dropped"]["total"] == 0
+    assert set(s["metrics"]) == {"FL", "FR", "RL", "RR"}
+    fp = read_log(log).config["fingerprint"]
+    assert fp[0]["estimator"].startswith("full car") and fp[0]["law"]["predictor"] == "external"

@@ -221,7 +221,7 @@ class FullCarPredictor:
         ww = Z @ sum((powers[j] @ Gw for j in range(self.n)), np.zeros_like(Gw))
         wwd = Z @ sum((powers[self.n - 1 - j] @ Gw * (j + 0.5) * dt for j in range(self.n)), np.zeros_like(Gw))
         # one matrix on [x (14), ring (n*4, oldest first, corner-major per slot), w (4), wdot (4)]
-        self.W = np.hstack([wx, *wu, ww, wwd]) if self.n else None
+        self.W = np.hstack([wx, *wu, ww, wwd]) if self.n else np.zeros((4 * N_CORNERS, 0))
         self.Z = Z
         self._nx = nx
         self._wdot_gain = dt / (dt + wdot_filter_s)
@@ -233,7 +233,7 @@ class FullCarPredictor:
         self._pos = 0
         self._w_prev: np.ndarray | None = None
         self._wdot = np.zeros(N_CORNERS)
-        self._buf = np.zeros(self._nx + self.n * N_CORNERS + 2 * N_CORNERS) if self.n else None
+        self._buf = np.zeros(self._nx + self.n * N_CORNERS + 2 * N_CORNERS)
 
     def observe_posts(self, w: np.ndarray) -> None:
         """Update the filtered post velocity with this sample's post displacements."""
@@ -401,7 +401,7 @@ class FullCarControl:
             est._v_prev = None if self._v_prev is None else np.array(self._v_prev)
             est.predict_only(None, np.array(u))
             self._xa = est.xa.tolist()
-            self._v_prev = est._v_prev.tolist()
+            self._v_prev = None if est._v_prev is None else est._v_prev.tolist()
             self._est = est.corner_states.tolist()
         else:
             self._estimate(meas, u)

@@ -76,8 +76,8 @@ class LoopCore:
     def __init__(self, profile: Sequence[Sequence[float]], controls: Sequence[CornerControl | None] | VehicleControl,
                  config: CoreConfig | None = None, idle_current: float = 0.0):
         self.config = config or CoreConfig()
-        self.vehicle = controls if hasattr(controls, "step_all") else None
-        if len(controls) != len(CORNERS):
+        self.vehicle: VehicleControl | None = controls if hasattr(controls, "step_all") else None  # type: ignore[assignment]
+        if len(controls) != len(CORNERS):  # type: ignore[arg-type]
             raise ValueError(f"need {len(CORNERS)} corner controls, got {len(controls)}")
         if len(profile) == 0:
             raise ValueError("empty drive profile")

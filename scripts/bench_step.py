@@ -164,7 +164,7 @@ def bench_fullcar(data, damper_name: str) -> dict[str, dict[str, float]]:
         z = np.zeros(12)
         w = np.zeros(4)
         u = np.zeros(4)
-        for k in range(n):
+        for _ in range(n):
             t0 = clock()
             est.step(z, w, u)
             t_est.append(clock() - t0)

@@ -59,7 +59,6 @@ from collections.abc import Sequence
 
 from controllers.laws.base import ControlLaw, Measurement, check_positive
 
-
 PREDICTORS = ("exact", "integral", "external")
 
 

@@ -156,12 +156,13 @@ def mt_note(r: dict) -> list[str]:
     vals = {(round(row["lambda"], 6), round(row["beta"], 6)) for row in mt.values()}
     if len(mt) < 2 or len(vals) != 1:
         return []
-    return ["", "MT note: the MT rows are the same for every order: modal truncation keeps the slowest modes, "
-            "and one fast real mode (|lambda| ~21 rad/s, DC gain ~2900 of the controller's, the 11th slowest "
-            "state) is dropped at every order <= 10, so its gain is the error at every order. BT and MT agree "
-            "with python-control's balred and modred (truncate) to the printed digits; modred with DC matching "
-            "keeps that gain and gives a loop norm within 4-10 % of gamma_20 (the chapter's MT row is closer to "
-            "that). Figures and table: scripts/check_reduction.py, docs/experiments.md."]
+    note = ("MT note: the MT rows are the same for every order. Modal truncation keeps the slowest modes; "
+            "when a fast mode carries much of the controller's gain (for the default design a real mode near "
+            "21 rad/s, the 11th slowest state), every order that drops it has its gain as the error. BT and MT "
+            "agree with python-control's balred and modred (truncate); modred with DC matching keeps that gain "
+            "and brings the loop norm near gamma_20. Figures and table: scripts/check_reduction.py, "
+            "docs/experiments.md.")
+    return ["", note]
 
 
 def _hinfsyn_line(c: dict | None) -> str:

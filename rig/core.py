@@ -16,8 +16,9 @@ trip, SAFE/ESTOP with the fail-safe current while the drive ramps to neutral.
 """
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Protocol, Sequence
+from typing import Protocol
 
 from rig import CORNERS
 from rig.safety import Mode, Safety, SafetyLimits, ramp_factor

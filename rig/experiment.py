@@ -120,7 +120,9 @@ def make_executor(kind: str, workers: int, scheduler: str | None = None):
     if kind == "process":
         import multiprocessing as mp
 
-        return ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("fork"))
+        # forkserver, not fork: a process that already runs threads (a Dask client, a test
+        # runner) can deadlock a forked child on a lock one of those threads held
+        return ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("forkserver"))
     if kind == "dask":
         from rig.commands.design._studies_common import make_executor as study_executor
 

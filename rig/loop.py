@@ -38,6 +38,8 @@ from rig.errors import BusError
 from rig.mcaplog import McapLog
 from rig.safety import Mode
 
+_RUNNING = (("body_accel", "BODY_ACCEL"), ("deflection", "DEFLECTION"), ("tyre_load", "TYRE_LOAD"),
+            ("post_disp", "POST_DISP"))
 DRIVE_SIGNALS = tuple(f"POST_SETPOINT_{c}" for c in CORNERS)
 CURRENT_SIGNALS = tuple(f"COIL_CURRENT_{c}" for c in CORNERS)
 COMMAND_FRAMES = ("RIG_HEARTBEAT", "RIG_DRIVE_CMD", "RIG_DAMPER_CMD")  # one tick's, in send order
@@ -56,6 +58,8 @@ class LoopOptions:
     lockstep_timeout: float = 0.25
     max_duration: float | None = None
     keep_history: bool = True
+    running_metrics: object | None = None
+    """A rig.metrics.RunningMetrics fed with every RUN sample when keep_history is off."""
     on_progress: Callable[[int, int], None] | None = None
     """Called with (profile step, profile length) once per second of profile."""
 
@@ -341,6 +345,10 @@ class RigLoop:
         if cmd.mode == Mode.RUN:
             if opts.keep_history:
                 self._record(sample, cmd)
+            elif opts.running_metrics is not None:
+                v = sample.values
+                opts.running_metrics.add({f"{q}_{c}": v[f"{Q}_{c}"] for c in opts.running_metrics.corners
+                                          for q, Q in _RUNNING})
             if opts.on_progress is not None and cmd.step % progress_every == 0:
                 opts.on_progress(cmd.step, n_profile)
         if cmd.mode != before:

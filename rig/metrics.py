@@ -124,3 +124,58 @@ def response(post: Sequence[float], accel: Sequence[float], rate: float) -> tupl
         h = np.abs(sxy) / sxx
     h[sxx < 1e-4 * sxx.max()] = np.nan
     return f, h
+
+
+class RunningMetrics:
+    """The rms and peak figures of :func:`corner_metrics` from running sums, for runs too long
+    to keep a per-sample history (8 floats per corner and sample as Python lists: about 2 GB
+    an hour at 500 Hz). Memory is constant. ``rms`` is exact (Welford's mean and variance);
+    ``peak`` is exact against a reference taken over the first 5 % of the *expected* sample
+    count ``n_expected`` (corner_metrics uses 5 % of the samples the run had: the same for a
+    run that played its profile). No settling times (a bump run is short: it keeps its history)."""
+
+    def __init__(self, corners: Sequence[str], n_expected: int):
+        self.corners = tuple(corners)
+        self.n_ref = max(1, int(n_expected) // 20)
+        keys = [f"{q}_{c}" for c in self.corners for q in (*QUANTITIES, "post_disp")]
+        self.n = 0
+        self._mean = dict.fromkeys(keys, 0.0)
+        self._m2 = dict.fromkeys(keys, 0.0)
+        self._ref = dict.fromkeys(keys, 0.0)
+        self._lo = dict.fromkeys(keys, math.inf)
+        self._hi = dict.fromkeys(keys, -math.inf)
+        self.keys = keys
+
+    def add(self, values: Mapping[str, float]) -> None:
+        """One sample: ``values[key]`` for every key (``body_accel_FL``, ``post_disp_FL``...)."""
+        self.n += 1
+        n = self.n
+        mean, m2, lo, hi = self._mean, self._m2, self._lo, self._hi
+        in_ref = n <= self.n_ref
+        for k in self.keys:
+            x = values[k]
+            d = x - mean[k]
+            mean[k] += d / n
+            m2[k] += d * (x - mean[k])
+            if x < lo[k]:
+                lo[k] = x
+            if x > hi[k]:
+                hi[k] = x
+            if in_ref:
+                self._ref[k] += x
+
+    def result(self) -> dict[str, dict[str, float | None]]:
+        if self.n == 0:
+            return {}
+        nref = min(self.n, self.n_ref)
+        out: dict[str, dict[str, float | None]] = {}
+        for c in self.corners:
+            m: dict[str, float | None] = {}
+            for q in QUANTITIES:
+                k = f"{q}_{c}"
+                ref = self._ref[k] / nref
+                m[f"{q}_rms"] = _round(math.sqrt(max(self._m2[k], 0.0) / self.n))
+                m[f"{q}_peak"] = _round(max(abs(self._hi[k] - ref), abs(self._lo[k] - ref)))
+            m["post_rms"] = _round(math.sqrt(max(self._m2[f"post_disp_{c}"], 0.0) / self.n))
+            out[c] = m
+        return out

@@ -17,6 +17,10 @@ from rig.errors import RigError
 
 PLANT_CORNERS = {"quarter": ("FL",), "full": CORNERS}
 
+HISTORY_MAX_S = 600.0
+"""Longest profile whose per-sample history a run keeps by default (about 330 MB at 500 Hz
+as Python lists); longer runs report running rms/peak figures, constant memory."""
+
 POST_DISP_MARGIN_M = 0.003
 """The loop's post displacement trip sits this far above the profile stroke (rig.profiles.
 PostLimits.stroke_m, 100 mm): 60x the post LVDT noise (0.05 mm std) plus the servo's tracking
@@ -53,7 +57,9 @@ class RunConfig:
     start_timeout: float = 10.0
     max_duration: float | None = None
     channel: str | None = None
-    keep_history: bool = True
+    keep_history: bool | None = None
+    """Keep the per-sample RUN history (metrics with settling times, history_out); None: for
+    profiles up to HISTORY_MAX_S, running statistics (rig.metrics.RunningMetrics) beyond."""
 
     def as_dict(self) -> dict:
         d = asdict(self)
@@ -179,6 +185,14 @@ def execute(cfg: RunConfig, progress: Callable[[str], None] | None = None,
     target = LogTarget(cfg.log) if cfg.log is not None else None  # a --log that cannot be written: refused now
     core, profile, controls = build_core(cfg)  # a bad profile is refused here, before any process starts
 
+    keep_history = cfg.keep_history
+    if keep_history is None:
+        keep_history = profile.duration_s <= HISTORY_MAX_S or history_out is not None
+    running = None
+    if not keep_history:
+        from rig.metrics import RunningMetrics
+
+        running = RunningMetrics(PLANT_CORNERS[cfg.plant], profile.n)
     plant = None
     bus = None
     log = None
@@ -220,7 +234,7 @@ def execute(cfg: RunConfig, progress: Callable[[str], None] | None = None,
                     "fingerprint": fingerprint(controls)}
             options = LoopOptions(rate=cfg.rate, clock=cfg.clock, start_timeout=cfg.start_timeout,
                                   max_duration=cfg.max_duration, on_progress=on_step,
-                                  keep_history=cfg.keep_history)
+                                  keep_history=keep_history, running_metrics=running)
             loop = RigLoop(bus, core, Codec(), options, None, plant.alive if plant else None)
             if target is not None:
                 log = McapLog(target.prepare(), bus_spec, _jsonable(meta), start_time=loop.now())
@@ -247,6 +261,10 @@ def execute(cfg: RunConfig, progress: Callable[[str], None] | None = None,
                 # before the run ended; never wait for the bus to go quiet
                 loop.drain(0.0, limit=0.2, until=end_bus_time)
             summary = summarise(cfg, result, profile, bus_spec, rt_info)
+            if running is not None:
+                summary["metrics"] = running.result()
+                summary["run_samples"] = running.n
+                summary["metrics_from"] = "running statistics (no per-sample history)"
             if plant is not None:
                 summary["plant_process"] = {"exit_code": plant_code, "frames_sent": plant.frames_sent(),
                                             "report": plant.report_line()}

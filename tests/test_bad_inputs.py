@@ -149,6 +149,11 @@ ROWS = [
     ("profile-cmd-rate-1e6", ["profile", "random", "--rate", "1e6", "--out", "{tmp}/p.csv"], "rate"),
     # rig plant
     ("plant-config-binary-direct", ["plant", "--config", "{f:binary_toml}"], "binary"),
+    # identification commands
+    ("identify-lag-rate-1e6", ["identify-lag", "--rate", "1e6", "--out", "{tmp}/out"], "--rate"),
+    ("identify-damper-log-under-a-file", ["identify-damper", "--log", "{f:regular}/x.mcap", "--out", "{tmp}/out"],
+     "is a file"),
+    ("identify-lag-log-directory", ["identify-lag", "--log", "{f:dir}", "--out", "{tmp}/out"], "directory"),
     ("profile-78-MB-csv", run + ["--profile", "{f:big}"], "at rest"),
 ]
 

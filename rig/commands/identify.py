@@ -63,6 +63,17 @@ def register(subparsers) -> None:
     p.set_defaults(func=run_damper)
 
 
+def check_args(args, log_path: Path | None = None) -> None:
+    """Options that size the test and the log path: refused (one line) before anything is
+    built or started (rig.inputs, rig.logfile)."""
+    from rig.inputs import MAX_RATE_HZ, MIN_RATE_HZ, check_number
+    from rig.logfile import check_log_path
+
+    check_number("--rate", args.rate, MIN_RATE_HZ, MAX_RATE_HZ, "Hz")
+    if log_path is not None:
+        check_log_path(log_path)
+
+
 def _progress(label: str):
     last = [-1.0]
 
@@ -84,6 +95,7 @@ def _play(args, schedule, log_name: str, kind: str):
 
     out = Path(args.out)
     log_path = Path(args.log) if args.log else out / log_name
+    check_args(args, log_path)
     with ExitStack() as stack:
         bus_spec = args.bus
         if bus_spec is None:
@@ -107,6 +119,7 @@ def _play(args, schedule, log_name: str, kind: str):
 
 
 def run_lag(args) -> int:
+    check_args(args, Path(args.log) if args.log else None)
     from rig.bench_schedule import lag_test_schedule
     from rig.identify import analyse_lag_record, lag_result, lag_table, plot_lag_steps
 
@@ -144,6 +157,7 @@ def run_lag(args) -> int:
 
 
 def run_damper(args) -> int:
+    check_args(args, Path(args.log) if args.log else None)
     from controllers.identification import fit_bingham
     from rig.bench_schedule import force_velocity_schedule
     from rig.errors import ConfigError

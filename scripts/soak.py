@@ -12,7 +12,9 @@ running figures, not a list per sample), then reads the log back. Reports:
   sends goes unseen); and the raw rx frames in the log against the loop's count;
 - loop latency p50/p99/max (sample's last frame read -> damper command sent), deadline misses
   (latency over the period) and missed periods (no sample within 1.5 periods), per 10^4 periods;
-- RSS of this process (the loop) at start and end, and its peak;
+- RSS of this process (the loop) at its start and end, and while the loop runs (first and
+  last second of the profile: ``rss_growth_mb`` is their difference, imports and the profile
+  excluded), its peak before and after reading the log back;
 - log size (MB and MB per second of run) and the time to read it back (rig.mcaplog.read_log)
   and to build `rig report`'s figures from it (no plots).
 
@@ -51,10 +53,18 @@ def soak(duration: float, controller: str = "I", log: str | None = None, progres
     cfg = RunConfig(controller=controller, profile="random", duration=duration, clock="realtime",
                     log=log, keep_history=False)
     rss_start = rss_mb()
+    marks: dict[str, float] = {}
+
+    def on_step(step: int, n: int) -> None:  # once per second of profile: RSS while the loop runs
+        if step and "loop_start" not in marks:
+            marks["loop_start"] = rss_mb()
+        marks["loop_end"] = rss_mb()
+
     t0 = time.monotonic()
-    summary = execute(cfg, progress=progress)
+    summary = execute(cfg, progress=progress, on_step=on_step)
     wall = time.monotonic() - t0
     rss_end = rss_mb()
+    peak_before_read = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     size = Path(summary.get("log") or log).stat().st_size
     t1 = time.monotonic()
     data = read_log(summary.get("log") or log)
@@ -84,8 +94,11 @@ def soak(duration: float, controller: str = "I", log: str | None = None, progres
         "deadline_misses_per_1e4": round(1e4 * summary["deadline_misses"] / periods, 3),
         "missed_periods_per_1e4": round(1e4 * summary["missed_periods"] / periods, 3),
         "rss_start_mb": round(rss_start, 1), "rss_end_mb": round(rss_end, 1),
-        "rss_growth_mb": round(rss_end - rss_start, 1),
-        "rss_peak_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, 1),
+        "rss_loop_start_mb": round(marks.get("loop_start", float("nan")), 1),
+        "rss_loop_end_mb": round(marks.get("loop_end", float("nan")), 1),
+        "rss_growth_mb": round(marks.get("loop_end", rss_end) - marks.get("loop_start", rss_start), 1),
+        "rss_peak_mb_before_read": round(peak_before_read, 1),
+        "rss_peak_mb_with_read": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, 1),
         "log_mb": round(size / 1e6, 2), "log_mb_per_s": round(size / 1e6 / duration, 3),
         "read_log_s": round(read_s, 2), "report_s": report_s,
         "load_average": os.getloadavg(),

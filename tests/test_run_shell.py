@@ -377,3 +377,43 @@ def test_a_failed_run_never_replaces_an_existing_log(tmp_path):
                           timeout=GUARD_S)
     assert proc.returncode == 1 and log.read_bytes() == b"the log of an earlier run"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["keep.failed.mcap", "keep.mcap"]
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL])
+def test_identification_ended_by_a_signal_leaves_no_plant(tmp_path, sig):
+    """`rig identify-lag` with its own virtual bench: SIGTERM ends it (exit 130, its raw log
+    closed and readable); kill -9 ends it too, and in both cases the bench plant it started
+    ends within 1 s and its channel is removed (the same lifeline as rig run's)."""
+    channel = fresh_channel("idk")
+    log = tmp_path / "lag.mcap"
+    proc = subprocess.Popen(RIG + ["identify-lag", "--channel", channel, "--log", str(log), "--out", str(tmp_path)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    plant = None
+    try:
+        _wait_for(proc, r"identify-lag: +\d+\.\d %")
+        (plant,) = children(proc.pid)
+        proc.send_signal(sig)
+        proc.wait(GUARD_S)
+        t0 = time.monotonic()
+        while not gone(plant) and time.monotonic() - t0 < 10:
+            time.sleep(0.005)
+        elapsed = time.monotonic() - t0
+        err = proc.stderr.read()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        proc.stderr.close()
+        if plant is not None and not gone(plant):
+            os.kill(plant, signal.SIGKILL)
+    assert elapsed < 1.0
+    end = time.monotonic() + 2
+    while channel_dir(channel).exists() and time.monotonic() < end:
+        time.sleep(0.01)
+    assert not channel_dir(channel).exists()
+    remove_channel(channel)
+    if sig == signal.SIGTERM:
+        assert proc.returncode == 130, err
+        assert "Traceback" not in err
+        data = read_log(log)
+        assert data.complete and len(data.frames) > 100

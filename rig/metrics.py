@@ -11,7 +11,6 @@ import math
 from collections.abc import Mapping, Sequence
 
 import numpy as np
-from scipy import signal as sps
 
 from rig import CORNERS
 
@@ -108,6 +107,8 @@ def psd(x: Sequence[float], rate: float) -> tuple[np.ndarray, np.ndarray]:
     """Welch PSD (f [Hz], PSD [unit^2/Hz]) with ~0.25 Hz resolution (4 s segments)."""
     a = np.asarray(x, dtype=float)
     nper = int(min(len(a), max(64, 4 * rate)))
+    from scipy import signal as sps  # here, not at import: scipy.signal costs every CLI command ~80 MB and seconds
+
     return sps.welch(a - a.mean(), fs=rate, nperseg=nper)
 
 
@@ -118,6 +119,8 @@ def response(post: Sequence[float], accel: Sequence[float], rate: float) -> tupl
     x = np.asarray(post, dtype=float)
     y = np.asarray(accel, dtype=float)
     nper = int(min(len(x), max(64, 4 * rate)))
+    from scipy import signal as sps
+
     f, sxx = sps.welch(x - x.mean(), fs=rate, nperseg=nper)
     _, sxy = sps.csd(x - x.mean(), y - y.mean(), fs=rate, nperseg=nper)
     with np.errstate(divide="ignore", invalid="ignore"):

@@ -133,13 +133,13 @@ def check_inputs(cfg: RunConfig) -> None:
 def build_core(cfg: RunConfig):
     """(LoopCore, DriveProfile, controls) for a run config. Deterministic: the same config
     gives the same core (rig.replay relies on it). ProfileError / RigError when refused."""
+    if cfg.plant not in PLANT_CORNERS:
+        raise RigError(f"unknown plant {cfg.plant!r}; expected quarter or full")
+    profile = build_profile(cfg)  # first: a bad drive file is refused before the controllers load
     from rig.control import build_controls
     from rig.core import CoreConfig, LoopCore
     from rig.safety import SafetyLimits
 
-    if cfg.plant not in PLANT_CORNERS:
-        raise RigError(f"unknown plant {cfg.plant!r}; expected quarter or full")
-    profile = build_profile(cfg)
     law_options, lag = lag_settings(cfg)
     try:
         controls = build_controls(cfg.controller, cfg.plant, cfg.rate, cfg.damper, lag=lag,
@@ -171,7 +171,6 @@ def execute(cfg: RunConfig, progress: Callable[[str], None] | None = None,
     """
     from rig.bus import open_bus, tune_for_lockstep
     from rig.codec import Codec
-    from rig.control import fingerprint
     from rig.loop import LoopOptions, RigLoop, SignalStop
     from rig.mcaplog import McapLog
     from rig.virtual_rig import PlantProcess
@@ -184,6 +183,7 @@ def execute(cfg: RunConfig, progress: Callable[[str], None] | None = None,
     check_inputs(cfg)  # bounds on every option and input file: refused before anything is built
     target = LogTarget(cfg.log) if cfg.log is not None else None  # a --log that cannot be written: refused now
     core, profile, controls = build_core(cfg)  # a bad profile is refused here, before any process starts
+    from rig.control import fingerprint
 
     keep_history = cfg.keep_history
     if keep_history is None:

@@ -193,9 +193,8 @@ def run_case(argv: list[str], cwd: Path) -> tuple[int, str, float]:
     return int(code), proc.stderr, int(kb) / 1024.0
 
 
-PEAK_OVERRIDE_MB = {"profile-78-MB-csv": 250.0}
-"""Known shortfall: the 78 MB CSV peaks at about 220 MB (was 1.56 GB): ~110 MB of imports
-(every command module) plus the file's values (8 bytes each) and the profile array."""
+PEAK_OVERRIDE_MB: dict[str, float] = {}
+"""Per-row memory limits above PEAK_MB (none: the 78 MB CSV peaks at about 120 MB)."""
 
 
 def check(argv: list[str], needle: str, tmp: Path, peak_limit: float = PEAK_MB) -> None:

@@ -107,9 +107,8 @@ def psd(x: Sequence[float], rate: float) -> tuple[np.ndarray, np.ndarray]:
     """Welch PSD (f [Hz], PSD [unit^2/Hz]) with ~0.25 Hz resolution (4 s segments)."""
     a = np.asarray(x, dtype=float)
     nper = int(min(len(a), max(64, 4 * rate)))
-    from scipy import (
-        signal as sps,  # here, not at import: scipy.signal costs every CLI command ~80 MB and seconds
-    )
+    # imported here, not at module level: scipy.signal costs every CLI command ~60 MB and seconds
+    from scipy import signal as sps
 
     return sps.welch(a - a.mean(), fs=rate, nperseg=nper)
 

@@ -25,9 +25,10 @@ stale frame still moves the reference (it is authentic, only late).
 from __future__ import annotations
 
 import math
-from functools import lru_cache
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from functools import cache, lru_cache
 from pathlib import Path
-from typing import Iterable, Mapping, NamedTuple, Sequence
+from typing import Any, NamedTuple
 
 import can
 import cantools
@@ -71,13 +72,19 @@ class Frame(NamedTuple):
     SI floats, unitless ones (COUNTER, CRC, enums, flags) as ints."""
 
     name: str
-    values: dict
+    values: dict[str, float]
     counter: int
     timestamp: float
     arbitration_id: int
 
 
-@lru_cache(maxsize=None)
+Encoder = Callable[..., can.Message]
+"""``enc(values, counter=None) -> can.Message`` (`Codec.encoder`)."""
+GroupEncoder = Callable[..., list[can.Message]]
+"""``enc(values, counter=None) -> list[can.Message]`` (`Codec.group_encoder`)."""
+
+
+@cache
 def corner_signals(prefix: str) -> tuple[str, str, str, str]:
     """Signal names of a per-corner quantity: ``prefix_FL, prefix_FR, prefix_RL, prefix_RR``."""
     return tuple(f"{prefix}_{corner}" for corner in CORNERS)  # type: ignore[return-value]
@@ -99,10 +106,13 @@ def corner_dict(prefix: str, corner_vals: Sequence[float]) -> dict[str, float]:
 @lru_cache(maxsize=8)
 def _load_database(path: str, mtime_ns: int) -> cantools.database.can.Database:
     try:
-        return cantools.database.load_file(path, strict=True)
+        db = cantools.database.load_file(path, strict=True)
     except (OSError, cantools.database.UnsupportedDatabaseFormatError, ValueError) as exc:
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise CodecError(f"cannot load DBC {path}: {first}") from None
+    if not isinstance(db, cantools.database.can.Database):
+        raise CodecError(f"cannot load DBC {path}: not a CAN database")
+    return db
 
 
 def load_database(dbc_path: str | Path = DBC_PATH) -> cantools.database.can.Database:
@@ -125,7 +135,7 @@ CANTOOLS_CHECKED = "45"
 def compiled_formats(message: cantools.database.can.Message):
     """cantools' compiled bit layouts of ``message`` (a private API; see CANTOOLS_CHECKED)."""
     try:
-        formats = message._codecs["formats"]
+        formats = message._codecs["formats"]  # type: ignore[index]  # None: the TypeError below
         formats.big_endian.pack, formats.little_endian.pack  # noqa: B018 (the shape used)
     except (AttributeError, KeyError, TypeError) as exc:
         raise CodecError(
@@ -139,10 +149,28 @@ class _Spec:
     """Everything the hot path needs about one message, precomputed at load."""
 
     __slots__ = (
-        "name", "frame_id", "length", "message", "is_fd", "crc_index", "crc_init",
-        "be_fmt", "le_fmt", "dec_scaled", "enc", "choices", "names", "cycle_time",
-        "max_age", "si_units", "ranges_si", "decode",
+        "be_fmt", "choices", "crc_index", "crc_init", "cycle_time", "dec_scaled", "decode", "enc",
+        "frame_id", "is_fd", "le_fmt", "length", "max_age", "message", "name", "names",
+        "ranges_si", "si_units",
     )
+    name: str
+    frame_id: int
+    length: int
+    message: cantools.database.can.Message
+    is_fd: bool
+    crc_index: int                       # byte of the CRC
+    crc_init: int                        # CRC-8 register after the data ID
+    be_fmt: Any                          # cantools' compiled (bitstruct) layouts, None if unused
+    le_fmt: Any
+    dec_scaled: tuple[tuple[str, float, float], ...]  # (signal, divisor, SI offset) of physical signals
+    enc: tuple[tuple[str, float, float, float, int, int], ...]  # (signal, 1/factor, offset, scale, lo, hi)
+    choices: dict[str, dict[str, int]]   # signal -> choice name -> raw
+    names: frozenset[str]
+    cycle_time: float                    # [s], 0 if the DBC gives none
+    max_age: float                       # [s]
+    si_units: dict[str, str]
+    ranges_si: dict[str, tuple[float, float]]
+    decode: Callable[[can.Message, bytes | bytearray, float | None], Frame | None]
 
 
 def _raw_bounds(signal) -> tuple[int, int]:
@@ -161,7 +189,7 @@ def _raw_bounds(signal) -> tuple[int, int]:
 _CRC_UNROLL = 16  # longest frame whose generated CRC is unrolled [bytes]
 
 
-def _crc_lines(spec: "_Spec") -> list[str]:
+def _crc_lines(spec: _Spec) -> list[str]:
     """Generated lines leaving in ``c`` the E2E CRC-8 register (rig.e2e, before XOR_OUT) over
     the data ID and every payload byte of ``data`` but the CRC byte. Classic frames (up to
     `_CRC_UNROLL` bytes) get it as one nested table lookup over the unpacked bytes ``b0``...
@@ -181,7 +209,7 @@ def _crc_lines(spec: "_Spec") -> list[str]:
     return [f"    {', '.join(f'b{k}' for k in range(n))}, = data", f"    c = {expr}"]
 
 
-def _raw_lines(spec: "_Spec", args: dict[str, str], tag: str) -> tuple[list[str], str]:
+def _raw_lines(spec: _Spec, args: dict[str, str], tag: str) -> tuple[list[str], str]:
     """Generated lines (indented for a ``try:``) computing the raw integers of `spec`'s
     signals from the value variables ``args[signal]`` (signals not in `args` are 0): per
     signal ``x = (v / unit factor - offset) / scale``, clipped to its raw range, rounded
@@ -197,12 +225,12 @@ def _raw_lines(spec: "_Spec", args: dict[str, str], tag: str) -> tuple[list[str]
             lines.append(f"        r{tag}_{j} = {lo} if x < {lo} else {hi} if x > {hi} else round(x)")
             items.append(f"{sig!r}: r{tag}_{j}")
         else:  # not given: the raw value of 0.0
-            x = (0.0 * inv_factor - offset) / scale
-            items.append(f"{sig!r}: {lo if x < lo else hi if x > hi else round(x)}")
+            x0 = (0.0 * inv_factor - offset) / scale
+            items.append(f"{sig!r}: {lo if x0 < lo else hi if x0 > hi else round(x0)}")
     return lines, "{" + ", ".join(items + [f"{COUNTER_SIGNAL!r}: 0", f"{CRC_SIGNAL!r}: 0"]) + "}"
 
 
-def _frame_lines(spec: "_Spec", raw: str, tag: str, out: str) -> list[str]:
+def _frame_lines(spec: _Spec, raw: str, tag: str, out: str) -> list[str]:
     """Generated lines that finish frame `spec` from its raw dict ``raw`` into the
     can.Message ``out``: COUNTER (``counter % 16`` when given, else the message's rolling
     counter in ``tx_next``, which continues after it either way), cantools' compiled layouts
@@ -236,7 +264,7 @@ def _frame_lines(spec: "_Spec", raw: str, tag: str, out: str) -> list[str]:
     return L
 
 
-def _pack_names(spec: "_Spec", tag: str) -> dict:
+def _pack_names(spec: _Spec, tag: str) -> dict:
     return {f"be{tag}": spec.be_fmt.pack if spec.be_fmt else None, f"le{tag}": spec.le_fmt.pack if spec.le_fmt else None}
 
 
@@ -253,7 +281,7 @@ def _value_args(signals: Sequence[str], first: int = 0) -> tuple[list[str], dict
     return targets, args
 
 
-def _encode_function(spec: "_Spec", signals: tuple[str, ...], tx_next: dict, slow_raw):
+def _encode_function(spec: _Spec, signals: tuple[str, ...], tx_next: dict, slow_raw):
     """Generated ``enc(values, counter=None) -> can.Message`` for ``spec``, the values given in
     the order of ``signals`` (others 0), as plain code with the DBC's constants baked in
     (`_raw_lines`, `_frame_lines`). A choice name, NaN or a wrong number of values go to
@@ -268,11 +296,11 @@ def _encode_function(spec: "_Spec", signals: tuple[str, ...], tx_next: dict, slo
     L.append("    return m")
     ns: dict = {"tx_next": tx_next, "slow_raw": slow_raw, "T": CRC8_TABLE, "new": _new_object,
                 "Message": can.Message, **_pack_names(spec, "")}
-    exec("\n".join(L), ns)  # noqa: S102 - generated from the DBC's constants
+    exec("\n".join(L), ns)
     return ns["enc"]
 
 
-def _group_encode_function(specs: Sequence["_Spec"], signals: Sequence[tuple[str, ...]], tx_next: dict,
+def _group_encode_function(specs: Sequence[_Spec], signals: Sequence[Sequence[str]], tx_next: dict,
                            single: Sequence):
     """Generated ``enc(values, counter=None) -> list[can.Message]``: the frames of `specs`,
     each as its `_encode_function` would build it, from one flat sequence of values (each
@@ -306,11 +334,11 @@ def _group_encode_function(specs: Sequence["_Spec"], signals: Sequence[tuple[str
         L += _frame_lines(spec, f"raw{k}", str(k), f"m{k}")
         ns.update(_pack_names(spec, str(k)))
     L.append(f"    return [{', '.join(f'm{k}' for k in range(len(specs)))}]")
-    exec("\n".join(L), ns)  # noqa: S102 - generated from the DBC's constants
+    exec("\n".join(L), ns)
     return ns["enc"]
 
 
-def _decode_function(spec: "_Spec", codec: "Codec"):
+def _decode_function(spec: _Spec, codec: Codec):
     """Generated ``dec(msg, data, now) -> Frame | None``: the checks of ``Codec.decode`` after
     the ID lookup, for ``spec``, as plain code with the DBC's constants baked in (length, E2E
     CRC-8 of the data ID and every other byte, then the counter and stale checks on the raw
@@ -348,7 +376,7 @@ def _decode_function(spec: "_Spec", codec: "Codec"):
     ns: dict = {"drop": codec._drop, "T": CRC8_TABLE, "rx_last": codec._rx_last, "spec": spec, "codec": codec,
                 "Frame": Frame, "be": spec.be_fmt.unpack if spec.be_fmt else None,
                 "le": spec.le_fmt.unpack if spec.le_fmt else None}
-    exec("\n".join(L), ns)  # noqa: S102 - generated from the DBC's constants
+    exec("\n".join(L), ns)
     return ns["dec"]
 
 
@@ -388,8 +416,9 @@ class Codec:
         elif max_age is not None:
             for spec in self._by_name.values():
                 spec.max_age = float(max_age)
-        self._tx_next: dict[str, int] = {name: 0 for name in self._by_name}
-        self._encoders: dict[tuple[str, tuple[str, ...]], object] = {}
+        self._tx_next: dict[str, int] = dict.fromkeys(self._by_name, 0)
+        # (name, signals) -> encoder, ("group", ((name, signals), ...)) -> group encoder
+        self._encoders: dict[tuple, Callable[..., Any]] = {}
         self._rx_last: dict[int, int] = {}
         for spec in self._by_name.values():
             spec.decode = _decode_function(spec, self)
@@ -422,7 +451,11 @@ class Codec:
         has_le = any(s.byte_order == "little_endian" for s in message.signals)
         spec.be_fmt = formats.big_endian if has_be else None
         spec.le_fmt = formats.little_endian if has_le else None
-        dec_scaled, enc, choices, si_units, ranges = [], [], {}, {}, {}
+        dec_scaled: list[tuple[str, float, float]] = []
+        enc: list[tuple[str, float, float, float, int, int]] = []
+        choices: dict[str, dict[str, int]] = {}
+        si_units: dict[str, str] = {}
+        ranges: dict[str, tuple[float, float]] = {}
         for s in message.signals:
             conv = s.conversion
             if conv.is_float:
@@ -434,7 +467,8 @@ class Codec:
             si_units[s.name] = si_unit
             lo, hi = _raw_bounds(s)
             k, off = conv.scale * factor, conv.offset * factor
-            ranges[s.name] = tuple(sorted((lo * k + off, hi * k + off)))
+            lo_si, hi_si = sorted((lo * k + off, hi * k + off))
+            ranges[s.name] = (lo_si, hi_si)
             if unit:  # physical signal: SI float on decode, value = raw / divisor + offset
                 inv = 1.0 / k  # dividing by an exact integer (1000, 20000) rounds like the decimal
                 divisor = float(round(inv)) if abs(inv - round(inv)) < 1e-9 * abs(inv) else inv
@@ -528,7 +562,7 @@ class Codec:
             enc = self.encoder(name, tuple(values))
         return enc(values.values(), counter)
 
-    def encoder(self, name: str, signals: Sequence[str]):
+    def encoder(self, name: str, signals: Sequence[str]) -> Encoder:
         """``enc(values, counter=None) -> can.Message``: ``encode`` of ``name`` with the values
         given as a sequence in the order of ``signals`` (signals not named are 0; COUNTER and
         CRC in ``signals`` are ignored, as in ``encode``). For a sender that encodes the same
@@ -559,7 +593,7 @@ class Codec:
             self._encoders[key] = enc
         return enc
 
-    def group_encoder(self, frames: Sequence[tuple[str, Sequence[str]]]):
+    def group_encoder(self, frames: Sequence[tuple[str, Sequence[str]]]) -> GroupEncoder:
         """``enc(values, counter=None) -> list[can.Message]``: the frames named in `frames`
         ((name, signals) each), as their `encoder`s would build them, from one flat sequence
         of values (frame after frame, each in the order of its signals). For a sender of
@@ -604,7 +638,7 @@ class Codec:
         exactly as given: unknown signal or choice, NaN/inf, or outside the DBC range. For
         configuration and profile checks (cantools strict mode), not the hot path."""
         spec = self._spec(name)
-        unit_values = {}
+        unit_values: dict[str, float] = {}
         for sig, v in values.items():
             if sig not in spec.names:
                 raise CodecError(f"{name}: no signal {sig!r} in this message")
@@ -648,7 +682,8 @@ class Codec:
             return None
         spec = self._by_id.get(msg.arbitration_id)
         if spec is None or msg.is_extended_id:
-            return self._drop("unknown_id", f"{msg.arbitration_id:#x}")
+            self._drop("unknown_id", f"{msg.arbitration_id:#x}")
+            return None
         return spec.decode(msg, msg.data, now)
 
     def _drop(self, reason: str, where: str) -> None:

@@ -190,6 +190,7 @@ def fingerprint(controls: Sequence[CornerController | None]) -> list[dict | None
         out.append({"law": c.law.describe(), "damper": asdict(c.damper), "lag": asdict(c.belief.lag),
                     "estimator_gain": [[float(f"{v:.12g}") for v in row] for row in c.estimator.K]})
     if isinstance(controls, FullCarController):
-        out = [{**out[0], "estimator": "full car (controllers.vehicle)"}] + [
-            {k: v for k, v in o.items() if k != "estimator_gain"} for o in out[1:]]
+        rows = [o for o in out if o is not None]  # the full car drives every corner
+        out = [{**rows[0], "estimator": "full car (controllers.vehicle)"},
+               *({k: v for k, v in o.items() if k != "estimator_gain"} for o in rows[1:])]
     return out

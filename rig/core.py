@@ -16,13 +16,16 @@ trip, SAFE/ESTOP with the fail-safe current while the drive ramps to neutral.
 """
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 from rig import CORNERS
 from rig.safety import Mode, Safety, SafetyLimits, ramp_factor
 from rig.sample import Sample, SampleAssembler
+
+if TYPE_CHECKING:
+    from rig.codec import Frame
 
 
 class CornerControl(Protocol):
@@ -44,14 +47,18 @@ class VehicleControl(Protocol):
 
     def passive_all(self, meas: list[dict[str, float]] | None, currents) -> list[tuple[float, ...]]: ...
 
+    def __len__(self) -> int: ...
+
+    def __iter__(self) -> Iterator[CornerControl | None]: ...
+
 
 @dataclass
 class Command:
     """What the loop sends for one tick."""
 
     mode: Mode
-    drive: tuple[float, float, float, float]      # post setpoints [m], FL FR RL RR
-    currents: tuple[float, float, float, float]   # coil currents [A]
+    drive: tuple[float, ...]                      # post setpoints [m], FL FR RL RR
+    currents: tuple[float, ...]                   # coil currents [A], FL FR RL RR
     echo: int                                     # SAMPLE_ECHO (sample counter mod 16)
     sample: int                                   # loop sample index (-1 before the first)
     step: int                                     # profile step played (-1 outside RUN)
@@ -75,10 +82,10 @@ class LoopCore:
     one VehicleControl for the whole car."""
 
     def __init__(self, profile: Sequence[Sequence[float]], controls: Sequence[CornerControl | None] | VehicleControl,
-                 config: CoreConfig | None = None, idle_current: float = 0.0):
+                 config: CoreConfig | None = None, idle_current: float = 0.0) -> None:
         self.config = config or CoreConfig()
         self.vehicle: VehicleControl | None = controls if hasattr(controls, "step_all") else None  # type: ignore[assignment]
-        if len(controls) != len(CORNERS):  # type: ignore[arg-type]
+        if len(controls) != len(CORNERS):
             raise ValueError(f"need {len(CORNERS)} corner controls, got {len(controls)}")
         if len(profile) == 0:
             raise ValueError("empty drive profile")
@@ -90,15 +97,15 @@ class LoopCore:
         self.assembler = SampleAssembler()
         self.step_index = -1
         self.done = False
-        self.last_drive: tuple[float, float, float, float] = self.profile[0]
-        self.drive_at_trip: tuple[float, float, float, float] | None = None
+        self.last_drive: tuple[float, ...] = self.profile[0]
+        self.drive_at_trip: tuple[float, ...] | None = None
         self.last_sample: Sample | None = None
         self.status: dict[str, dict] = {}
         self.samples = 0
         self.missed = 0
 
     # -- inputs ------------------------------------------------------------------------------
-    def on_frame(self, frame, t: float) -> Sample | None:
+    def on_frame(self, frame: Frame, t: float) -> Sample | None:
         """A decoded frame (rig.codec.Frame) at loop time t [s]. Status frames go to safety;
         DAQ frames to the assembler, which returns a Sample when one is complete."""
         name = frame.name
@@ -124,7 +131,6 @@ class LoopCore:
         safety.on_sample(sample)
         self._advance_mode()
         mode = safety.mode
-        forces: tuple[float, ...] = ()
         if mode == Mode.RUN:
             self.step_index += 1
             if self.step_index >= len(self.profile):
@@ -134,11 +140,13 @@ class LoopCore:
                 return self._passive_command(sample, mode)
             drive = self.profile[self.step_index]
             if self.vehicle is not None:
-                currents, forces, estimates = self.vehicle.step_all([sample.corner(c) for c in CORNERS])
+                car_currents, car_forces, car_estimates = self.vehicle.step_all([sample.corner(c) for c in CORNERS])
                 self.last_drive = drive
-                return Command(mode, drive, tuple(currents), sample.counter, sample.index,
-                               self.step_index, tuple(forces), tuple(estimates))
-            currents, forces, estimates = [], [], []
+                return Command(mode, drive, tuple(car_currents), sample.counter, sample.index,
+                               self.step_index, tuple(car_forces), tuple(car_estimates))
+            currents: list[float] = []
+            forces: list[float] = []
+            estimates: list[tuple[float, ...]] = []
             for corner, control in zip(CORNERS, self.controls):
                 if control is None:  # corner not driven by this plant (quarter: FL only)
                     currents.append(self.idle_current)
@@ -192,7 +200,8 @@ class LoopCore:
         elif safety.mode == Mode.ARMED and safety.periods_in_mode >= self.config.limits.arm_periods:
             safety.set_mode(Mode.RUN, "armed")
 
-    def _outputs(self, mode: Mode, sample: Sample | None):
+    def _outputs(self, mode: Mode, sample: Sample | None) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """(drive, currents) of a tick the law does not compute."""
         fs = self.config.limits.failsafe_current
         currents = (fs, fs, fs, fs)
         if mode in (Mode.SAFE, Mode.ESTOP):

@@ -21,6 +21,7 @@ import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -200,9 +201,9 @@ def run_experiment(plants: Sequence[str] | str = PLANTS, drives: Sequence[str] =
 
 def _as_completed(futures, kind: str):
     if kind == "dask":
-        from distributed import as_completed
+        from distributed import as_completed as dask_as_completed
 
-        for fut in as_completed(futures):
+        for fut in dask_as_completed(futures):
             yield fut.result()
     else:
         from concurrent.futures import as_completed
@@ -263,13 +264,14 @@ def make_tables(records: Sequence[dict], plants=PLANTS, drives=DRIVES, controlle
                 row: dict = {"controller": c, "seeds": [r["seed"] for r in rr], "n_seeds": len(rr)}
                 for key in ("body_accel_rms", "tyre_load_rms", "deflection_rms", "body_accel_peak",
                             "tyre_load_peak", "deflection_peak", "body_accel_settling_s"):
-                    vals = [m.get(key) for m in per_seed if m.get(key) is not None]
+                    vals = [v for v in (m.get(key) for m in per_seed) if v is not None]
                     if not vals:
                         continue
                     row[key] = float(np.mean(vals))
                     row[f"{key}_std"] = float(np.std(vals, ddof=1)) if len(vals) > 1 else 0.0
                 sats = [saturated_count(r["summary"]) for r in rr]
-                row["saturated_frames"] = None if any(s is None for s in sats) else int(sum(sats))
+                counts = [s for s in sats if s is not None]
+                row["saturated_frames"] = None if len(counts) < len(sats) else int(sum(counts))
                 row["exit_reasons"] = sorted({r["summary"]["exit_reason"] for r in rr})
                 rows.append(row)
             base = next((r for r in rows if r["controller"] == "passive"), None)
@@ -299,7 +301,7 @@ def make_tables(records: Sequence[dict], plants=PLANTS, drives=DRIVES, controlle
 
 def _paired_changes(recs, controller, key) -> list[float]:
     out = []
-    by_seed = {}
+    by_seed: dict[Any, dict[str, Any]] = {}
     for r in recs:
         by_seed.setdefault(r["seed"], {})[r["controller"]] = _mean_over_corners(r["summary"]["metrics"]).get(key)
     for _s, d in by_seed.items():

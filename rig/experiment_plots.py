@@ -79,7 +79,7 @@ def write_experiment_plots(records: Sequence[dict], plants: Sequence[str], drive
 
     from rig.runner import PLANT_CORNERS
 
-    paths: list[str] = []
+    paths: list[str | None] = []  # None: a figure with nothing to draw
     for plant in plants:
         corners = PLANT_CORNERS[plant]
         for drive in drives:
@@ -196,6 +196,7 @@ def _time_png(plt, by_c, corner, rate, title, path: Path, seed: int, bump: bool)
     if not drawn:
         plt.close(fig)
         return None
+    assert window is not None  # set with the first curve drawn
     for ax in axes:
         ax.grid(True, alpha=0.3)
     axes[0].legend(fontsize=9, ncol=4)

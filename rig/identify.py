@@ -15,9 +15,9 @@ from __future__ import annotations
 import json
 import math
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
@@ -30,17 +30,16 @@ from controllers.identification import (
     analyse_step,
     bingham_shape,
     coulomb_curve,
-    settled_forces,
-    within_window_slope,
     force_response,
     lag_model_from_steps,
+    settled_forces,
     summarise_lags,
+    within_window_slope,
 )
 from rig.bench_schedule import BenchSchedule
 from rig.codec import Codec
 from rig.errors import RigError
 from rig.mcaplog import McapLog
-
 
 # Table 4.4 of the seed: response lag [ms] per transition.
 SEED_TABLE_4_4_MS = {

@@ -25,8 +25,9 @@ import math
 import signal
 import time
 from array import array
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import TYPE_CHECKING, Any
 
 import can
 
@@ -34,9 +35,11 @@ from rig import CORNERS, rt
 from rig.bus import send_burst
 from rig.codec import Codec
 from rig.core import Command, LoopCore
-from rig.errors import BusError
 from rig.mcaplog import McapLog
 from rig.safety import Mode
+
+if TYPE_CHECKING:
+    from rig.sample import Sample
 
 _RUNNING = (("body_accel", "BODY_ACCEL"), ("deflection", "DEFLECTION"), ("tyre_load", "TYRE_LOAD"),
             ("post_disp", "POST_DISP"))
@@ -116,7 +119,7 @@ class RigLoop:
     def __init__(self, bus: can.BusABC, core: LoopCore, codec: Codec | None = None,
                  options: LoopOptions | None = None, log: McapLog | None = None,
                  plant_alive: Callable[[], str | None] | None = None,
-                 clock: Callable[[], float] = rt.monotonic):
+                 clock: Callable[[], float] = rt.monotonic) -> None:
         self.bus = bus
         self.core = core
         self.codec = codec or Codec()
@@ -185,6 +188,7 @@ class RigLoop:
 
     def _log_command(self, cmd: Command, t: float, kind: str, latency: float | None) -> None:
         log = self.log
+        assert log is not None  # called only while logging
         rec = {"kind": kind, "mode": cmd.mode.name, "sample": cmd.sample, "echo": cmd.echo,
                "step": cmd.step}
         for c, v in zip(CORNERS, cmd.currents):
@@ -197,7 +201,7 @@ class RigLoop:
         if cmd.forces:
             log.write("force", t, {"sample": cmd.sample, **dict(zip(CORNERS, cmd.forces))})
         if cmd.estimates:
-            est = {"sample": cmd.sample}
+            est: dict[str, float] = {"sample": cmd.sample}
             for c, x in zip(CORNERS, cmd.estimates):
                 if len(x) == 4:
                     est[f"body_disp_{c}"], est[f"deflection_{c}"] = x[0], x[1]
@@ -212,6 +216,7 @@ class RigLoop:
         """Write the held log records; on a write error (disk full, file too big, device
         gone) stop logging and trip the run (reason ``log_error``). False after an error."""
         log = self.log
+        assert log is not None  # called only while logging
         try:
             log.commit()
             return True
@@ -295,7 +300,9 @@ class RigLoop:
                     if msg.arbitration_id == body_id and core.assembler.pending:
                         # the sample's last frame came but was dropped: complete it now
                         self._event(t, "flush")
-                        self._handle_sample(core.flush_sample(t), t, progress_every, n_profile, flushed=True)
+                        closed = core.flush_sample(t)
+                        assert closed is not None  # a sample was pending
+                        self._handle_sample(closed, t, progress_every, n_profile, flushed=True)
                         next_tick = t + (opts.lockstep_timeout if lockstep and not core.safety.tripped
                                          else 1.5 * period)
                     continue
@@ -325,7 +332,7 @@ class RigLoop:
         return LoopResult(reason, message, core.safety.mode, stats, dict(codec.drops),
                           core.assembler.incomplete, core.assembler.skipped, self.history, {})
 
-    def _handle_sample(self, sample, t: float, progress_every: int, n_profile: int,
+    def _handle_sample(self, sample: Sample, t: float, progress_every: int, n_profile: int,
                        flushed: bool = False) -> None:
         """Compute and send the command answering ``sample``; stats, log, history."""
         core, stats, log, opts = self.core, self.stats, self.log, self.options
@@ -390,7 +397,9 @@ class RigLoop:
         core, period = self.core, self.period
         if core.assembler.pending:
             self._event(t, "flush")
-            self._handle_sample(core.flush_sample(t), t, *self._progress, flushed=True)
+            sample = core.flush_sample(t)
+            assert sample is not None  # a sample was pending
+            self._handle_sample(sample, t, *self._progress, flushed=True)
             if lockstep and not core.safety.tripped:
                 return t + self.options.lockstep_timeout
             return t + 1.5 * period
@@ -462,7 +471,7 @@ class SignalStop:
         self.loop = loop
         self.late: str | None = None
         self._quiet = False
-        self._old: dict[int, object] = {}
+        self._old: dict[int, Any] = {}  # signal -> the handler signal.signal returned
 
     def attach(self, loop: RigLoop) -> None:
         self.loop = loop
@@ -471,7 +480,7 @@ class SignalStop:
         self.loop = None
         self._quiet = True
 
-    def __enter__(self) -> "SignalStop":
+    def __enter__(self) -> SignalStop:
         for sig in (signal.SIGINT, signal.SIGTERM):
             try:
                 self._old[sig] = signal.signal(sig, self._handler)

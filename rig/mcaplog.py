@@ -23,9 +23,10 @@ complete chunk readable with :func:`read_log` (a footer-less file is read with
 from __future__ import annotations
 
 import json
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 from mcap.exceptions import EndOfFile, McapError
 from mcap.reader import NonSeekingReader
@@ -118,15 +119,13 @@ class McapLog:
         self.write("run", start_time, {"kind": "config", **run_config})
 
     # -- hot path ---------------------------------------------------------------------------
-    def frame(self, t: float, arbitration_id: int, data: bytes, direction: str,
+    def frame(self, t: float, arbitration_id: int, data: bytes | bytearray, direction: str,
               timestamp: float | None = None, is_extended_id: bool = False) -> None:
         """Log one raw frame. ``t`` is the loop's time [s] (log time); ``timestamp`` the bus's."""
-        rec = (
-            '{"timestamp":%r,"arbitration_id":%d,"data":"%s","dlc":%d,"is_extended_id":%s,'
-            '"direction":"%s"}'
-            % (t if timestamp is None else timestamp, arbitration_id, bytes(data).hex(), len(data),
-               "true" if is_extended_id else "false", direction)
-        )
+        ts = t if timestamp is None else timestamp
+        ext = "true" if is_extended_id else "false"
+        rec = (f'{{"timestamp":{ts!r},"arbitration_id":{arbitration_id:d},"data":"{bytes(data).hex()}",'
+               f'"dlc":{len(data):d},"is_extended_id":{ext},"direction":"{direction}"}}')
         self._add(self._raw_channel, t, rec.encode())
         self.frames_logged += 1
 

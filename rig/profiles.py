@@ -19,10 +19,11 @@ from __future__ import annotations
 import csv
 import json
 import math
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from functools import lru_cache
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -50,10 +51,11 @@ def dbc_setpoint_range_m() -> tuple[float, float]:
     import cantools
 
     db = cantools.database.load_file(str(DBC_PATH))
+    assert isinstance(db, cantools.database.can.Database)  # the rig's DBC
     sig = db.get_message_by_name("RIG_DRIVE_CMD").get_signal_by_name(f"POST_SETPOINT_{CORNERS[0]}")
-    scale = {"mm": 1e-3, "m": 1.0}.get(sig.unit, None)
-    if scale is None:
-        raise ConfigError(f"RIG_DRIVE_CMD.POST_SETPOINT unit {sig.unit!r} is not a length")
+    scale = {"mm": 1e-3, "m": 1.0}.get(sig.unit or "", None)
+    if scale is None or sig.minimum is None or sig.maximum is None:
+        raise ConfigError(f"RIG_DRIVE_CMD.POST_SETPOINT unit {sig.unit!r} is not a length or it has no range")
     return float(sig.minimum) * scale, float(sig.maximum) * scale
 
 
@@ -136,7 +138,7 @@ class DriveProfile:
             return self.x[k]
         return np.zeros(len(CORNERS))
 
-    def resample(self, rate_hz: float) -> "DriveProfile":
+    def resample(self, rate_hz: float) -> DriveProfile:
         """The profile at another rate over the same span (monotone cubic PCHIP, no overshoot)."""
         if not (math.isfinite(rate_hz) and rate_hz > 0):
             raise ProfileError(f"resample rate must be positive, got {rate_hz} Hz")
@@ -376,7 +378,7 @@ def iso_profile(duration: float | None, rate: float, rng: np.random.Generator, *
     return DriveProfile(rate, x, _meta(name or f"iso-{g.name}", duration, rate, ramp_s, meta))
 
 
-ROAD_RANDOM = {"grade": "B", "speed_mps": 20.0, "f_band_hz": (0.1, 20.0)}
+ROAD_RANDOM: dict[str, Any] = {"grade": "B", "speed_mps": 20.0, "f_band_hz": (0.1, 20.0)}
 """The road-like random drive ``random-road``: ISO 8608 grade B (Gq(n0) = 64e-6 m^3, Table 4.1)
 at 72 km/h, displacement PSD Gq(f) = Gq(n0) n0^2 u / f^2 over the whole rig band 0.1-20 Hz."""
 
@@ -448,7 +450,8 @@ PROFILES: dict[str, Builder] = {
     "random": random_profile,
     "random-road": road_random_profile,
     "sweep": sweep_profile,
-    **{f"iso-{g}": (lambda g: (lambda d, r, rng, **o: iso_profile(d, r, rng, grade=g, **o)))(g) for g in road.GRADES},
+    **{f"iso-{g}": (lambda grade: (lambda d, r, rng, **o: iso_profile(d, r, rng, grade=grade, **o)))(g)
+       for g in road.GRADES},
 }
 """Profile builders by name: ``builder(duration_s | None, rate_hz, rng, **options)``."""
 

@@ -8,9 +8,9 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Callable
 
 from rig import CORNERS, rt
 from rig.errors import RigError
@@ -215,6 +215,7 @@ def execute(cfg: RunConfig, progress: Callable[[str], None] | None = None,
                 plant.start()
                 if cfg.plant_rt:  # benchmark: plant on its own CPU at a FIFO priority below the loop's
                     cpus = sorted(os.sched_getaffinity(0))
+                    assert plant.pid is not None  # started
                     prep = rt.setup_process(plant.pid, cpus[0] if len(cpus) > 1 else None, 40)
                     rt_info["plant"] = prep.as_dict()
                     for notice in prep.notices:
@@ -226,7 +227,7 @@ def execute(cfg: RunConfig, progress: Callable[[str], None] | None = None,
                 tune_for_lockstep(bus)
             if cfg.inject:
                 from rig.faults import FaultyBus
-                bus = FaultyBus(bus, cfg.inject, rate=cfg.rate)
+                bus = FaultyBus(bus, cfg.inject, rate=cfg.rate)  # type: ignore[assignment]  # a BusABC by duck typing
             meta = {"config": cfg.as_dict(), "bus": bus_spec, "controller": cfg.controller,
                     "profile": profile.metadata, "plant": cfg.plant, "clock": cfg.clock,
                     "rate_hz": cfg.rate, "git_revision": git_revision(),
@@ -325,7 +326,7 @@ def summarise(cfg: RunConfig, result, profile, bus_spec: str, rt_info: dict) -> 
     corners = list(PLANT_CORNERS[cfg.plant])
     bump = "bump" in str(cfg.profile)
     stats = result.stats
-    dropped = {k: v for k, v in result.drops.items()}
+    dropped = dict(result.drops)
     dropped["total"] = sum(result.drops.values())
     return {
         "controller": cfg.controller, "profile": cfg.profile, "plant": cfg.plant,

@@ -74,7 +74,7 @@ class Safety:
     :meth:`on_shaker_status` as things happen; read :attr:`mode` and :attr:`trip`."""
 
     def __init__(self, limits: SafetyLimits | None = None, period: float = 0.002,
-                 corners: tuple[str, ...] = CORNERS):
+                 corners: tuple[str, ...] = CORNERS) -> None:
         self.limits = limits or SafetyLimits()
         self.period = period
         self.corners = corners
@@ -82,8 +82,8 @@ class Safety:
         self.trip: Trip | None = None
         self.missed_in_row = 0
         self.periods = 0
-        self.since_drv = None  # periods since the last DRV_STATUS (None: never seen)
-        self.since_shaker = None
+        self.since_drv: int | None = None  # periods since the last DRV_STATUS (None: never seen)
+        self.since_shaker: int | None = None
         self.periods_in_mode = 0
         self.transitions: list[tuple[int, Mode, str]] = []
 

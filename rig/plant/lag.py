@@ -27,7 +27,7 @@ from controllers.params import LagParams
 class CoilLag:
     """One coil channel. Times in s (the plant's simulated time), currents in A."""
 
-    __slots__ = ("td_r", "tau_r", "td_f", "tau_f", "i", "t", "target", "_pend", "_eff", "_pending", "_last")
+    __slots__ = ("_eff", "_last", "_pend", "_pending", "i", "t", "target", "tau_f", "tau_r", "td_f", "td_r")
 
     def __init__(self, lag: LagParams, current: float = 0.0, t: float = 0.0):
         self.td_r = lag.dead_time_rise

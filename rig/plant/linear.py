@@ -34,13 +34,20 @@ hop with tyre lift-off (first order at the contact and sign switches; < 1 % at 1
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
+import numpy.typing as npt
 
 from controllers.discrete import zoh as discretise
 from rig.native import native_wanted
 
+if TYPE_CHECKING:
+    import types
+
+_native: types.ModuleType | None
 try:  # the one-corner substeps in C (rig/plant/_corner.c, built by setup.py; optional)
     from rig.plant import _corner as _native
 except ImportError:  # not built: the generated Python code runs (same results)
@@ -65,7 +72,7 @@ class CarMatrices:
     kt: tuple[float, ...]
 
 
-def build_car(Mb: np.ndarray, P: np.ndarray, m1, ks, cs, kt, static_load, wn: float,
+def build_car(Mb: npt.ArrayLike, P: npt.ArrayLike, m1, ks, cs, kt, static_load, wn: float,
               zeta: float) -> CarMatrices:
     """Assemble the continuous model of the module doc. Mb (nb, nb) body mass matrix, P (p, nb)
     corner participation, m1/ks/cs/kt per corner (kg, N/m, N s/m, N/m), wn [rad/s], zeta."""
@@ -185,7 +192,7 @@ class CornerCar:
         self._post = [0.0] * (2 * p)
         self._substeps = self._make_step()
 
-    def _make_step(self):
+    def _make_step(self) -> Callable[..., None]:
         """The substep loop of `step` as plain code for this car: projected Gauss-Seidel for
         f_i in F_i Sgn(v_free_i - sum_j G_ij f_j) (warm start from the last substep's forces;
         stops when a sweep changes them by < 1e-6 N in all), force interpolation and tyre
@@ -228,14 +235,14 @@ class CornerCar:
         L.append("            if " + " + ".join(f"abs(c{i})" for i in r) + " < 1e-6:")
         L.append("                break")
         L.append(f"        B[{n}:] = [*s, *car.l, {', '.join(fs)}]")
-        terms = [" + ".join([f"t{i}"] + [f"{c!r} * f{j}" for j, c in enumerate(row) if c != 0.0])
-                 for i, row in enumerate(TGf)]
-        L.append(f"        car.tc = tc = [{', '.join(terms)}]  # tyre compression at the end of the substep")
+        tc_terms = [" + ".join([f"t{i}"] + [f"{c!r} * f{j}" for j, c in enumerate(row) if c != 0.0])
+                    for i, row in enumerate(TGf)]
+        L.append(f"        car.tc = tc = [{', '.join(tc_terms)}]  # tyre compression at the end of the substep")
         L.append("        A, Ao, Avt, B, Bo, Bvt = B, Bo, Bvt, A, Ao, Avt")
         L.append(f"    car.f = f = [{', '.join(fs)}]")
         L.append(f"    car.x[:] = A[:{n}] + Gf @ f")
         ns: dict = {"dot": np.dot, "M2": self.M2, "Gf": self.Gf}
-        exec("\n".join(L), ns)  # noqa: S102 - generated from our own matrices
+        exec("\n".join(L), ns)
         return ns["step"]
 
     def reset(self) -> None:
@@ -395,14 +402,15 @@ class ScalarCornerCar(CornerCar):
         L.append(f"    {', '.join(xs)}, = x")
         L.append("    return [" + ", ".join(_lin(row, xs + ["s", "f", "l"]) for row in out_rows) + "]")
         ns: dict = {}
-        exec("\n".join(L), ns)  # noqa: S102 - generated from our own matrices
+        exec("\n".join(L), ns)
         self._step, self._out = ns["_step"], ns["_out"]
         self.native = native_wanted(native, "RIG_PLANT_NATIVE", _native)
         if self.native:
+            assert _native is not None  # native_wanted said it is built
             c = _native.Stepper(M, gf, tgf, self.Ginv_diag[0], liftoff, st, kt, gap, out_rows)
             self._step, self._out = c.step, c.out
         self.xl = [0.0] * n
-        self.s = 0.0
+        self.s = 0.0  # type: ignore[assignment]  # one corner: the setpoint as a float
         self.l0 = 0.0
         self.tc0 = 0.0
         self.f0 = 0.0
@@ -411,7 +419,7 @@ class ScalarCornerCar(CornerCar):
     def reset(self) -> None:
         super().reset()
         self.xl = [0.0] * self.n
-        self.s = self.l0 = self.tc0 = self.f0 = 0.0
+        self.s = self.l0 = self.tc0 = self.f0 = 0.0  # type: ignore[assignment]  # (s: see __init__)
 
     def step(self, setpoints, fmr_start, fmr_end) -> None:
         self.s = s = setpoints[0]

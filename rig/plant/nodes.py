@@ -12,7 +12,7 @@ timeout: the normal end of a run too) clears on any IDLE or ARMED heartbeat.
 """
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 IDLE, ARMED, RUN, SAFE, ESTOP = range(5)
 REARM_MODES = (IDLE, ARMED)
@@ -45,7 +45,7 @@ class Driver:
         self.estop = False
         self.watchdog = False
         self.failsafe = False
-        self.mode = None
+        self.mode: int | None = None  # the last RIG_HEARTBEAT MODE (None: none yet)
         self.trips = 0
 
     def on_command(self, t: float, currents: Sequence[float]) -> None:
@@ -98,7 +98,7 @@ class Shaker:
         self.out = [0.0] * n
         self.last_drive_t = 0.0
         self.hold_t = 0.0
-        self.mode = None
+        self.mode: int | None = None  # the last RIG_HEARTBEAT MODE (None: none yet)
         self.trips: dict[str, int] = {}
 
     def _latch(self, t: float, state: int, cause: int) -> None:

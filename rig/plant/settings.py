@@ -10,7 +10,14 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from controllers.params import DAMPER_PRESETS, DEFAULT_DAMPER, BinghamParams, FullCarParams, LagParams, QuarterCarParams
+from controllers.params import (
+    DAMPER_PRESETS,
+    DEFAULT_DAMPER,
+    BinghamParams,
+    FullCarParams,
+    LagParams,
+    QuarterCarParams,
+)
 from rig.config import Field, boolean, choice, integer, load_toml, number, schema_doc, validate
 from rig.errors import ConfigError
 

@@ -57,7 +57,8 @@ class Plant:
         # sensors
         sens = settings.section("sensors")
         self.noise_on = bool(sens["noise"])
-        std, live = [], []
+        std: list[float] = []
+        live: list[int] = []
         active = set(model.corners)
         kinds = iter(model.noise_kinds)
         live_frames, self._frame_slices = [], []

@@ -7,7 +7,7 @@ DAQ sample. The nodes (driver, shaker), coil lag, noise and the bus are `rig.pla
 """
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 from rig.plant.models.base import PlantModel
 from rig.plant.settings import PlantSettings
@@ -28,4 +28,4 @@ def make_model(settings: PlantSettings) -> PlantModel:
     return factory(settings)
 
 
-__all__ = ["PlantModel", "REGISTRY", "make_model"]
+__all__ = ["REGISTRY", "PlantModel", "make_model"]

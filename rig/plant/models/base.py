@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from typing import Sequence
+from collections.abc import Sequence
 
 from rig import CORNERS
 
@@ -56,5 +56,5 @@ class PlantModel(ABC):
     def post_state(self) -> tuple[list[float], list[float]]:
         """Post (or bench rod) displacement [m] and velocity [m/s] per active corner."""
 
-    def reset(self) -> None:
+    def reset(self) -> None:  # noqa: B027  (not abstract: a model without state keeps this no-op)
         """Back to static equilibrium at rest."""

@@ -10,7 +10,7 @@ tanh(v / band) with a narrow band (`[bench] sgn_band_mps`, default 0.1 mm/s: F_M
 from __future__ import annotations
 
 import math
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 

@@ -13,11 +13,11 @@ viscous part (default 0). Static tyre loads split the sprung weight by the axle 
 from __future__ import annotations
 
 import math
-from typing import Sequence
+from collections.abc import Sequence
 
+from controllers.params import FullCarParams
 from rig.plant.linear import build_car, make_corner_car
 from rig.plant.models.base import PlantModel, car_noise_kinds, car_sample_frames
-from controllers.params import FullCarParams
 from rig.plant.params import GRAVITY
 from rig.plant.settings import PlantSettings
 

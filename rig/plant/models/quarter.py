@@ -6,7 +6,7 @@ of the settings (eq. 4.32); its viscous cs is part of the linear model (rig.plan
 from __future__ import annotations
 
 import math
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 

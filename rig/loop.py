@@ -39,6 +39,7 @@ from rig.mcaplog import McapLog
 from rig.safety import Mode
 
 if TYPE_CHECKING:
+    from rig.metrics import RunningMetrics
     from rig.sample import Sample
 
 _RUNNING = (("body_accel", "BODY_ACCEL"), ("deflection", "DEFLECTION"), ("tyre_load", "TYRE_LOAD"),
@@ -61,7 +62,7 @@ class LoopOptions:
     lockstep_timeout: float = 0.25
     max_duration: float | None = None
     keep_history: bool = True
-    running_metrics: object | None = None
+    running_metrics: RunningMetrics | None = None
     """A rig.metrics.RunningMetrics fed with every RUN sample when keep_history is off."""
     on_progress: Callable[[int, int], None] | None = None
     """Called with (profile step, profile length) once per second of profile."""

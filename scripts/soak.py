@@ -41,7 +41,8 @@ def rss_mb() -> float:
     return pages * os.sysconf("SC_PAGE_SIZE") / 1e6
 
 
-def soak(duration: float, controller: str = "I", log: str | None = None, progress=None) -> dict:
+def soak(duration: float, controller: str = "I", log: str | None = None, progress=None,
+         sensor_timeout: int = 10) -> dict:
     from rig.mcaplog import read_log
     from rig.report import build_report
     from rig.runner import RunConfig, execute
@@ -51,7 +52,7 @@ def soak(duration: float, controller: str = "I", log: str | None = None, progres
         tmpdir = tempfile.TemporaryDirectory(prefix="soak-")
         log = os.path.join(tmpdir.name, "soak.mcap")
     cfg = RunConfig(controller=controller, profile="random", duration=duration, clock="realtime",
-                    log=log, keep_history=False)
+                    log=log, keep_history=False, sensor_timeout=sensor_timeout)
     rss_start = rss_mb()
     marks: dict[str, float] = {}
 
@@ -82,7 +83,7 @@ def soak(duration: float, controller: str = "I", log: str | None = None, progres
     seen = frames["discarded_at_start"] + frames["received"]["total"]
     periods = max(1, summary["samples"] + summary["missed_periods"])
     out = {
-        "duration_s": duration, "wall_s": round(wall, 2), "exit_reason": summary["exit_reason"],
+        "duration_s": duration, "sensor_timeout": sensor_timeout, "wall_s": round(wall, 2), "exit_reason": summary["exit_reason"],
         "message": summary["message"],
         "plant_frames_sent": plant_sent, "discarded_at_start": frames["discarded_at_start"],
         "frames_received": frames["received"]["total"], "rx_frames_logged": rx_logged,
@@ -94,9 +95,10 @@ def soak(duration: float, controller: str = "I", log: str | None = None, progres
         "deadline_misses_per_1e4": round(1e4 * summary["deadline_misses"] / periods, 3),
         "missed_periods_per_1e4": round(1e4 * summary["missed_periods"] / periods, 3),
         "rss_start_mb": round(rss_start, 1), "rss_end_mb": round(rss_end, 1),
-        "rss_loop_start_mb": round(marks.get("loop_start", float("nan")), 1),
-        "rss_loop_end_mb": round(marks.get("loop_end", float("nan")), 1),
-        "rss_growth_mb": round(marks.get("loop_end", rss_end) - marks.get("loop_start", rss_start), 1),
+        "rss_loop_start_mb": round(marks["loop_start"], 1) if "loop_start" in marks else None,
+        "rss_loop_end_mb": round(marks["loop_end"], 1) if "loop_end" in marks else None,
+        "rss_growth_mb": (round(marks["loop_end"] - marks["loop_start"], 1) if "loop_start" in marks
+                          else None),
         "rss_peak_mb_before_read": round(peak_before_read, 1),
         "rss_peak_mb_with_read": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, 1),
         "log_mb": round(size / 1e6, 2), "log_mb_per_s": round(size / 1e6 / duration, 3),
@@ -112,6 +114,9 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--duration", type=float, default=60.0, help="run length [s] (default 60)")
     ap.add_argument("--controller", default="I", help="control law (default I)")
+    ap.add_argument("--sensor-timeout", type=int, default=10, metavar="N",
+                    help="missed DAQ samples in a row before SAFE (default 10, as rig run; a loaded machine "
+                         "that starves the plant may need more to soak at all)")
     ap.add_argument("--log", default=None, help="keep the log here (default: a temporary file, removed)")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     args = ap.parse_args(argv)
@@ -121,7 +126,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"soak: {msg}", file=sys.stderr, flush=True)
 
     try:
-        out = soak(args.duration, args.controller, args.log, progress)
+        out = soak(args.duration, args.controller, args.log, progress, args.sensor_timeout)
     except RigError as exc:
         print(f"soak: error: {exc}", file=sys.stderr)
         return 1

@@ -255,7 +255,7 @@ def execute(cfg: RunConfig, progress: Callable[[str], None] | None = None,
                 rt.restore_scheduler(report)
             if plant is not None:
                 # our plant: stop it, then log what it sent until it went quiet (bounded)
-                plant_code = plant.stop(grace=1.0, cleanup=False)
+                plant_code = plant.stop(grace=3.0, cleanup=False)  # its exit line: frames sent
                 loop.drain(0.02, limit=1.0)
             else:
                 # a plant we did not start streams on: log only what is already queued from

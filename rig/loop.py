@@ -138,6 +138,8 @@ class RigLoop:
         self._enc_drive = self.codec.encoder("RIG_DRIVE_CMD", DRIVE_SIGNALS)
         self._enc_damper = self.codec.encoder("RIG_DAMPER_CMD", (*CURRENT_SIGNALS, "SAMPLE_ECHO"))
         self._names = {fid: name for name, fid in self._ids.items()}
+        self._t0_ns = 0  # loop time of the start of run() [ns]
+        self._period_ns = round(1e9 / self.options.rate)
         self.history: dict[str, list[float]] = {}
         if self.options.keep_history:
             for key in ("t", "step"):
@@ -248,6 +250,9 @@ class RigLoop:
         while bus.recv(0.0) is not None:
             stats.discarded_at_start += 1
         t_start = self.now()
+        self._t0_ns = round(t_start * 1e9)
+        if log is not None and lockstep:
+            log.sim_ns = self._t0_ns  # log time = simulated time (rig.mcaplog); advanced per sample
         wall_end = None if opts.max_duration is None else t_start + opts.max_duration
         next_tick = t_start  # first heartbeat at once (lockstep plants wait for one)
         first_sample = False
@@ -337,6 +342,9 @@ class RigLoop:
                        flushed: bool = False) -> None:
         """Compute and send the command answering ``sample``; stats, log, history."""
         core, stats, log, opts = self.core, self.stats, self.log, self.options
+        sim = log is not None and log.sim_ns is not None
+        if sim:  # lockstep: this sample and its command at the sample's simulated time
+            log.sim_ns = self._t0_ns + sample.index * self._period_ns
         before = core.safety.mode
         cmd = core.on_sample(sample)
         self._send_command(cmd, t)
@@ -361,6 +369,8 @@ class RigLoop:
                 opts.on_progress(cmd.step, n_profile)
         if cmd.mode != before:
             self._mode_change(t, before, cmd.mode)
+        if sim:  # the next sample's frames come one period later in simulated time
+            log.sim_ns = self._t0_ns + (sample.index + 1) * self._period_ns
 
     def drain(self, quiet: float = 0.05, limit: float = 1.0, until: float | None = None) -> int:
         """After the run: log (raw, rx) the frames still arriving, so the log holds every

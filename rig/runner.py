@@ -60,6 +60,7 @@ class RunConfig:
     keep_history: bool | None = None
     """Keep the per-sample RUN history (metrics with settling times, history_out); None: for
     profiles up to HISTORY_MAX_S, running statistics (rig.metrics.RunningMetrics) beyond."""
+    live_port: int | None = None
 
     def as_dict(self) -> dict:
         d = asdict(self)
@@ -237,9 +238,14 @@ def execute(cfg: RunConfig, progress: Callable[[str], None] | None = None,
                                   max_duration=cfg.max_duration, on_progress=on_step,
                                   keep_history=keep_history, running_metrics=running)
             loop = RigLoop(bus, core, Codec(), options, None, plant.alive if plant else None)
-            if target is not None:
-                log = McapLog(target.prepare(), bus_spec, _jsonable(meta), start_time=loop.now())
+            if target is not None or cfg.live_port is not None:
+                # through the writer process (rig.logwriter), which also serves --live
+                log = McapLog(target.prepare() if target is not None else None, bus_spec,
+                              _jsonable(meta), start_time=loop.now(), process=True,
+                              live_port=cfg.live_port)
                 loop.log = log
+                if log.live_port is not None:
+                    say(f"live view on ws://127.0.0.1:{log.live_port} (Foxglove: open connection)")
             want_rt = cfg.realtime_setup if cfg.realtime_setup is not None else cfg.clock == "realtime"
             if want_rt:
                 report = rt.setup_realtime(cfg.cpu if cfg.cpu is not None else rt.default_cpu())
@@ -297,14 +303,16 @@ def _release(log, target, loop, result, bus, plant) -> None:
     if log is not None:  # an exception escaped
         if result is None and loop is not None and loop.stats.samples == 0:
             log.abandon()  # refused before the run started: nothing written half-way
-            target.discard()
+            if target is not None:
+                target.discard()
         else:  # still leave a closed, readable log
             try:
                 log.close(summary={"exit_reason": "error"})
             except Exception:
                 log.abandon()
             try:
-                target.finish(False)
+                if target is not None:
+                    target.finish(False)
             except Exception:
                 pass
     if bus is not None:

@@ -52,13 +52,13 @@ def start_run(tmp_path, *extra):
     return proc, log
 
 
-def wait_running(proc, log: Path, min_bytes: int = 300_000) -> int:
+def wait_running(proc, log: Path, min_bytes: int = 60_000) -> int:
     """Wait until the run is logging; return the plant's pid."""
     end = time.monotonic() + GUARD_S
     while time.monotonic() < end:
         assert proc.poll() is None, proc.stderr.read()
         if log.exists() and log.stat().st_size > min_bytes:
-            plants = [p for p, cmd in descendants(proc.pid).items() if "plant" in cmd]
+            plants = [p for p, cmd in descendants(proc.pid).items() if "rig.virtual_rig plant" in cmd]
             assert len(plants) == 1
             return plants[0]
         time.sleep(0.05)
@@ -99,7 +99,7 @@ def test_kill_9_of_the_controller_leaves_a_readable_log(tmp_path):
     proc, log = start_run(tmp_path)
     plant = None
     try:
-        plant = wait_running(proc, log, min_bytes=1_500_000)
+        plant = wait_running(proc, log, min_bytes=300_000)
         os.kill(proc.pid, signal.SIGKILL)
         proc.communicate(timeout=GUARD_S)
     finally:
@@ -119,13 +119,17 @@ def test_kill_9_of_the_controller_leaves_a_readable_log(tmp_path):
                 os.kill(plant, signal.SIGKILL)
             if channel:
                 remove_channel(channel)
+    # the log writer process (rig.logwriter) sees its pipe close and still writes the footer
+    end = time.monotonic() + GUARD_S
+    while log.read_bytes()[-8:] != b"\x89MCAP0\r\n" and time.monotonic() < end:
+        time.sleep(0.05)
     data = read_log(log)
-    assert not data.complete and data.summary is None
+    assert data.complete and data.summary is None
     assert data.config["controller"] == "I"
-    assert len(data.frames) > 3000  # ~1.5 MB of log
+    assert len(data.frames) > 3000  # ~300 kB of log
     rep = build_report(log, plots=False)
     assert rep["run_samples"] > 200 and rep["metrics"]["FL"]["body_accel_rms"] > 0.1
-    assert not rep["complete_log"]
+    assert rep["exit_reason"].startswith("unknown")
 
 
 def descendants_cmd_channel(pid: int) -> str | None:

@@ -140,6 +140,7 @@ class RigLoop:
         self._names = {fid: name for name, fid in self._ids.items()}
         self._t0_ns = 0  # loop time of the start of run() [ns]
         self._period_ns = round(1e9 / self.options.rate)
+        self._counts_every = max(1, int(self.options.rate // 20))  # /rig/counts at 20 Hz
         self.history: dict[str, list[float]] = {}
         if self.options.keep_history:
             for key in ("t", "step"):
@@ -358,6 +359,8 @@ class RigLoop:
             log.write("sample", t, {"sample": sample.index, "counter": sample.counter,
                                     "missing": list(sample.missing), **sample.values})
             self._log_command(cmd, t, "sample", latency)
+            if sample.index % self._counts_every == 0:
+                self._log_counts(t, sample.index)
         if cmd.mode == Mode.RUN:
             if opts.keep_history:
                 self._record(sample, cmd)
@@ -371,6 +374,22 @@ class RigLoop:
             self._mode_change(t, before, cmd.mode)
         if sim:  # the next sample's frames come one period later in simulated time
             log.sim_ns = self._t0_ns + (sample.index + 1) * self._period_ns
+
+    def _log_counts(self, t: float, index: int) -> None:
+        """/rig/counts (20 Hz): drops by reason, missed periods, deadline misses, incomplete
+        samples and, where the core counts them, samples at a DBC range limit per signal."""
+        stats, codec, core = self.stats, self.codec, self.core
+        rec = {"sample": index, "dropped_total": sum(codec.drops.values())}
+        for reason, n in codec.drops.items():
+            rec[f"dropped_{reason}"] = n
+        rec["missed_periods"] = stats.missed_periods
+        rec["deadline_misses"] = stats.deadline_misses
+        rec["incomplete_samples"] = core.assembler.incomplete
+        saturated = getattr(core, "saturated", None) or getattr(codec, "saturated", None)
+        if isinstance(saturated, dict):
+            for name, n in saturated.items():
+                rec[f"saturated_{name}"] = n
+        self.log.write("counts", t, rec)
 
     def drain(self, quiet: float = 0.05, limit: float = 1.0, until: float | None = None) -> int:
         """After the run: log (raw, rx) the frames still arriving, so the log holds every

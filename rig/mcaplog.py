@@ -333,6 +333,8 @@ class RawFrame:
     data: bytes
     direction: str
     is_extended_id: bool = False
+    log_ns: int = 0
+    """log time [ns] exactly (``t`` is a float of ~0.2 us resolution at epoch times)"""
 
 
 @dataclass
@@ -388,7 +390,7 @@ def _check_magic(f, path) -> None:
 
 def iter_log(path: str | Path, with_schema: bool = False) -> Iterator[tuple]:
     """Yield (topic, log time [s], payload) of every complete message in write order (with
-    ``with_schema``: (topic, log time, payload, schema data bytes)).
+    ``with_schema``: (topic, log time [ns], payload, schema data bytes)).
 
     Works on a log without footer; stops quietly at the first incomplete record.
     Raises RigError if the file is not an MCAP file.
@@ -399,8 +401,8 @@ def iter_log(path: str | Path, with_schema: bool = False) -> Iterator[tuple]:
         reader = NonSeekingReader(f)
         try:
             for schema, channel, message in reader.iter_messages(log_time_order=False):
-                if with_schema:
-                    yield channel.topic, message.log_time * 1e-9, message.data, \
+                if with_schema:  # (topic, log time [ns], payload, schema data)
+                    yield channel.topic, message.log_time, message.data, \
                         (schema.data if schema is not None else b"")
                 else:
                     yield channel.topic, message.log_time * 1e-9, message.data
@@ -449,14 +451,15 @@ def read_log(path: str | Path) -> LogData:
     data = LogData(complete=_has_footer(path))
     a2b = binascii.a2b_base64
     frames, order, records = data.frames, data.order, data.records
-    for topic, t, payload, schema in iter_log(path, with_schema=True):
+    for topic, ns, payload, schema in iter_log(path, with_schema=True):
+        t = ns * 1e-9
         if topic.startswith("/can/"):
             rec = json.loads(payload)
             data.raw_topic = topic
             raw = a2b(rec["data"]) if _base64_data(schema) else bytes.fromhex(rec["data"])
             order.append(("frame", len(frames)))
             frames.append(RawFrame(t, rec["timestamp"], rec["arbitration_id"], raw,
-                                   rec["direction"], bool(rec.get("is_extended_id", False))))
+                                   rec["direction"], bool(rec.get("is_extended_id", False)), ns))
         elif topic.startswith("/rig/"):
             name = topic[5:]
             lst = records.setdefault(name, [])

@@ -74,16 +74,23 @@ def check_args(args, log_path: Path | None = None) -> None:
         check_log_path(log_path)
 
 
-def _progress(label: str):
-    last = [-1.0]
+def _progress(label: str, rate: float, json_mode: bool = False):
+    """(callback(k, n) of BenchSession.play, close()): one progress line with the ETA, in
+    seconds of the test schedule (rig.progress)."""
+    from rig.progress import job
+
+    bar = []
 
     def report(k: int, n: int) -> None:
-        pct = 100.0 * k / max(n, 1)
-        if pct - last[0] >= 10 or k >= n:
-            print(f"{label}: {pct:5.1f} % ({k}/{n} samples)", file=sys.stderr, flush=True)
-            last[0] = pct
+        if not bar:
+            bar.append(job(label, total=n / rate, unit="s", json_mode=json_mode))
+        bar[0].update(k / rate)
 
-    return report
+    def close() -> None:
+        if bar:
+            bar[0].close()
+
+    return report, close
 
 
 def _play(args, schedule, log_name: str, kind: str):
@@ -107,12 +114,15 @@ def _play(args, schedule, log_name: str, kind: str):
         bus = open_bus(bus_spec)
         stack.callback(bus.shutdown)
         config = {k: v for k, v in vars(args).items() if k != "func"}
-        log = McapLog(log_path, bus_spec, {"command": kind, **config})
+        # the writer process compresses and writes off this loop's core (rig.logwriter)
+        log = McapLog(log_path, bus_spec, {"command": kind, **config}, process=True)
         record = None
+        report, close_bar = _progress(kind, args.rate, getattr(args, "json", False))
         try:
             session = BenchSession(bus, rate=args.rate, log=log)
-            record = session.play(schedule, progress=_progress(kind))
+            record = session.play(schedule, progress=report)
         finally:
+            close_bar()
             log.close({"kind": kind, "completed": record is not None})
     print(f"{kind}: raw log {log_path}", file=sys.stderr)
     return record, log_path

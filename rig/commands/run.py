@@ -78,16 +78,24 @@ def run(args) -> int:
     if args.live and not 0 <= args.live_port <= 65535:
         raise RigError(f"--live-port must be 0..65535, got {args.live_port}")
 
+    from rig.progress import job
+
+    bar = None
+
     def progress(message: str) -> None:
-        if not args.json:
+        if bar is not None:
+            bar.note(message)
+        elif not args.json:
             print(f"rig run: {message}", file=sys.stderr, flush=True)
 
     if args.duration is not None and not args.duration > 0:
         raise RigError(f"--duration must be > 0 s, got {args.duration:g}")
 
     def on_step(step: int, n: int) -> None:
-        if not args.json and step:
-            print(f"rig run: {step / args.rate:5.1f} / {(n - 1) / args.rate:.1f} s", file=sys.stderr, flush=True)
+        nonlocal bar
+        if bar is None:  # the profile starts playing: one progress line with the ETA (rig.progress)
+            bar = job("rig run", total=(n - 1) / args.rate, unit="s", json_mode=args.json)
+        bar.update(step / args.rate)
 
     try:
         summary = execute(cfg, progress, on_step)
@@ -95,6 +103,9 @@ def run(args) -> int:
         if args.json:  # still one JSON object, then the one-line error from the CLI
             print(json.dumps({"exit_reason": "refused", "message": str(exc), "ok": False}))
         raise
+    finally:
+        if bar is not None:
+            bar.close()
     if args.json:
         print(json.dumps(summary))
     else:

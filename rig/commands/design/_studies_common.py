@@ -14,9 +14,21 @@ from rig.errors import ConfigError
 
 
 def progress(study: str):
-    """A progress callback printing `study: message` lines on stderr."""
+    """A progress callback for `study: message` lines on stderr; on a terminal also one line
+    below them with a spinner, the last message and the time elapsed (rig.progress: the
+    solvers give no fraction done, so no ETA), redrawn until the study ends."""
+    import atexit
+
+    from rig.progress import Progress
+
+    bar = Progress(study, total=None, tty=sys.stderr.isatty(), what="starting")
+    atexit.register(bar.close)
+
     def say(message: str) -> None:
-        print(f"{study}: {message}", file=sys.stderr, flush=True)
+        bar.note(message)
+        bar.update(0, what=message)
+
+    say.close = bar.close  # type: ignore[attr-defined]
     return say
 
 

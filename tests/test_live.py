@@ -1,0 +1,171 @@
+"""`rig run --live`: a Foxglove WebSocket client (the `websockets` package speaking the
+Foxglove protocol) subscribes during a real run and gets every advertised channel, with the
+same bytes and log times as the run's MCAP log; the server listens on 127.0.0.1 only; the
+layout in docs/ names only paths the log has."""
+from __future__ import annotations
+
+import json
+import socket
+import struct
+import subprocess
+import sys
+import time
+from collections import defaultdict
+from pathlib import Path
+
+import pytest
+from mcap.reader import make_reader
+from websockets.sync.client import connect
+
+ROOT = Path(__file__).resolve().parent.parent
+RIG = [sys.executable, "-m", "rig.cli"]
+SUBPROTOCOL = "foxglove.sdk.v1"
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def listeners(port: int) -> list[str]:
+    """Local addresses listening on TCP ``port`` (IPv4 and IPv6), from /proc/net/tcp*."""
+    out = []
+    for name in ("tcp", "tcp6"):
+        try:
+            lines = Path(f"/proc/net/{name}").read_text().splitlines()[1:]
+        except OSError:
+            continue
+        for line in lines:
+            local, _remote, state = line.split()[1:4]
+            addr, p = local.split(":")
+            if int(p, 16) == port and state == "0A":
+                if name == "tcp":
+                    out.append(socket.inet_ntop(socket.AF_INET, bytes.fromhex(addr)[::-1]))
+                else:
+                    out.append("ipv6:" + addr)
+    return out
+
+
+def connect_when_up(port: int, proc: subprocess.Popen, timeout: float = 120.0):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        assert proc.poll() is None, proc.stderr.read()
+        try:
+            return connect(f"ws://127.0.0.1:{port}", subprotocols=[SUBPROTOCOL], open_timeout=5,
+                           max_size=None)
+        except OSError:
+            time.sleep(0.02)
+    raise AssertionError("live server did not come up")
+
+
+@pytest.fixture(scope="module")
+def live_run(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("live")
+    log = tmp / "run.mcap"
+    port = free_port()
+    proc = subprocess.Popen([*RIG, "run", "--duration", "3", "--log", str(log), "--live",
+                             "--live-port", str(port), "--json"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    channels: dict[int, dict] = {}
+    got: dict[str, list[tuple[int, bytes]]] = defaultdict(list)
+    addresses: list[str] = []
+    try:
+        ws = connect_when_up(port, proc)
+        addresses = listeners(port)
+        with ws:
+            while True:
+                try:
+                    m = ws.recv(timeout=60)
+                except Exception:  # the server closed at the end of the run
+                    break
+                if isinstance(m, str):
+                    op = json.loads(m)
+                    if op["op"] == "advertise":
+                        new = [c for c in op["channels"] if c["id"] not in channels]
+                        for c in new:
+                            channels[c["id"]] = c
+                        ws.send(json.dumps({"op": "subscribe", "subscriptions": [
+                            {"id": c["id"], "channelId": c["id"]} for c in new]}))
+                elif m[0] == 1:  # message data: opcode, subscription id, log time, payload
+                    _op, sub, ns = struct.unpack_from("<BIQ", m)
+                    got[channels[sub]["topic"]].append((ns, bytes(m[13:])))
+        out, err = proc.communicate(timeout=300)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 0, err
+    return {"log": log, "channels": channels, "got": got, "addresses": addresses,
+            "summary": json.loads(out), "stderr": err}
+
+
+def _log_messages(log: Path) -> dict[str, dict[bytes, int]]:
+    """topic -> payload -> log time [ns]."""
+    by = defaultdict(dict)
+    with open(log, "rb") as f:
+        for _s, ch, m in make_reader(f).iter_messages():
+            by[ch.topic][m.data] = m.log_time
+    return by
+
+
+def test_listens_on_127_0_0_1_only(live_run):
+    assert live_run["addresses"] == ["127.0.0.1"]
+
+
+def test_every_advertised_channel_arrives_with_the_log_values(live_run):
+    logged = _log_messages(live_run["log"])
+    advertised = {c["topic"] for c in live_run["channels"].values()}
+    assert advertised == set(logged)  # every channel of the log, nothing else
+    assert {"/rig/sample", "/rig/command", "/rig/status", "/rig/force", "/rig/event",
+            "/rig/counts"} <= advertised and any(t.startswith("/can/") for t in advertised)
+    for c in live_run["channels"].values():
+        assert c["encoding"] == "json" and c["schemaEncoding"] == "jsonschema"
+        if c["topic"] == "/rig/sample":
+            props = json.loads(c["schema"])["properties"]
+            assert props["BODY_ACCEL_FL"]["unit"] == "m/s^2" and props["TYRE_LOAD_FL"]["unit"] == "N"
+    got = live_run["got"]
+    for topic in advertised - {"/rig/run"}:  # the config went out before the client came
+        assert got[topic], f"nothing received on {topic}"
+        for ns, payload in got[topic]:
+            assert payload in logged[topic], topic  # the same record, byte for byte ...
+            assert logged[topic][payload] == ns      # ... at the same log time
+    samples = [json.loads(p) for _ns, p in got["/rig/sample"]]
+    assert len(samples) > 100 and all("BODY_ACCEL_FL" in s for s in samples)
+    idx = [s["sample"] for s in samples]
+    assert idx == sorted(idx)
+
+
+def test_layout_paths_exist_in_the_log(live_run):
+    sys.path.insert(0, str(ROOT / "scripts"))
+    from make_foxglove_layout import layout, paths
+
+    lay = json.loads((ROOT / "docs" / "foxglove_layout.json").read_text())
+    assert lay == layout()  # the committed file is the script's
+    with open(live_run["log"], "rb") as f:
+        records = defaultdict(list)
+        for _s, ch, m in make_reader(f).iter_messages():
+            if ch.topic.startswith("/rig/") and len(records[ch.topic]) < 400:
+                records[ch.topic].append(json.loads(m.data))
+    for p in paths(lay):
+        topic, _, rest = p.partition("{") if "{" in p else p.partition(".")
+        if "{" in p:
+            cond, _, field = rest.partition("}.")
+            key, _, val = cond.partition("==")
+            recs = [r for r in records[topic] if r.get(key) == json.loads(val)]
+        else:
+            field, recs = rest, records[topic]
+        assert recs, p
+        if field:
+            assert any(field in r for r in recs), p
+
+
+def test_a_port_in_use_is_refused_in_one_line():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        done = subprocess.run([*RIG, "run", "--duration", "1", "--no-log", "--live", "--live-port",
+                               str(port)], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 1
+    assert done.stderr.strip().splitlines()[-1].startswith("rig run: error: cannot serve the live view")

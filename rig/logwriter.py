@@ -109,6 +109,12 @@ class InlineBackend:
         self._file.flush()
         self._file.close()
 
+    def abandon(self) -> None:
+        try:
+            self._file.close()
+        except OSError:
+            pass
+
 
 class ProcessBackend:
     """The parent's end of a writer process (see the module doc)."""
@@ -167,19 +173,22 @@ class ProcessBackend:
     def _send(self) -> None:
         if not self._buf:
             return
-        view = memoryview(self._buf)
-        try:
-            while view:
-                n = os.write(self._fd, view)
-                view = view[n:]
-        except OSError as exc:  # the writer died (its read end closed): say why
-            self._buf.clear()
-            self.proc.wait(5)
-            self._failed = self._why(self._answer(5.0))
-            raise OSError(exc.errno, self._failed) from None
-        finally:
-            view.release()
+        error = None
+        total, done = len(self._buf), 0
+        with memoryview(self._buf) as view:
+            try:
+                while done < total:
+                    with view[done:] as rest:
+                        done += os.write(self._fd, rest)
+            except OSError as exc:  # the writer died (its read end closed)
+                error = exc
         self._buf.clear()
+        if error is not None:  # say why, as the writer said it
+            try:
+                self._failed = self._why(self._answer(5.0))
+            except RigError as why:
+                self._failed = str(why)
+            raise OSError(error.errno, self._failed) from None
 
     def _put(self, kind: int, channel: int, ns: int, pub: int, payload: bytes) -> None:
         self._buf += HEADER.pack(kind, channel, ns, pub, len(payload))
@@ -236,6 +245,12 @@ class ProcessBackend:
         finally:
             self._stop()
 
+    def abandon(self) -> None:
+        """After a write error: send nothing more, let the writer end (it finishes what it
+        has, if it still can)."""
+        self._buf.clear()
+        self._stop()
+
     def _stop(self) -> None:
         try:
             self.proc.stdin.close()
@@ -246,7 +261,8 @@ class ProcessBackend:
         except subprocess.TimeoutExpired:
             self.proc.kill()
             self.proc.wait()
-        self.proc.stdout.close()
+        if not self.proc.stdout.closed:
+            self.proc.stdout.close()
 
 
 # -- the writer process ------------------------------------------------------------------------
@@ -329,8 +345,8 @@ def serve(path: str | None, chunk_size: int, flush_period: float, compression: s
         writer.finish()
         stream.flush()
         stream.close()
-    except OSError as exc:
-        _say(f"error: cannot write log {path}: {exc.strerror or exc}")
+    except OSError as exc:  # the parent's OSError carries this reason (rig.loop trips on it)
+        _say(f"error: {exc.strerror or exc}")
         return 1
     finally:
         if live is not None:

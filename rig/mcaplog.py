@@ -305,10 +305,7 @@ class McapLog:
         state is unknown; what was flushed before stays readable as a footer-less log)."""
         self.closed = True
         self._held = []
-        try:
-            self._file.close()
-        except OSError:
-            pass
+        self._backend.abandon()
 
     def close(self, summary: dict[str, Any] | None = None, t: float = 0.0) -> None:
         """Write the summary record (if any), the MCAP footer, and close the file."""

@@ -134,3 +134,39 @@ def test_kill_9_of_rig_run_leaves_a_log_report_reads_and_repair_completes(tmp_pa
         assert topics.count("/rig/sample") == len(data.topic("sample"))
     finally:
         _end_session(proc)
+
+
+def _writer_of(pid: int) -> int | None:
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            stat = (entry / "stat").read_text()
+            cmd = (entry / "cmdline").read_bytes()
+        except OSError:
+            continue
+        if int(stat[stat.rfind(")") + 2:].split()[1]) == pid and b"rig.logwriter" in cmd:
+            return int(entry.name)
+    return None
+
+
+def test_a_writer_that_dies_mid_run_is_a_log_error_trip(tmp_path):
+    """The writer process killed (as a disk error ends it): the loop's next pipe write fails,
+    the run trips with `log_error` (ramp-down, exit 3), and what was written stays readable."""
+    log = tmp_path / "run.mcap"
+    proc = subprocess.Popen([*RIG, "run", "--duration", "120", "--log", str(log), "--json"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    try:
+        assert _wait_for(lambda: log.exists() and log.stat().st_size > 100_000, 120)
+        writer = _writer_of(proc.pid)
+        assert writer is not None
+        os.kill(writer, signal.SIGKILL)
+        out, err = proc.communicate(timeout=120)
+    finally:
+        _end_session(proc)
+    assert proc.returncode == 3, err
+    summary = json.loads(out)
+    assert summary["exit_reason"] == "log_error" and summary["final_mode"] in ("SAFE", "IDLE")
+    data = read_log(log)
+    assert len(data.topic("sample")) > 100

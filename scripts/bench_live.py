@@ -13,7 +13,6 @@ import argparse
 import json
 import socket
 import statistics
-import struct
 import subprocess
 import sys
 import threading

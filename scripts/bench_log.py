@@ -43,8 +43,8 @@ def ticks_from_golden():
 
 def run(kind: str, n: int, parts) -> dict:
     rx, tx, samples, commands, forces, estimates, status = parts
-    opts = {"before": dict(compression="none", chunk_size=16 * 1024),
-            "inline-zstd": dict(), "process-zstd": dict(process=True)}[kind]
+    opts = {"before": {"compression": "none", "chunk_size": 16 * 1024},
+            "inline-zstd": {}, "process-zstd": {"process": True}}[kind]
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "bench.mcap"
         t0 = time.time()

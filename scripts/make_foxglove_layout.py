@@ -26,7 +26,7 @@ def _series(path: str, label: str) -> dict:
 
 
 def _plot(title: str, series: list[tuple[str, str]], following: float = 10.0) -> dict:
-    return {"title": title, "paths": [_series(p, l) for p, l in series], "showXAxisLabels": True,
+    return {"title": title, "paths": [_series(p, label) for p, label in series], "showXAxisLabels": True,
             "showYAxisLabels": True, "showLegend": True, "legendDisplay": "floating",
             "showPlotValuesInLegend": True, "isSynced": True, "xAxisVal": "timestamp",
             "followingViewWidth": following}

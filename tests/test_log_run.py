@@ -3,6 +3,7 @@ field, and kill -9: the log stays readable (`rig report`), and `rig log repair` 
 the stock mcap reader reads with its defaults, also when the writer died with the run."""
 from __future__ import annotations
 
+import itertools
 import json
 import os
 import signal
@@ -36,7 +37,7 @@ def test_lockstep_log_time_is_simulated_time(lockstep_log):
     assert n == summary["samples"]
     t = [ts for ts, _ in samples]
     # one sample period apart in log time, whatever the wall clock did
-    steps = {round(b - a, 6) for a, b in zip(t, t[1:])}
+    steps = {round(b - a, 6) for a, b in itertools.pairwise(t)}
     assert steps == {0.002}
     wall = [r["wall_time"] for _, r in samples]
     assert wall == sorted(wall) and wall[-1] - wall[0] > 0

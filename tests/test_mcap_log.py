@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 from mcap.reader import make_reader
 
-from rig.mcaplog import McapLog, raw_topic, read_log, repair
+from rig.mcaplog import McapLog, raw_topic, read_log
 
 GOLDEN = Path(__file__).parent / "golden" / "replay_I_random.mcap"  # written before base64/zstd
 

@@ -23,10 +23,11 @@ from __future__ import annotations
 import csv
 import fnmatch
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
-from typing import Sequence
+from typing import Any
 
 from rig import DBC_PATH
 from rig.errors import RigError
@@ -115,14 +116,14 @@ def decode_frames(frames: Sequence[RawFrame], signals: str | None = None) -> Sig
     if row_id not in counts:
         if not counts:
             raise RigError("the log has no received frame with a DBC message")
-        row_id = max(counts, key=counts.get)
+        row_id = max(counts, key=counts.__getitem__)
     wanted = set(cols)
     plan: dict[int, list[tuple[str, str, float]]] = {}  # frame id -> (signal, column, factor)
     for msg in db.messages:
         plan[msg.frame_id] = [(s.name, names[(msg.name, s.name)], _si(s.unit or "")[0])
                               for s in msg.signals if names[(msg.name, s.name)] in wanted]
-    latest = {c: math.nan for c in cols}
-    out = {c: [] for c in cols}
+    latest = dict.fromkeys(cols, math.nan)
+    out: dict[str, list[float]] = {c: [] for c in cols}
     t: list[float] = []
     bad = 0
     t0 = None
@@ -172,7 +173,7 @@ def write_mat(table: SignalTable, out: Path) -> None:
     import numpy as np
     from scipy.io import savemat
 
-    data = {"t": np.asarray(table.t, dtype=float)}
+    data: dict[str, Any] = {"t": np.asarray(table.t, dtype=float)}
     for c, col in table.columns.items():
         data[c] = np.asarray(col, dtype=float)
     data["units"] = {"t": "s", **{c: table.units[c] or "1" for c in table.columns}}
@@ -222,14 +223,14 @@ def write_mf4(frames: Sequence[RawFrame], out: Path) -> None:
     payload = rows["CAN_DataFrame.DataBytes"]
     for i, f in enumerate(frames):
         payload[i, :len(f.data)] = np.frombuffer(f.data, dtype=np.uint8)
-    start = frames[0].log_ns if frames else 0
-    stamps = np.array([(f.log_ns - start) * 1e-9 for f in frames], dtype="<f8")
-    start *= 1e-9
+    start_ns = frames[0].log_ns if frames else 0
+    stamps = np.array([(f.log_ns - start_ns) * 1e-9 for f in frames], dtype="<f8")
+    start = start_ns * 1e-9
     dbc = Path(DBC_PATH).read_bytes()
     mdf = MDF(version="4.10")
-    mdf.header.start_time = datetime.fromtimestamp(start, tz=timezone.utc)
+    mdf.header.start_time = datetime.fromtimestamp(start, tz=UTC)
     mdf.append(Signal(name="CAN_DataFrame", samples=rows, timestamps=stamps,
-                      attachment=(dbc, Path(DBC_PATH).name, md5(dbc).digest()),
+                      attachment=(dbc, Path(DBC_PATH).name, md5(dbc).digest()),  # type: ignore[arg-type]
                       source=SourceInformation(source_type=SOURCE_BUS, bus_type=BUS_TYPE_CAN)),
                acq_name="CAN1")
     mdf.save(out, overwrite=True, compression=2)

@@ -17,6 +17,8 @@ per-client backlog, ``BACKLOG`` messages), the run goes on.
 """
 from __future__ import annotations
 
+from typing import Any
+
 from rig.errors import RigError
 
 HOST = "127.0.0.1"
@@ -43,7 +45,7 @@ class LiveServer:
         self.port = self._server.port
         if callable(self.port):
             self.port = self.port()
-        self._channels: dict[int, object] = {}
+        self._channels: dict[int, Any] = {}
 
     def channel(self, channel_id: int, topic: str, schema_name: str, schema: bytes) -> None:
         fg = self._foxglove

@@ -128,7 +128,7 @@ class ProcessBackend:
                "" if live_port is None else str(live_port)]
         self.proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                                      close_fds=True)
-        self._fd = self.proc.stdin.fileno()
+        self._fd = self.proc.stdin.fileno()  # type: ignore[union-attr]
         try:
             fcntl.fcntl(self._fd, 1031, PIPE_SIZE)  # F_SETPIPE_SZ
         except OSError:
@@ -148,7 +148,7 @@ class ProcessBackend:
 
     def _answer(self, timeout: float) -> str:
         """The writer's next line on its stdout ('' at EOF); RigError after ``timeout`` s."""
-        fd = self.proc.stdout.fileno()
+        fd = self.proc.stdout.fileno()  # type: ignore[union-attr]
         deadline = time.monotonic() + timeout
         while b"\n" not in self._lines:
             left = deadline - time.monotonic()
@@ -227,7 +227,7 @@ class ProcessBackend:
         try:
             self._put(CLOSE, 0, 0, 0, b"")
             self._send()
-            self.proc.stdin.close()
+            self.proc.stdin.close()  # type: ignore[union-attr]
         except OSError:
             self._stop()
             raise
@@ -253,7 +253,7 @@ class ProcessBackend:
 
     def _stop(self) -> None:
         try:
-            self.proc.stdin.close()
+            self.proc.stdin.close()  # type: ignore[union-attr]
         except OSError:
             pass
         try:
@@ -261,8 +261,8 @@ class ProcessBackend:
         except subprocess.TimeoutExpired:
             self.proc.kill()
             self.proc.wait()
-        if not self.proc.stdout.closed:
-            self.proc.stdout.close()
+        if not self.proc.stdout.closed:  # type: ignore[union-attr]
+            self.proc.stdout.close()  # type: ignore[union-attr]
 
 
 # -- the writer process ------------------------------------------------------------------------

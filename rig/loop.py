@@ -345,7 +345,7 @@ class RigLoop:
         core, stats, log, opts = self.core, self.stats, self.log, self.options
         sim = log is not None and log.sim_ns is not None
         if sim:  # lockstep: this sample and its command at the sample's simulated time
-            log.sim_ns = self._t0_ns + sample.index * self._period_ns
+            log.sim_ns = self._t0_ns + sample.index * self._period_ns  # type: ignore[union-attr]
         before = core.safety.mode
         cmd = core.on_sample(sample)
         self._send_command(cmd, t)
@@ -373,7 +373,7 @@ class RigLoop:
         if cmd.mode != before:
             self._mode_change(t, before, cmd.mode)
         if sim:  # the next sample's frames come one period later in simulated time
-            log.sim_ns = self._t0_ns + (sample.index + 1) * self._period_ns
+            log.sim_ns = self._t0_ns + (sample.index + 1) * self._period_ns  # type: ignore[union-attr]
 
     def _log_counts(self, t: float, index: int) -> None:
         """/rig/counts (20 Hz): drops by reason, missed periods, deadline misses, incomplete
@@ -389,7 +389,8 @@ class RigLoop:
         if isinstance(saturated, dict):
             for name, n in saturated.items():
                 rec[f"saturated_{name}"] = n
-        self.log.write("counts", t, rec)
+        if self.log is not None:
+            self.log.write("counts", t, rec)
 
     def drain(self, quiet: float = 0.05, limit: float = 1.0, until: float | None = None) -> int:
         """After the run: log (raw, rx) the frames still arriving, so the log holds every

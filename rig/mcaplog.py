@@ -193,6 +193,7 @@ class McapLog:
         from rig.logwriter import InlineBackend, ProcessBackend
 
         self.path = None if path is None else Path(path)
+        self._backend: Any
         if process or live_port is not None:
             self._backend = ProcessBackend(path, chunk_size, flush_period, live_port, compression)
         else:
@@ -246,13 +247,11 @@ class McapLog:
     def frame(self, t: float, arbitration_id: int, data: bytes | bytearray, direction: str,
               timestamp: float | None = None, is_extended_id: bool = False) -> None:
         """Log one raw frame. ``t`` is the loop's time [s]; ``timestamp`` the bus's."""
-        rec = (
-            '{"timestamp":%r,"arbitration_id":%d,"data":"%s","dlc":%d,"is_extended_id":%s,'
-            '"direction":"%s"}'
-            % (t if timestamp is None else timestamp, arbitration_id,
-               binascii.b2a_base64(data, newline=False).decode(), len(data),
-               "true" if is_extended_id else "false", direction)
-        )
+        ts = t if timestamp is None else timestamp
+        ext = "true" if is_extended_id else "false"
+        b64 = binascii.b2a_base64(data, newline=False).decode()
+        rec = (f'{{"timestamp":{ts!r},"arbitration_id":{arbitration_id:d},"data":"{b64}",'
+               f'"dlc":{len(data):d},"is_extended_id":{ext},"direction":"{direction}"}}')
         self._add(self._raw_channel, t, rec.encode())
         self.frames_logged += 1
 

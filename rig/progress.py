@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import sys
 import time
-from typing import IO
+from typing import IO, Any
 
 
 def _fmt_time(s: float) -> str:
@@ -50,8 +50,8 @@ class Progress:
         self._last_line = self._start
         self._last_frac = 0.0
         self._printed = False
-        self._rich = None
-        self._task = None
+        self._rich: Any = None
+        self._task: Any = None
         self._closed = False
         if not quiet and self.tty:
             self._start_rich()
@@ -59,8 +59,8 @@ class Progress:
     # -- terminal --------------------------------------------------------------------------
     def _start_rich(self) -> None:
         from rich.console import Console
-        from rich.progress import (BarColumn, Progress as RichProgress, SpinnerColumn, TextColumn,
-                                   TimeElapsedColumn, TimeRemainingColumn)
+        from rich.progress import BarColumn, SpinnerColumn, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+        from rich.progress import Progress as RichProgress
 
         console = Console(file=self.stream, force_terminal=True)
         if self.total is None:
@@ -90,7 +90,7 @@ class Progress:
 
     def _plain_update(self, force: bool = False) -> None:
         now = time.monotonic()
-        frac = self.done / self.total
+        frac = self.done / (self.total or 1.0)
         if force and frac == self._last_frac and self._printed:
             return  # the end line is the last line already
         if not force and frac - self._last_frac < self.PLAIN_STEP and now - self._last_line < self.PLAIN_EVERY:
@@ -133,7 +133,7 @@ class Progress:
         elif self.total and self.done > 0:
             self._plain_update(force=True)
 
-    def __enter__(self) -> "Progress":
+    def __enter__(self) -> Progress:
         return self
 
     def __exit__(self, *exc) -> None:

@@ -79,7 +79,7 @@ def _progress(label: str, rate: float, json_mode: bool = False):
     seconds of the test schedule (rig.progress)."""
     from rig.progress import job
 
-    bar = []
+    bar: list = []
 
     def report(k: int, n: int) -> None:
         if not bar:

@@ -18,7 +18,9 @@ the signal. A test cross-checks both paths against ``cantools.Message.encode``/`
 Receive checks (``decode``), in order, each counted in ``Codec.drops`` when it fails:
 ``unknown_id``, ``wrong_length``, ``bad_crc``, ``stale`` (``now - msg.timestamp`` beyond the
 message's max age, default 10 cycle times; only when ``now`` is given), ``counter_repeat``,
-``counter_skip``. Counters are tracked per frame ID. After a skip the skipped-to frame is
+``counter_skip``. Counters are tracked per frame ID. Every accepted frame's physical signal
+that sits at an end of its DBC range is counted per signal in ``Codec.saturated`` (the
+sender clipped it: the true value may lie beyond). After a skip the skipped-to frame is
 dropped and becomes the new reference, so the next in-order frame is accepted (resync). A
 stale frame still moves the reference (it is authentic, only late).
 """
@@ -151,7 +153,7 @@ class _Spec:
     __slots__ = (
         "be_fmt", "choices", "crc_index", "crc_init", "cycle_time", "dec_scaled", "decode", "enc",
         "frame_id", "is_fd", "le_fmt", "length", "max_age", "message", "name", "names",
-        "ranges_si", "si_units",
+        "ranges_si", "sat_bounds", "si_units",
     )
     name: str
     frame_id: int
@@ -170,6 +172,7 @@ class _Spec:
     max_age: float                       # [s]
     si_units: dict[str, str]
     ranges_si: dict[str, tuple[float, float]]
+    sat_bounds: dict[str, tuple[int | None, int]]  # raw range ends counted as saturation (None: a floor)
     decode: Callable[[can.Message, bytes | bytearray, float | None], Frame | None]
 
 
@@ -371,9 +374,13 @@ def _decode_function(spec: _Spec, codec: Codec):
         # raw is an int, so raw / divisor is -0.0 only for raw 0 and a negative divisor: there
         # the "+ 0.0" makes it 0.0 (as cantools gives); elsewhere it changes nothing
         keep = off != 0.0 or divisor < 0
-        L.append(f"    d[{sig!r}] = d[{sig!r}] / {divisor!r}" + (f" + {off!r}" if keep else ""))
+        lo, hi = spec.sat_bounds[sig]
+        test = f"r >= {hi}" if lo is None else f"r >= {hi} or r <= {lo}"
+        L += [f"    r = d[{sig!r}]", f"    if {test}:", f"        sat[{sig!r}] += 1"]
+        L.append(f"    d[{sig!r}] = r / {divisor!r}" + (f" + {off!r}" if keep else ""))
     L.append(f"    return Frame({spec.name!r}, d, counter, timestamp, {spec.frame_id})")
     ns: dict = {"drop": codec._drop, "T": CRC8_TABLE, "rx_last": codec._rx_last, "spec": spec, "codec": codec,
+                "sat": codec._saturated,
                 "Frame": Frame, "be": spec.be_fmt.unpack if spec.be_fmt else None,
                 "le": spec.le_fmt.unpack if spec.le_fmt else None}
     exec("\n".join(L), ns)
@@ -420,6 +427,10 @@ class Codec:
         # (name, signals) -> encoder, ("group", ((name, signals), ...)) -> group encoder
         self._encoders: dict[tuple, Callable[..., Any]] = {}
         self._rx_last: dict[int, int] = {}
+        self._saturated: dict[str, int] = {}
+        for spec in self._by_name.values():
+            for sig in spec.sat_bounds:
+                self._saturated[sig] = 0
         for spec in self._by_name.values():
             spec.decode = _decode_function(spec, self)
         self.drops: dict[str, int] = dict.fromkeys(DROP_REASONS, 0)
@@ -456,6 +467,7 @@ class Codec:
         choices: dict[str, dict[str, int]] = {}
         si_units: dict[str, str] = {}
         ranges: dict[str, tuple[float, float]] = {}
+        sat_bounds: dict[str, tuple[int | None, int]] = {}
         for s in message.signals:
             conv = s.conversion
             if conv.is_float:
@@ -473,6 +485,10 @@ class Codec:
                 inv = 1.0 / k  # dividing by an exact integer (1000, 20000) rounds like the decimal
                 divisor = float(round(inv)) if abs(inv - round(inv)) < 1e-9 * abs(inv) else inv
                 dec_scaled.append((s.name, divisor, float(off)))
+                # saturation: the raw range ends; a lower end of 0 on an unsigned signal is
+                # a physical floor (0 A), not a clipped value
+                floor = not s.is_signed and lo == 0
+                sat_bounds[s.name] = (None if floor else lo, hi)
             elif conv.scale != 1 or conv.offset != 0:
                 raise CodecError(f"{name}.{s.name}: a scaled signal needs a unit")
             if conv.choices:
@@ -481,7 +497,7 @@ class Codec:
                 # raw = (v_si / factor - offset) / scale, clipped to [lo, hi], rounded
                 enc.append((s.name, 1.0 / factor, float(conv.offset), float(conv.scale), lo, hi))
         spec.dec_scaled, spec.enc, spec.choices = tuple(dec_scaled), tuple(enc), choices
-        spec.si_units, spec.ranges_si = si_units, ranges
+        spec.si_units, spec.ranges_si, spec.sat_bounds = si_units, ranges, sat_bounds
         spec.names = frozenset(signals)
         spec.cycle_time = (message.cycle_time or 0) * 1e-3
         spec.max_age = stale_cycles * spec.cycle_time if spec.cycle_time > 0 else math.inf
@@ -718,6 +734,32 @@ class Codec:
         self.drops = dict.fromkeys(DROP_REASONS, 0)
         self.drops_by_message = {}
         self.ignored = 0
+
+    def saturation_lines(self, saturated: Mapping[str, int], what: str = "frames") -> list[str]:
+        """One warning line per saturated signal (``saturated`` as `saturated` gives it): the
+        signal, its range and how often it sat at an end, so no figure is clipped silently."""
+        lines = []
+        for sig, n in sorted(saturated.items()):
+            spec = next((sp for sp in self._by_name.values() if sig in sp.sat_bounds), None)
+            if spec is None:
+                lines.append(f"{sig} sat at an end of its range in {n} {what}: its figures are clipped")
+                continue
+            lo, hi = spec.ranges_si[sig]
+            unit = spec.si_units[sig]
+            lines.append(f"{sig} sat at an end of its DBC range [{lo:g}, {hi:g}] {unit} in {n} {what}: "
+                         f"its peak and RMS are clipped (the true value was beyond)")
+        return lines
+
+    @property
+    def saturated(self) -> dict[str, int]:
+        """Accepted frames whose physical signal sat at an end of its DBC range (clipped by
+        the sender: the true value may be beyond), per signal name with a nonzero count. A
+        lower end of 0 on an unsigned signal (0 A) is a floor, not counted."""
+        return {sig: n for sig, n in self._saturated.items() if n}
+
+    def reset_saturation(self) -> None:
+        for sig in self._saturated:
+            self._saturated[sig] = 0
 
     @property
     def total_drops(self) -> int:

@@ -104,6 +104,8 @@ class LoopResult:
     skipped_samples: int
     history: dict[str, list[float]]
     rt: dict
+    saturated: dict[str, int] = field(default_factory=dict)
+    """Accepted frames per signal that sat at an end of its DBC range (Codec.saturated)."""
 
     @property
     def ok(self) -> bool:
@@ -337,7 +339,8 @@ class RigLoop:
         else:
             reason, message = trip.reason, trip.message
         return LoopResult(reason, message, core.safety.mode, stats, dict(codec.drops),
-                          core.assembler.incomplete, core.assembler.skipped, self.history, {})
+                          core.assembler.incomplete, core.assembler.skipped, self.history, {},
+                          codec.saturated)
 
     def _handle_sample(self, sample: Sample, t: float, progress_every: int, n_profile: int,
                        flushed: bool = False) -> None:

@@ -48,6 +48,33 @@ def history_from_log(data: LogData) -> dict[str, list[float]]:
     return h
 
 
+def log_saturation(data: LogData) -> tuple[dict[str, int], str]:
+    """Signals that sat at an end of their DBC range in a run log: the run's own count from
+    its summary (accepted frames, every signal), or for a log without one (killed run) the
+    logged DAQ sample records counted against the DBC ranges. Returns (counts, what counted)."""
+    summary = data.summary or {}
+    if isinstance(summary.get("saturated"), dict):
+        return {k: int(v) for k, v in summary["saturated"].items() if v}, "frames"
+    from rig.codec import Codec
+    from rig.sample import DAQ_FRAMES
+
+    codec = Codec()
+    ends = {}
+    for name in DAQ_FRAMES:
+        for sig in codec.message(name).signals:
+            if sig.unit:
+                lo, hi = codec.signal_range(name, sig.name)
+                tol = 0.5 * sig.conversion.scale * (1e-3 if sig.unit.startswith("mm") else 1.0)
+                ends[sig.name] = (lo + tol, hi - tol)
+    counts = dict.fromkeys(ends, 0)
+    for _, rec in data.topic("sample"):
+        for sig, (lo, hi) in ends.items():
+            v = rec.get(sig)
+            if isinstance(v, (int, float)) and (v <= lo or v >= hi):
+                counts[sig] += 1
+    return {k: n for k, n in counts.items() if n}, "samples"
+
+
 def build_report(log_path: str | Path, out_dir: str | Path | None = None, plots: bool = True) -> dict:
     """Read a log, compute metrics, write PNGs to ``out_dir``; return a JSON-able dict."""
     data = read_log(log_path)
@@ -75,6 +102,7 @@ def build_report(log_path: str | Path, out_dir: str | Path | None = None, plots:
         "exit_reason": (data.summary or {}).get("exit_reason", "unknown (log has no summary)"),
         "plots": [],
     }
+    report["saturated"], report["saturated_counted_in"] = log_saturation(data)
     if plots:
         out = Path(out_dir) if out_dir is not None else Path(log_path).with_suffix("")
         out.mkdir(parents=True, exist_ok=True)

@@ -351,6 +351,7 @@ def summarise(cfg: RunConfig, result, profile, bus_spec: str, rt_info: dict) -> 
             "skipped_samples": result.skipped_samples,
             "discarded_at_start": stats.discarded_at_start,
         },
+        "saturated": dict(result.saturated),
         "samples": stats.samples, "run_samples": len(history.get("t", [])),
         "missed_periods": stats.missed_periods, "deadline_misses": stats.deadline_misses,
         "latency": latency_stats(stats.latencies),

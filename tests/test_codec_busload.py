@@ -73,8 +73,8 @@ def test_configurations_hold_the_right_frames():
 def test_load_is_the_sum_of_frames_over_their_periods():
     load = bus_load("4-post", rate_hz=500)
     # 7 x 8-byte frames and a 2-byte heartbeat per 2 ms tick, DRV_STATUS 8 bytes / 10 ms,
-    # SHAKER_STATUS 3 bytes / 20 ms
-    expected = (7 * 135 + 75) / 2e-3 + 135 / 10e-3 + 85 / 20e-3
+    # SHAKER_STATUS 5 bytes / 20 ms, DRV_LATCH 4 bytes / 20 ms, RIG_RESET 6 bytes / 100 ms at most
+    expected = (7 * 135 + 75) / 2e-3 + 135 / 10e-3 + 105 / 20e-3 + 95 / 20e-3 + 115 / 100e-3
     assert load.bits_per_second == pytest.approx(expected)
     assert load.load == pytest.approx(expected / 1e6)
 

@@ -36,7 +36,9 @@ def _cases(codec: Codec) -> list[dict]:
         "BENCH_FORCE": {"FORCE": -1234.0, "ROD_DISP": 0.025, "ROD_VEL": -0.5},
         "DRV_STATUS": {"COIL_CURRENT_FL": 1.0, "COIL_CURRENT_FR": 0.001, "COIL_CURRENT_RL": 4.0,
                        "COIL_CURRENT_RR": 0.0, "WATCHDOG": 1, "FAULT": 0, "FAILSAFE": 1},
-        "SHAKER_STATUS": {"STATE": "INTERLOCK", "CAUSE": "SETPOINT_STROKE"},
+        "SHAKER_STATUS": {"STATE": "INTERLOCK", "CAUSE": "SETPOINT_STROKE", "CHALLENGE": 0xBEEF},
+        "DRV_LATCH": {"LATCHED": 1, "CAUSE": "ESTOP", "CHALLENGE": 0x1234},
+        "RIG_RESET": {"SHAKER_CHALLENGE": 0xBEEF, "DRV_CHALLENGE": 0x1234},
     }
     cases = []
     for name in codec.names:

@@ -172,8 +172,10 @@ def test_realtime_sensor_frames_rate_counters_coherent(bus_spec, rate):
 def test_lockstep_sweep_shows_body_mode_and_wheel_hop(bus_spec, tmp_path):
     """A 0.5-20 Hz log sweep on the FL post, sent as RIG_DRIVE_CMD frames: the body
     acceleration / post displacement response peaks near the body mode (1.2 Hz, Table 4.5) and
-    again at the wheel hop (11 Hz). A light, almost viscous damper keeps both peaks sharp."""
-    cfg = write(tmp_path, "[damper]\ncs = 500.0\na1 = 0.0\na2 = 1.0\na3 = 0.0\n")
+    again at the wheel hop (11 Hz). A light, almost viscous damper keeps both peaks sharp; a
+    quiet accelerometer keeps the small body response near the wheel hop out of the noise
+    (0.02 m/s^2 of default noise there is as large as the 2 mm drive's response)."""
+    cfg = write(tmp_path, "[damper]\ncs = 500.0\na1 = 0.0\na2 = 1.0\na3 = 0.0\n[sensors]\naccel_std_mps2 = 0.0\n")
     ctl = Controller(bus_spec)
     try:
         with PlantProc(bus_spec, "--model", "quarter", "--clock", "lockstep", config=cfg) as plant:

@@ -116,14 +116,18 @@ def _play(args, schedule, log_name: str, kind: str):
         config = {k: v for k, v in vars(args).items() if k != "func"}
         # the writer process compresses and writes off this loop's core (rig.logwriter)
         log = McapLog(log_path, bus_spec, {"command": kind, **config}, process=True)
-        record = None
+        record = session = None
         report, close_bar = _progress(kind, args.rate, getattr(args, "json", False))
         try:
             session = BenchSession(bus, rate=args.rate, log=log)
             record = session.play(schedule, progress=report)
         finally:
             close_bar()
-            log.close({"kind": kind, "completed": record is not None})
+            saturated = session.codec.saturated if session is not None else {}
+            log.close({"kind": kind, "completed": record is not None, "saturated": saturated})
+        from rig.commands.run import warn_saturated
+
+        warn_saturated(kind, saturated)
     print(f"{kind}: raw log {log_path}", file=sys.stderr)
     return record, log_path
 

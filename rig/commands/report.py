@@ -39,6 +39,9 @@ def run(args) -> int:
     if not args.json and size > 50e6:  # progress for a long read only: a bad file is one line
         print(f"rig report: reading {args.log} ({size / 1e6:.0f} MB)", file=sys.stderr)
     rep = build_report(args.log, args.out, plots=not args.no_plots)
+    from rig.commands.run import warn_saturated
+
+    warn_saturated("rig report", rep.get("saturated", {}), rep.get("saturated_counted_in", "frames"))
     if args.json:
         print(json.dumps(rep))
         return 0

@@ -110,10 +110,21 @@ def run(args) -> int:
         print(json.dumps(summary))
     else:
         print(format_summary(summary))
+    warn_saturated("rig run", summary.get("saturated", {}))
     if summary["exit_reason"] == "completed":
         return 0
     print(f"rig run: error: {summary['message']}", file=sys.stderr)
     return EXIT_INTERRUPTED if summary["exit_reason"] == "interrupted" else EXIT_TRIPPED
+
+
+def warn_saturated(command: str, saturated: dict, what: str = "frames") -> None:
+    """One stderr warning line per saturated signal (DBC range end reached)."""
+    if not saturated:
+        return
+    from rig.codec import Codec
+
+    for line in Codec().saturation_lines(saturated, what):
+        print(f"{command}: warning: {line}", file=sys.stderr)
 
 
 def format_summary(s: dict) -> str:

@@ -68,10 +68,11 @@ class Plant:
             live_sigs = []
             for k in range(len(sigs)):
                 on = (k in active) if per_corner else True
+                kind = next(kinds)  # one per signal, live or not (else the kinds shift)
                 if on:
                     live.append(len(std))
                     live_sigs.append(sigs[k])
-                std.append(sens[NOISE_KEYS[next(kinds)]] if on else 0.0)
+                std.append(sens[NOISE_KEYS[kind]] if on else 0.0)
             live_frames.append((name, tuple(live_sigs)))
         self.std = np.array(std)
         self.live = live

@@ -16,17 +16,27 @@ to the signal's DBC range (never wraps, never raises on a finite value); ``encod
 the signal. A test cross-checks both paths against ``cantools.Message.encode``/``decode``.
 
 Receive checks (``decode``), in order, each counted in ``Codec.drops`` when it fails:
-``unknown_id``, ``wrong_length``, ``bad_crc``, ``stale`` (``now - msg.timestamp`` beyond the
+``error_frame``, ``remote_frame``, ``extended_id`` (a 29-bit frame, also one whose ID holds
+a rig frame's 11 bits), ``unknown_id``, ``wrong_length``, ``bad_crc``, ``bad_enum`` (an enum
+value the DBC's VAL_ table does not name: MODE 5-7, STATE 5-7; checked before the counter,
+so it leaves the counter reference alone), ``stale`` (``now - msg.timestamp`` beyond the
 message's max age, default 10 cycle times; only when ``now`` is given), ``counter_repeat``,
 ``counter_skip``. Counters are tracked per frame ID. Every accepted frame's physical signal
 that sits at an end of its DBC range is counted per signal in ``Codec.saturated`` (the
 sender clipped it: the true value may lie beyond). After a skip the skipped-to frame is
 dropped and becomes the new reference, so the next in-order frame is accepted (resync). A
 stale frame still moves the reference (it is authentic, only late).
+
+Second sender: counter faults that a lost frame does not explain (a repeat, or a skip with
+no CRC/length drop of that ID before it), INTEGRITY_RESYNCS of them on one ID within
+INTEGRITY_WINDOW_S, count in ``Codec.integrity_faults`` and call ``Codec.on_integrity``
+(the loop goes SAFE on it). The E2E layer cannot tell a forged frame from a real one
+(docs/safety.md); this only notices two senders of one frame interleaving.
 """
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from functools import cache, lru_cache
 from pathlib import Path
@@ -41,8 +51,13 @@ from rig.errors import CodecError
 
 COUNTER_SIGNAL = "COUNTER"
 CRC_SIGNAL = "CRC"
-DROP_REASONS = ("bad_crc", "counter_skip", "counter_repeat", "wrong_length", "unknown_id", "stale")
+DROP_REASONS = ("bad_crc", "counter_skip", "counter_repeat", "wrong_length", "unknown_id", "stale",
+                "remote_frame", "error_frame", "extended_id", "bad_enum")
 DEFAULT_STALE_CYCLES = 10.0
+INTEGRITY_RESYNCS = 3
+"""Unexplained counter faults of one message within INTEGRITY_WINDOW_S that make a
+bus-integrity fault (`Codec._resync`)."""
+INTEGRITY_WINDOW_S = 1.0
 _MAX_DROP_KEYS = 256
 _MAX_ENCODERS = 1024  # cached `Codec.encoder`s (one per message and signal order in use)
 _new_object = object.__new__
@@ -152,7 +167,7 @@ class _Spec:
 
     __slots__ = (
         "be_fmt", "choices", "crc_index", "crc_init", "cycle_time", "dec_scaled", "decode", "enc",
-        "frame_id", "is_fd", "le_fmt", "length", "max_age", "message", "name", "names",
+        "enum_ok", "frame_id", "is_fd", "le_fmt", "length", "max_age", "message", "name", "names",
         "ranges_si", "sat_bounds", "si_units",
     )
     name: str
@@ -173,6 +188,7 @@ class _Spec:
     si_units: dict[str, str]
     ranges_si: dict[str, tuple[float, float]]
     sat_bounds: dict[str, tuple[int | None, int]]  # raw range ends counted as saturation (None: a floor)
+    enum_ok: tuple[tuple[str, frozenset[int]], ...]  # enum signal -> the raw values the DBC names
     decode: Callable[[can.Message, bytes | bytearray, float | None], Frame | None]
 
 
@@ -349,15 +365,19 @@ def _decode_function(spec: _Spec, codec: Codec):
     ``raw / divisor + offset``, unitless ones stay raw ints."""
     L = ["def dec(msg, data, now):",
          f"    if len(data) != {spec.length}:",
+         f"        lost[{spec.frame_id}] = True",
          f"        return drop('wrong_length', {spec.name!r})"]
     L += _crc_lines(spec)
-    L += [f"    if c ^ {XOR_OUT} != data[{spec.crc_index}]:", f"        return drop('bad_crc', {spec.name!r})"]
+    L += [f"    if c ^ {XOR_OUT} != data[{spec.crc_index}]:", f"        lost[{spec.frame_id}] = True",
+          f"        return drop('bad_crc', {spec.name!r})"]
     if spec.be_fmt is None:
         L.append("    d = le(data[::-1])")
     elif spec.le_fmt is None:
         L.append("    d = be(data)")
     else:
         L.append("    d = {**be(data), **le(data[::-1])}")
+    for sig, allowed in spec.enum_ok:
+        L += [f"    if d[{sig!r}] not in {allowed!r}:", f"        return drop('bad_enum', {spec.name!r})"]
     L += [f"    counter = d[{COUNTER_SIGNAL!r}]",
           f"    last = rx_last.get({spec.frame_id})",
           f"    rx_last[{spec.frame_id}] = counter",
@@ -367,9 +387,9 @@ def _decode_function(spec: _Spec, codec: Codec):
           "    if last is not None:",
           "        delta = (counter - last) & 0xF",
           "        if delta == 0:",
-          f"            return drop('counter_repeat', {spec.name!r})",
+          f"            return resync('counter_repeat', {spec.name!r}, {spec.frame_id}, timestamp)",
           "        if delta > codec.max_counter_delta:",
-          f"            return drop('counter_skip', {spec.name!r})"]
+          f"            return resync('counter_skip', {spec.name!r}, {spec.frame_id}, timestamp)"]
     for sig, divisor, off in spec.dec_scaled:
         # raw is an int, so raw / divisor is -0.0 only for raw 0 and a negative divisor: there
         # the "+ 0.0" makes it 0.0 (as cantools gives); elsewhere it changes nothing
@@ -380,7 +400,7 @@ def _decode_function(spec: _Spec, codec: Codec):
         L.append(f"    d[{sig!r}] = r / {divisor!r}" + (f" + {off!r}" if keep else ""))
     L.append(f"    return Frame({spec.name!r}, d, counter, timestamp, {spec.frame_id})")
     ns: dict = {"drop": codec._drop, "T": CRC8_TABLE, "rx_last": codec._rx_last, "spec": spec, "codec": codec,
-                "sat": codec._saturated,
+                "sat": codec._saturated, "resync": codec._resync, "lost": codec._lost,
                 "Frame": Frame, "be": spec.be_fmt.unpack if spec.be_fmt else None,
                 "le": spec.le_fmt.unpack if spec.le_fmt else None}
     exec("\n".join(L), ns)
@@ -428,6 +448,13 @@ class Codec:
         self._encoders: dict[tuple, Callable[..., Any]] = {}
         self._rx_last: dict[int, int] = {}
         self._saturated: dict[str, int] = {}
+        self._lost: dict[int, bool] = {}
+        self._resyncs: dict[int, deque] = {}
+        self.integrity_faults: dict[str, int] = {}
+        """Second-sender detections per message (see `on_integrity`)."""
+        self.on_integrity = None
+        """Called as ``on_integrity(message, detail)`` when a message's counter looks like two
+        senders (INTEGRITY_RESYNCS unexplained counter faults within INTEGRITY_WINDOW_S)."""
         for spec in self._by_name.values():
             for sig in spec.sat_bounds:
                 self._saturated[sig] = 0
@@ -435,8 +462,6 @@ class Codec:
             spec.decode = _decode_function(spec, self)
         self.drops: dict[str, int] = dict.fromkeys(DROP_REASONS, 0)
         self.drops_by_message: dict[str, dict[str, int]] = {}
-        self.ignored = 0
-        """Error and remote frames seen by ``decode`` (returned as None, not drops)."""
 
     # ------------------------------------------------------------------ load
     def _build_spec(self, message, stale_cycles: float) -> _Spec:
@@ -497,6 +522,8 @@ class Codec:
                 # raw = (v_si / factor - offset) / scale, clipped to [lo, hi], rounded
                 enc.append((s.name, 1.0 / factor, float(conv.offset), float(conv.scale), lo, hi))
         spec.dec_scaled, spec.enc, spec.choices = tuple(dec_scaled), tuple(enc), choices
+        # enums: a raw value the DBC's VAL_ table does not name is refused (bad_enum)
+        spec.enum_ok = tuple((sig, frozenset(table.values())) for sig, table in choices.items())
         spec.si_units, spec.ranges_si, spec.sat_bounds = si_units, ranges, sat_bounds
         spec.names = frozenset(signals)
         spec.cycle_time = (message.cycle_time or 0) * 1e-3
@@ -693,14 +720,48 @@ class Codec:
         older than the message's max age are dropped as ``stale``. The codec never reads the
         clock itself.
         """
-        if msg.is_error_frame or msg.is_remote_frame:
-            self.ignored += 1
+        if msg.is_error_frame:
+            self._drop("error_frame", "error")
             return None
-        spec = self._by_id.get(msg.arbitration_id)
-        if spec is None or msg.is_extended_id:
-            self._drop("unknown_id", f"{msg.arbitration_id:#x}")
+        aid = msg.arbitration_id
+        if msg.is_remote_frame:
+            self._drop("remote_frame", self._where(aid))
+            return None
+        if msg.is_extended_id:  # a 29-bit frame is never a rig frame, whatever its ID's low bits
+            self._drop("extended_id", f"{aid:#x}x")
+            return None
+        spec = self._by_id.get(aid)
+        if spec is None:
+            self._drop("unknown_id", f"{aid:#x}")
             return None
         return spec.decode(msg, msg.data, now)
+
+    def _where(self, frame_id: int) -> str:
+        spec = self._by_id.get(frame_id)
+        return spec.name if spec is not None else f"{frame_id:#x}"
+
+    def _resync(self, reason: str, name: str, frame_id: int, timestamp: float) -> None:
+        """A counter fault (repeat or skip): dropped and counted as ``reason``, and checked
+        for a second sender. A skip right after a frame of this ID was dropped for its CRC or
+        length is explained (that frame was lost); any other counter fault is not: a repeat,
+        or a skip with no lost frame seen. INTEGRITY_RESYNCS unexplained ones within
+        INTEGRITY_WINDOW_S (bus time) are a bus-integrity fault: two senders interleave
+        their counters. One sender that stops and another that starts after it (a new run
+        after a gap) gives one resync, not a fault."""
+        self._drop(reason, name)
+        if self._lost.pop(frame_id, False) and reason == "counter_skip":
+            return None
+        times = self._resyncs.get(frame_id)
+        if times is None:
+            times = self._resyncs[frame_id] = deque(maxlen=INTEGRITY_RESYNCS)
+        times.append(timestamp)
+        if len(times) == INTEGRITY_RESYNCS and times[-1] - times[0] <= INTEGRITY_WINDOW_S:
+            times.clear()
+            self.integrity_faults[name] = self.integrity_faults.get(name, 0) + 1
+            if self.on_integrity is not None:
+                self.on_integrity(name, f"{INTEGRITY_RESYNCS} counter faults of {name} within "
+                                        f"{INTEGRITY_WINDOW_S:g} s: interleaved counters, a second sender")
+        return None
 
     def _drop(self, reason: str, where: str) -> None:
         self.drops[reason] += 1
@@ -733,7 +794,11 @@ class Codec:
     def reset_drops(self) -> None:
         self.drops = dict.fromkeys(DROP_REASONS, 0)
         self.drops_by_message = {}
-        self.ignored = 0
+
+    @property
+    def ignored(self) -> int:
+        """Error and remote frames (now drop reasons of their own; kept for old callers)."""
+        return self.drops["error_frame"] + self.drops["remote_frame"]
 
     def saturation_lines(self, saturated: Mapping[str, int], what: str = "frames") -> list[str]:
         """One warning line per saturated signal (``saturated`` as `saturated` gives it): the

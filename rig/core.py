@@ -117,6 +117,10 @@ class LoopCore:
             self.status[name] = frame.values
             self.safety.on_shaker_status(frame.values)
             return None
+        if name == "DRV_LATCH":
+            self.status[name] = frame.values
+            self.safety.on_drv_latch(frame.values)
+            return None
         return self.assembler.add(frame, t)
 
     def flush_sample(self, t: float) -> Sample | None:

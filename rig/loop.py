@@ -18,6 +18,13 @@ I/O faults are faults: a log write error (a disk filling) or a bus send error tr
 (SAFE: fail-safe current, drive ramped down, reason ``log_error`` / ``bus_error``) instead of
 escaping as an exception; the loop stops logging after a write error (what was flushed
 before stays readable) and keeps trying to send the ramp-down after a send error.
+
+Bus integrity (docs/safety.md): a frame with an ID this loop sends (RIG_*) that comes from
+the bus is another sender of a contract frame; so is a message whose counters interleave
+(rig.codec: repeated resyncs within a window). Either is counted per message
+(``LoopStats.integrity``), logged as a /rig/event ``bus_integrity`` record and trips SAFE.
+Every trip, whatever its source (sample, status frame, missed period, the loop itself), is a
+/rig/event ``trip`` record.
 """
 from __future__ import annotations
 
@@ -47,7 +54,9 @@ _RUNNING = (("body_accel", "BODY_ACCEL"), ("deflection", "DEFLECTION"), ("tyre_l
 DRIVE_SIGNALS = tuple(f"POST_SETPOINT_{c}" for c in CORNERS)
 CURRENT_SIGNALS = tuple(f"COIL_CURRENT_{c}" for c in CORNERS)
 COMMAND_FRAMES = ("RIG_HEARTBEAT", "RIG_DRIVE_CMD", "RIG_DAMPER_CMD")  # one tick's, in send order
-STATUS_FRAMES = ("DRV_STATUS", "SHAKER_STATUS")
+STATUS_FRAMES = ("DRV_STATUS", "SHAKER_STATUS", "DRV_LATCH")
+RIG_SENT = (*COMMAND_FRAMES, "RIG_RESET")
+"""Frames only a rig controller sends: from the bus, they are a second sender."""
 
 
 @dataclass
@@ -66,6 +75,10 @@ class LoopOptions:
     """A rig.metrics.RunningMetrics fed with every RUN sample when keep_history is off."""
     on_progress: Callable[[int, int], None] | None = None
     """Called with (profile step, profile length) once per second of profile."""
+    integrity_trip: bool = True
+    """A bus-integrity fault trips SAFE (the default, always in `rig run`). False only
+    counts and logs it: for scripts/fuzz_frames.py, which floods the bus with forged frames
+    on purpose and counts what the loop does with each."""
 
 
 @dataclass
@@ -87,6 +100,8 @@ class LoopStats:
     discarded_at_start: int = 0
     send_errors: int = 0
     log_error: str | None = None
+    integrity: dict[str, int] = field(default_factory=dict)
+    """Bus-integrity faults (second sender) per message."""
 
 
 @dataclass
@@ -143,6 +158,10 @@ class RigLoop:
         self._t0_ns = 0  # loop time of the start of run() [ns]
         self._period_ns = round(1e9 / self.options.rate)
         self._counts_every = max(1, int(self.options.rate // 20))  # /rig/counts at 20 Hz
+        self._own_ids = frozenset(self._ids[n] for n in RIG_SENT if n in self._ids)
+        self._trips_logged = 0
+        self._t = 0.0  # time of the frame being handled (for events raised inside decode)
+        self.codec.on_integrity = self._integrity_fault
         self.history: dict[str, list[float]] = {}
         if self.options.keep_history:
             for key in ("t", "step"):
@@ -176,6 +195,7 @@ class RigLoop:
                 why = f"bus send error: cannot send {'+'.join(names)}: {' '.join(str(exc).split())}"
                 self._event(t, "fail", reason="bus_error", message=why)
                 self.core.fail("bus_error", why)
+                self._log_trips(t, "bus")
             return
         sent = self.stats.sent
         for name in names:
@@ -236,8 +256,30 @@ class RigLoop:
             except Exception:
                 pass
             if not self.core.safety.tripped:
-                self.core.fail("log_error", why)
+                self.core.fail("log_error", why)  # no trip record: the log is gone
+                self._trips_logged = len(self.core.safety.trips)
             return False
+
+    def _log_trips(self, t: float, source: str) -> None:
+        """A /rig/event ``trip`` record for every trip not logged yet."""
+        trips = self.core.safety.trips
+        while self._trips_logged < len(trips):
+            trip = trips[self._trips_logged]
+            self._trips_logged += 1
+            self._event(t, "trip", reason=trip.reason, message=trip.message, mode=trip.mode.name, source=source)
+
+    def _integrity_fault(self, name: str, detail: str) -> None:
+        """A second sender of `name` (module doc): count, log, SAFE."""
+        t = self._t
+        n = self.stats.integrity.get(name, 0) + 1
+        self.stats.integrity[name] = n
+        if n == 1:  # the first of each message (a flood of forged frames is counted, not logged each)
+            self._event(t, "bus_integrity", message=name, detail=detail)
+        if not self.options.integrity_trip:
+            return
+        self.core.fail("bus_integrity", f"bus integrity fault: {detail} (another node or process sends "
+                       f"{name}; docs/safety.md)")
+        self._log_trips(t, "bus_integrity")
 
     # -- the loop ----------------------------------------------------------------------------
     def run(self) -> LoopResult:
@@ -270,6 +312,7 @@ class RigLoop:
         # wait as long as for a sample; a body frame that came but was dropped ends it at once)
         partial_wait = opts.lockstep_timeout if lockstep else 0.5 * period
         body_id = self._ids["DAQ_ACCEL_BODY"]
+        own_ids = self._own_ids
         self._progress = (progress_every, n_profile)
         if log is not None:
             log.defer = True  # no log I/O between a sample's last frame and its command
@@ -284,12 +327,14 @@ class RigLoop:
                     t = self.now()
                     self._event(t, "stop", why=why)
                     core.stop("interrupted", f"interrupted by {why}: drive ramped down")
+                    self._log_trips(t, "signal")
                     if core.finished:
                         break
                 t = self.now()
                 if wall_end is not None and t > wall_end:
                     self._event(t, "fail", reason="timeout")
                     core.fail("timeout", f"run exceeded its wall-time limit of {opts.max_duration:.0f} s")
+                    self._log_trips(t, "loop")
                     wall_end = None
                 timeout = next_tick - t
                 msg = recv(timeout if timeout > 0.0 else 0.0)
@@ -301,9 +346,17 @@ class RigLoop:
                 if log is not None:
                     log.frame(t, msg.arbitration_id, msg.data, "rx", timestamp=msg.timestamp,
                               is_extended_id=msg.is_extended_id)
-                name = names.get(msg.arbitration_id)
+                aid = msg.arbitration_id
+                # a 29-bit frame or an error frame (its ID is the error class) is no rig frame
+                name = None if msg.is_extended_id or msg.is_error_frame else names.get(aid)
                 if name is not None:
                     stats.received[name] = stats.received.get(name, 0) + 1
+                    if aid in own_ids and msg.is_rx is not False and not (
+                            msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame):
+                        self._t = t
+                        self._integrity_fault(name, f"{name} from the bus: a second rig controller")
+                        continue
+                self._t = t
                 frame = decode(msg, t if age_check else None)
                 if frame is None:
                     if msg.arbitration_id == body_id and core.assembler.pending:
@@ -315,9 +368,14 @@ class RigLoop:
                         next_tick = t + (opts.lockstep_timeout if lockstep and not core.safety.tripped
                                          else 1.5 * period)
                     continue
-                if frame.name in STATUS_FRAMES and log is not None:
-                    log.write("status", t, {"frame": frame.name, **frame.values})
-                sample = core.on_frame(frame, t)
+                if frame.name in STATUS_FRAMES:
+                    if log is not None:
+                        log.write("status", t, {"frame": frame.name, **frame.values})
+                    sample = core.on_frame(frame, t)
+                    if len(core.safety.trips) != self._trips_logged:
+                        self._log_trips(t, frame.name)
+                else:
+                    sample = core.on_frame(frame, t)
                 if sample is None:
                     if core.assembler.pending and next_tick > t + partial_wait:
                         next_tick = t + partial_wait
@@ -377,6 +435,9 @@ class RigLoop:
             self._mode_change(t, before, cmd.mode)
         if sim:  # the next sample's frames come one period later in simulated time
             log.sim_ns = self._t0_ns + (sample.index + 1) * self._period_ns  # type: ignore[union-attr]
+        if len(core.safety.trips) != self._trips_logged:
+            self._log_trips(t, "sample")
+
 
     def _log_counts(self, t: float, index: int) -> None:
         """/rig/counts (20 Hz): drops by reason, missed periods, deadline misses, incomplete
@@ -442,11 +503,13 @@ class RigLoop:
             if gone:
                 self._event(t, "fail", reason="lost_plant", message=gone)
                 core.fail("lost_plant", gone)
+                self._log_trips(t, "loop")
         if not first_sample:
             if t - t_start > self.options.start_timeout and not core.safety.tripped:
                 self._event(t, "fail", reason="no_plant")
                 core.fail("no_plant", f"no DAQ sample from the plant within "
                           f"{self.options.start_timeout:.0f} s: is a plant on the bus?")
+                self._log_trips(t, "loop")
                 core.done = True
                 return t
             if core.safety.tripped:
@@ -463,6 +526,8 @@ class RigLoop:
             self._log_command(cmd, t, "missed", None)
         if cmd.mode != before:
             self._mode_change(t, before, cmd.mode)
+        if len(core.safety.trips) != self._trips_logged:
+            self._log_trips(t, "missed")
         if lockstep and not core.safety.tripped:
             return t + self.options.lockstep_timeout
         return t + period

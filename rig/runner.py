@@ -350,6 +350,7 @@ def summarise(cfg: RunConfig, result, profile, bus_spec: str, rt_info: dict) -> 
             "incomplete_samples": result.incomplete_samples,
             "skipped_samples": result.skipped_samples,
             "discarded_at_start": stats.discarded_at_start,
+            "integrity_faults": dict(stats.integrity),
         },
         "saturated": dict(result.saturated),
         "samples": stats.samples, "run_samples": len(history.get("t", [])),

@@ -5,8 +5,12 @@ missed-sample ticks, all counted in loop periods, so a replay trips it the same 
 - sensor timeout: ``sensor_timeout`` consecutive periods with no DAQ sample -> SAFE;
 - feedback beyond its limits (body acceleration, suspension deflection, post displacement)
   -> ESTOP;
-- lost damper driver (no DRV_STATUS for ``status_timeout`` periods, or its FAULT flag), and
-  an interlocked shaker (SHAKER_STATUS STATE = INTERLOCK) -> SAFE.
+- lost damper driver (no DRV_STATUS for ``status_timeout`` periods, or its FAULT flag), a
+  latched driver (DRV_LATCH LATCHED) and an interlocked shaker (SHAKER_STATUS STATE =
+  INTERLOCK) -> SAFE; a latch already there before the run (IDLE) ends it at once with
+  reason ``latched``: only a person clears it (`rig reset`, docs/safety.md), never a run;
+- a bus-integrity fault (a second sender of a contract frame, rig.loop) -> SAFE.
+Every trip is kept in ``trips`` (the loop logs each as a /rig/event record).
 In SAFE and ESTOP the damper gets the fail-safe current and the drive is ramped to neutral
 over ``ramp_periods``; the run then ends with the reason and a one-line message.
 """
@@ -31,6 +35,8 @@ class Mode(IntEnum):
 SHAKER_INTERLOCK = 3
 SHAKER_CAUSES = {0: "none", 1: "setpoint beyond stroke", 2: "feedback beyond limit", 3: "e-stop",
                  4: "drive timeout"}
+DRV_LATCH_CAUSES = {0: "none", 1: "e-stop", 2: "driver fault"}
+RESET_HINT = "only a person clears it: rig reset --bus SPEC (docs/safety.md)"
 
 
 @dataclass(frozen=True)
@@ -86,6 +92,8 @@ class Safety:
         self.since_shaker: int | None = None
         self.periods_in_mode = 0
         self.transitions: list[tuple[int, Mode, str]] = []
+        self.trips: list[Trip] = []
+        """Every trip in order (the first is ``trip``'s, unless a later one replaced it)."""
 
     # -- inputs -------------------------------------------------------------------------------
     def on_sample(self, sample) -> None:
@@ -128,11 +136,28 @@ class Safety:
             self._trip(Mode.SAFE, "driver_fault", "damper driver reports FAULT (DRV_STATUS)")
 
     def on_shaker_status(self, values: dict[str, float]) -> None:
-        """A valid SHAKER_STATUS: INTERLOCK while armed or running trips SAFE."""
+        """A valid SHAKER_STATUS: INTERLOCK while armed or running trips SAFE; an INTERLOCK
+        latched before the run (IDLE) ends it (reason ``latched``)."""
         self.since_shaker = 0
-        if int(values.get("STATE", 0)) == SHAKER_INTERLOCK and self.mode in (Mode.ARMED, Mode.RUN):
+        if int(values.get("STATE", 0)) == SHAKER_INTERLOCK:
             cause = SHAKER_CAUSES.get(int(values.get("CAUSE", 0)), "unknown")
-            self._trip(Mode.SAFE, "shaker_interlock", f"shaker interlocked (cause: {cause})")
+            if self.mode in (Mode.ARMED, Mode.RUN):
+                self._trip(Mode.SAFE, "shaker_interlock", f"shaker interlocked (cause: {cause}); {RESET_HINT}")
+            elif self.mode == Mode.IDLE:
+                self._trip(Mode.SAFE, "latched", f"shaker INTERLOCK latched before the run (cause: {cause}); "
+                           f"{RESET_HINT}")
+
+    def on_drv_latch(self, values: dict[str, float]) -> None:
+        """A valid DRV_LATCH: a latched driver (fail-safe current) trips SAFE while armed or
+        running, and ends a run that finds it latched (IDLE, reason ``latched``)."""
+        if not int(values.get("LATCHED", 0)):
+            return
+        cause = DRV_LATCH_CAUSES.get(int(values.get("CAUSE", 0)), "unknown")
+        if self.mode in (Mode.ARMED, Mode.RUN):
+            self._trip(Mode.SAFE, "driver_latched", f"damper driver latched at fail-safe current (cause: {cause}); "
+                       f"{RESET_HINT}")
+        elif self.mode == Mode.IDLE:
+            self._trip(Mode.SAFE, "latched", f"damper driver latched before the run (cause: {cause}); {RESET_HINT}")
 
     # -- state changes the loop asks for -------------------------------------------------------
     def ready_to_arm(self) -> bool:
@@ -185,6 +210,7 @@ class Safety:
 
     def _trip(self, mode: Mode, reason: str, message: str) -> None:
         self.trip = Trip(mode, reason, message)
+        self.trips.append(self.trip)
         self.set_mode(mode, reason)
 
 

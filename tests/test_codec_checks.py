@@ -77,11 +77,11 @@ def test_unknown_id(rx):
     assert rx.drops_by_message["0x7ff"]["unknown_id"] == 1
 
 
-def test_known_number_as_extended_id_is_unknown(tx, rx):
+def test_known_number_as_extended_id_is_an_extended_id_drop(tx, rx):
     msg = tx.encode("RIG_HEARTBEAT", {})
     msg.is_extended_id = True
     assert rx.decode(msg) is None
-    _only(rx, "unknown_id")
+    _only(rx, "extended_id")
 
 
 @pytest.mark.parametrize("length", [0, 1, 7])
@@ -190,15 +190,45 @@ def test_max_age_is_configurable(tx):
         Codec(max_age={"NOPE": 1.0})
 
 
-def test_error_and_remote_frames_are_ignored_not_dropped(rx):
+def test_error_remote_and_29_bit_frames_are_drops_of_their_own(tx, rx):
+    """Issue 13: remote, error and extended frames were counted nowhere; a 29-bit frame that
+    carries a contract ID (and a valid rig payload) is not a rig frame either."""
+    good = tx.encode("RIG_DAMPER_CMD", corner_dict("COIL_CURRENT", (1.0,) * 4))
     assert rx.decode(can.Message(is_error_frame=True)) is None
     assert rx.decode(can.Message(arbitration_id=0x100, is_remote_frame=True, dlc=8)) is None
-    assert rx.ignored == 2 and sum(rx.drops.values()) == 0
+    assert rx.decode(can.Message(arbitration_id=0x100, data=good.data, is_extended_id=True)) is None
+    assert rx.decode(can.Message(arbitration_id=0x1ABCDE00, data=bytes(8), is_extended_id=True)) is None
+    assert {k: v for k, v in rx.drops.items() if v} == {"error_frame": 1, "remote_frame": 1, "extended_id": 2}
+    assert rx.drops_by_message["RIG_DAMPER_CMD"]["remote_frame"] == 1
+    assert rx.ignored == 2
+    assert rx.decode(good) is not None  # none of them touched the counter reference
+
+
+@pytest.mark.parametrize("name,sig,bad", [("RIG_HEARTBEAT", "MODE", (5, 6, 7)), ("SHAKER_STATUS", "STATE", (5, 6, 7)),
+                                          ("SHAKER_STATUS", "CAUSE", (5, 9, 15)), ("DRV_LATCH", "CAUSE", (3, 7))])
+def test_enum_values_outside_the_dbc_are_a_counted_drop(rx, name, sig, bad):
+    from rig import e2e
+
+    codec = Codec()
+    message = codec.message(name)
+    crc_index = next(s.start // 8 for s in message.signals if s.name == "CRC")
+    for k, value in enumerate((*bad, 1)):
+        raw = {s.name: 0 for s in message.signals}
+        raw[sig], raw["COUNTER"] = value, k
+        data = bytearray(message.encode(raw, scaling=False, strict=False))
+        e2e.protect(message.frame_id, data, crc_index)
+        out = rx.decode(can.Message(arbitration_id=message.frame_id, data=bytes(data), is_extended_id=False))
+        if value == 1:  # a named value: accepted (the bad ones left the counter reference alone)
+            assert out is not None and out.values[sig] == 1
+        else:
+            assert out is None
+    assert rx.drops["bad_enum"] == len(bad) and rx.total_drops == len(bad)
 
 
 def test_drop_keys_and_reset(tx, rx):
     assert set(rx.drops) == set(DROP_REASONS) == {
-        "bad_crc", "counter_skip", "counter_repeat", "wrong_length", "unknown_id", "stale"}
+        "bad_crc", "counter_skip", "counter_repeat", "wrong_length", "unknown_id", "stale",
+        "remote_frame", "error_frame", "extended_id", "bad_enum"}
     rx.decode(can.Message(arbitration_id=0x7FF, data=bytes(8), is_extended_id=False))
     rx.reset_drops()
     assert rx.total_drops == 0

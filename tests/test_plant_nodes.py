@@ -43,17 +43,39 @@ def test_driver_clips_and_watchdog_trips_after_timeout_then_recovers():
     assert d.trips == 1
 
 
-def test_driver_estop_latches_until_rearm():
+def test_driver_estop_latches_until_a_reset_answers_its_challenge():
     d = driver()
     d.on_heartbeat(0.0, RUN)
+    assert d.latch_values() == [0, 0, 0]
     d.on_heartbeat(0.0, ESTOP)
     d.on_command(0.0, [1.0] * 4)
     assert d.update(0.0) == [0.5] * 4 and d.failsafe and not d.watchdog
-    d.on_heartbeat(0.01, RUN)  # controller says RUN again: not a re-arm
-    assert d.update(0.01) == [0.5] * 4
-    d.on_heartbeat(0.02, IDLE)
-    d.on_command(0.02, [1.0] * 4)
-    assert d.update(0.02) == [1.0] * 4 and not d.failsafe
+    latched, cause, challenge = d.latch_values()
+    assert latched == 1 and cause == 1 and 1 <= challenge <= 0xFFFF
+    for t, mode in ((0.01, RUN), (0.02, IDLE), (0.03, ARMED), (0.04, IDLE)):  # no mode clears it
+        d.on_heartbeat(t, mode)
+        d.on_command(t, [1.0] * 4)
+        assert d.update(t) == [0.5] * 4 and d.latched
+    assert not d.on_reset(0.05, challenge ^ 1) and d.latched and d.bad_resets == 1
+    assert not d.on_reset(0.05, 0) and d.latched
+    d.on_heartbeat(0.05, ESTOP)  # still latched: the challenge stays
+    assert d.challenge == challenge
+    assert d.on_reset(0.06, challenge) and not d.latched and d.latch_values() == [0, 0, 0]
+    d.on_command(0.06, [1.0] * 4)
+    assert d.update(0.06) == [1.0] * 4 and not d.failsafe
+    assert not d.on_reset(0.07, challenge)  # nothing latched: a reset does nothing
+
+
+def test_each_latch_draws_a_new_challenge_and_a_stale_answer_does_not_clear():
+    d = driver()
+    seen = []
+    for k in range(20):
+        d.on_heartbeat(0.1 * k, ESTOP)
+        seen.append(d.challenge)
+        if k and seen[-2] != seen[-1]:
+            assert not d.on_reset(0.1 * k, seen[-2]) and d.latched  # the previous latch's answer
+        assert d.on_reset(0.1 * k, seen[-1])
+    assert len(set(seen)) >= 19 and 0 not in seen
 
 
 def shaker():
@@ -88,16 +110,21 @@ def test_shaker_runs_then_holds_on_drive_timeout_then_ramps_to_neutral():
     assert s.state == READY
 
 
-def test_shaker_interlock_needs_a_mode_change_into_idle_or_armed():
+def test_shaker_interlock_clears_only_on_a_reset_with_its_challenge():
     s = shaker()
     s.on_heartbeat(0.0, IDLE)
+    assert s.status_values() == [READY, 0, 0]
     s.on_drive(0.0, [0.2, 0.0, 0.0, 0.0])
-    assert s.state == INTERLOCK
-    s.on_heartbeat(0.002, IDLE)  # same mode as at the trip: stays latched
-    assert s.state == INTERLOCK
-    s.on_heartbeat(0.004, ARMED)  # the controller re-arms
-    assert s.state == READY
-    s.on_drive(0.006, [0.01] * 4)
+    state, cause, challenge = s.status_values()
+    assert state == INTERLOCK and cause == SETPOINT_STROKE and challenge != 0
+    for t, mode in ((0.002, IDLE), (0.004, ARMED), (0.006, RUN), (0.008, IDLE), (0.010, ARMED)):
+        s.on_heartbeat(t, mode)  # no mode change re-arms it (a forged IDLE/ARMED pair neither)
+        s.on_drive(t, [0.05] * 4)  # drives are ignored while latched
+        assert s.state == INTERLOCK and s.update(t, [0.0] * 4) == [0.0] * 4
+    assert not s.on_reset(0.012, challenge + 1 if challenge < 0xFFFF else 1) and s.state == INTERLOCK
+    assert s.bad_resets == 1
+    assert s.on_reset(0.014, challenge) and s.state == READY and s.status_values() == [READY, 0, 0]
+    s.on_drive(0.016, [0.01] * 4)
     assert s.state == RUNNING
 
 
@@ -121,9 +148,11 @@ def test_shaker_feedback_limit_and_estop():
     s.on_heartbeat(0.01, SAFE)
     assert s.state == INTERLOCK
     s.on_heartbeat(0.02, ARMED)
-    assert s.state == READY
+    assert s.state == INTERLOCK
+    first = s.challenge
+    assert s.on_reset(0.02, first) and s.state == READY
     s.on_heartbeat(0.03, ESTOP)
-    assert s.state == INTERLOCK and s.cause == CAUSE_ESTOP
+    assert s.state == INTERLOCK and s.cause == CAUSE_ESTOP and s.challenge != 0
     out = s.update(0.03, [0.0] * 4)
     assert all(abs(o) < 0.05 for o in out)  # ramping toward neutral
 
@@ -135,10 +164,10 @@ def test_plant_sample_frames_order_and_status_cadence():
         names.append([name for name, _ in p.sample()])
         p.step()
     daq = ["DAQ_POST", "DAQ_DEFLECTION", "DAQ_ACCEL_WHEEL", "DAQ_TYRE_LOAD", "DAQ_ACCEL_BODY"]
-    assert names[0] == [*daq, "DRV_STATUS", "SHAKER_STATUS"]
+    assert names[0] == [*daq, "DRV_STATUS", "SHAKER_STATUS", "DRV_LATCH"]
     assert names[1] == daq
     assert names[5] == [*daq, "DRV_STATUS"]
-    assert names[10] == [*daq, "DRV_STATUS", "SHAKER_STATUS"]
+    assert names[10] == [*daq, "DRV_STATUS", "SHAKER_STATUS", "DRV_LATCH"]
 
 
 def test_plant_quarter_reports_fl_only_and_bench_frames():

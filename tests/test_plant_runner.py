@@ -8,7 +8,17 @@ from hypothesis import strategies as st
 from rig.codec import Codec
 from rig.plant.runner import ANSWER, PlantRunner
 from rig.plant.settings import build_settings
+from rig.plant.nodes import seeded_challenges
 from rig.plant.sim import Plant
+
+CHALLENGE_SEED = 5
+# the plant's first two latch challenges: the driver's (it sees the ESTOP first), the shaker's
+DRV_CHALLENGE, SHAKER_CHALLENGE = (lambda draw: (draw(), draw()))(seeded_challenges(CHALLENGE_SEED))
+
+
+def _reset_frame(codec):
+    """The person's reset (rig reset) answering the plant's first latch."""
+    return codec.encode("RIG_RESET", {"SHAKER_CHALLENGE": SHAKER_CHALLENGE, "DRV_CHALLENGE": DRV_CHALLENGE})
 
 
 class StubBus:
@@ -104,7 +114,8 @@ def _script(codec, n, echo):
     import math
 
     mode = "ESTOP" if 300 <= n < 305 else ("IDLE" if 305 <= n < 310 else "RUN")
-    frames = [codec.encode("RIG_HEARTBEAT", {"MODE": mode}),
+    frames = [_reset_frame(codec)] if n == 306 else []
+    frames += [codec.encode("RIG_HEARTBEAT", {"MODE": mode}),
               codec.encode("RIG_DRIVE_CMD", {f"POST_SETPOINT_{c}": 0.01 * math.sin(0.03 * n + k)
                                              for k, c in enumerate(("FL", "FR", "RL", "RR"))})]
     if not 150 <= n < 190:  # the controller goes quiet for 80 ms: the driver watchdog trips
@@ -117,20 +128,23 @@ def _script(codec, n, echo):
 def test_early_step_gives_exactly_the_normal_lockstep_frames():
     """Stepping on the tick's drive command (before its damper command, which cannot act
     within the step) sends bit for bit the frames of the normal order, through changing
-    currents, a watchdog trip and recovery, and an e-stop and re-arm."""
+    currents, a watchdog trip and recovery, and an e-stop, its reset and re-arm."""
     out = {}
     for model, last in (("full", "DAQ_ACCEL_BODY"), ("bench", "BENCH_FORCE")):
         for early in (False, True):
             bus = ScriptedBus(_script, last)
-            r = PlantRunner(Plant(build_settings({"plant": {"model": model}})), bus, Codec(), "lockstep",
+            r = PlantRunner(Plant(build_settings({"plant": {"model": model}}), challenge_seed=CHALLENGE_SEED), bus, Codec(),
+                            "lockstep",
                             lockstep_timeout_s=1e-4, max_samples=400, early_steps=early)
             r.seen_heartbeat = True
             r.run_lockstep()
-            out[model, early] = (bus.sent, r.lockstep_timeouts, r.plant.driver.trips)
+            out[model, early] = (bus.sent, r.lockstep_timeouts, r.plant.driver.trips,
+                                 (r.plant.driver.resets, r.plant.shaker.resets))
             if early:
                 assert r.early_count > 300  # the early path did run
         assert out[model, True] == out[model, False]
         assert out[model, True][1] == 40 and out[model, True][2] == 1  # the quiet spell was there
+        assert out[model, True][3] == (1, 1)  # the reset cleared both latches
 
 
 def test_encoded_sample_is_the_codec_encode_of_the_sample_dicts():
@@ -195,11 +209,11 @@ print(json.dumps([counts(), os.environ['OPENBLAS_NUM_THREADS']]))
 
 
 def _tick_frames(codec, n):
-    """Heartbeat and drive of tick n (an e-stop and re-arm at 300-309)."""
+    """Heartbeat and drive of tick n (an e-stop at 300-304, a reset at 306 and re-arm)."""
     import math
 
     mode = "ESTOP" if 300 <= n < 305 else ("IDLE" if 305 <= n < 310 else "RUN")
-    return [codec.encode("RIG_HEARTBEAT", {"MODE": mode}),
+    return [_reset_frame(codec)] * (n == 306) + [codec.encode("RIG_HEARTBEAT", {"MODE": mode}),
             codec.encode("RIG_DRIVE_CMD", {f"POST_SETPOINT_{c}": 0.01 * math.sin(0.03 * n + k)
                                            for k, c in enumerate(("FL", "FR", "RL", "RR"))})]
 
@@ -243,9 +257,12 @@ def test_drive_sent_ahead_gives_exactly_the_normal_lockstep_frames():
         normal_bus = ScriptedBus(normal, "DAQ_ACCEL_BODY")
         normal_bus.queue = _tick_frames(normal_bus.codec, 0)[:1]  # the heartbeat that starts the plant
         for bus in (normal_bus, AheadBus("DAQ_ACCEL_BODY")):
-            r = PlantRunner(Plant(build_settings({"plant": {"model": model}})), bus, Codec(), "lockstep",
+            r = PlantRunner(Plant(build_settings({"plant": {"model": model}}), challenge_seed=CHALLENGE_SEED), bus, Codec(),
+                            "lockstep",
                             lockstep_timeout_s=1e-4, max_samples=400)
             r.run()
-            out.append((bus.sent, r.lockstep_timeouts, r.early_count, r.plant.shaker.trips))
+            out.append((bus.sent, r.lockstep_timeouts, r.early_count, r.plant.shaker.trips,
+                        (r.plant.driver.resets, r.plant.shaker.resets)))
         assert out[0] == out[1], model
         assert out[0][1] == 0 and out[0][2] >= 390 and out[0][3].get("ESTOP") == 1, (model, out[0][1:])
+        assert out[0][4] == (1, 1)  # the reset cleared both latches

@@ -4,15 +4,20 @@ Pure state machines on the plant's simulated time t [s] (no clock reads, no bus)
 same inputs give the same behaviour in real time and in lockstep.
 
 Heartbeat MODE (RIG_HEARTBEAT): 0 IDLE, 1 ARMED, 2 RUN, 3 SAFE, 4 ESTOP.
-Re-arm rules: an e-stop (both nodes) or a shaker INTERLOCK clears when the heartbeat mode
-*changes to* IDLE or ARMED (ESTOP -> IDLE, RUN -> IDLE, IDLE -> ARMED, ...): the controller
-re-arms. A controller that keeps sending RUN, SAFE or ESTOP keeps the latch, and so does one
-that stays in the same IDLE/ARMED mode it had when the fault came. A shaker HOLD (drive
-timeout: the normal end of a run too) clears on any IDLE or ARMED heartbeat.
+Latches (docs/safety.md): an ESTOP heartbeat, from any sender and in any state, latches the
+driver (fail-safe current) and the shaker (INTERLOCK), and so do the shaker's own interlocks
+(setpoint beyond the stroke, feedback beyond its limit). A latch is cleared only by a
+RIG_RESET frame that answers the latched node's challenge: on each latch the node draws a
+new random nonzero CHALLENGE and publishes it in its status frame (DRV_LATCH,
+SHAKER_STATUS); `rig reset` reads it and sends it back. No heartbeat mode clears a latch,
+so neither a forged IDLE/ARMED pair nor a new run starting does. A wrong or stale answer
+changes nothing (counted in ``bad_resets``). A shaker HOLD (drive timeout: the normal end of
+a run too) is not a latch: it clears on any IDLE or ARMED heartbeat.
 """
 from __future__ import annotations
 
-from collections.abc import Sequence
+import secrets
+from collections.abc import Callable, Sequence
 
 IDLE, ARMED, RUN, SAFE, ESTOP = range(5)
 REARM_MODES = (IDLE, ARMED)
@@ -22,6 +27,23 @@ OFF, READY, RUNNING, INTERLOCK, HOLD = range(5)
 STATE_NAMES = ("OFF", "READY", "RUNNING", "INTERLOCK", "HOLD")
 NONE, SETPOINT_STROKE, FEEDBACK_LIMIT, CAUSE_ESTOP, DRIVE_TIMEOUT = range(5)
 CAUSE_NAMES = ("NONE", "SETPOINT_STROKE", "FEEDBACK_LIMIT", "ESTOP", "DRIVE_TIMEOUT")
+# DRV_LATCH.CAUSE
+LATCH_NONE, LATCH_ESTOP, LATCH_FAULT = range(3)
+LATCH_CAUSE_NAMES = ("NONE", "ESTOP", "FAULT")
+
+
+def random_challenge() -> int:
+    """A latch challenge: uniform over 1..65535 from the OS's random source (0 means
+    "not latched" on the bus, so it is never drawn)."""
+    return 1 + secrets.randbelow(0xFFFF)
+
+
+def seeded_challenges(seed: int) -> Callable[[], int]:
+    """Reproducible challenges (tests that compare two runs frame for frame)."""
+    import random
+
+    rng = random.Random(seed)
+    return lambda: rng.randint(1, 0xFFFF)
 
 
 class Driver:
@@ -32,21 +54,34 @@ class Driver:
       WATCHDOG = 1 and FAILSAFE = 1. It recovers by itself on the next valid command (a
       driver cannot know more; the controller decides whether to go on). At start-up the
       watchdog runs from t = 0, so a driver that never hears a command goes fail-safe.
-    - E-stop: an ESTOP heartbeat -> fail-safe current (FAILSAFE = 1) until re-arm (module doc).
+    - E-stop: an ESTOP heartbeat -> fail-safe current (FAILSAFE = 1), latched (``latched``,
+      DRV_LATCH) until a RIG_RESET answers ``challenge`` (module doc).
     """
 
-    def __init__(self, n: int, watchdog_s: float, failsafe_a: float, i_min: float, i_max: float):
+    def __init__(self, n: int, watchdog_s: float, failsafe_a: float, i_min: float, i_max: float,
+                 challenge: Callable[[], int] = random_challenge):
         self.n = n
         self.watchdog_s = watchdog_s
         self.failsafe_a = min(max(failsafe_a, i_min), i_max)
         self.i_min, self.i_max = i_min, i_max
         self.cmd = [0.0] * n
         self.last_cmd_t = 0.0
-        self.estop = False
+        self.latched = False
+        self.cause = LATCH_NONE
+        self.challenge = 0
+        self._draw = challenge
         self.watchdog = False
         self.failsafe = False
         self.mode: int | None = None  # the last RIG_HEARTBEAT MODE (None: none yet)
         self.trips = 0
+        self.latches = 0
+        self.resets = 0
+        self.bad_resets = 0
+
+    @property
+    def estop(self) -> bool:
+        """True while latched at the fail-safe current."""
+        return self.latched
 
     def on_command(self, t: float, currents: Sequence[float]) -> None:
         lo, hi = self.i_min, self.i_max
@@ -54,11 +89,26 @@ class Driver:
         self.last_cmd_t = t
 
     def on_heartbeat(self, t: float, mode: int) -> None:
-        if mode == ESTOP:
-            self.estop = True
-        elif mode in REARM_MODES and mode != self.mode:
-            self.estop = False
+        if mode == ESTOP and not self.latched:
+            self.latched, self.cause, self.challenge = True, LATCH_ESTOP, self._draw()
+            self.latches += 1
         self.mode = mode
+
+    def on_reset(self, t: float, challenge: int) -> bool:
+        """A RIG_RESET: clears the latch when ``challenge`` is the one published. Returns True
+        when it cleared."""
+        if not self.latched:
+            return False
+        if int(challenge) != self.challenge:
+            self.bad_resets += 1
+            return False
+        self.latched, self.cause, self.challenge = False, LATCH_NONE, 0
+        self.resets += 1
+        return True
+
+    def latch_values(self) -> list[int]:
+        """DRV_LATCH values: LATCHED, CAUSE, CHALLENGE."""
+        return [int(self.latched), self.cause, self.challenge]
 
     def update(self, t: float) -> list[float]:
         """Coil current setpoints from time t on [A] (command, or fail-safe)."""
@@ -80,12 +130,13 @@ class Shaker:
     DRIVE_TIMEOUT) when no valid drive came for `drive_timeout_s` while RUNNING: the posts
     hold the last setpoint for `hold_s`, then ramp to neutral at `ramp_rate`; INTERLOCK on a
     setpoint beyond +-stroke (SETPOINT_STROKE), post feedback beyond +-feedback_limit
-    (FEEDBACK_LIMIT) or an ESTOP heartbeat (ESTOP): the posts ramp to neutral. HOLD and
-    INTERLOCK latch until re-arm (module doc), then READY. Drives are ignored while latched.
+    (FEEDBACK_LIMIT) or an ESTOP heartbeat (ESTOP): the posts ramp to neutral. INTERLOCK
+    latches until a RIG_RESET answers ``challenge`` (module doc), then READY; HOLD until the
+    next IDLE or ARMED heartbeat. Drives are ignored in INTERLOCK and HOLD.
     """
 
     def __init__(self, n: int, stroke: float, feedback_limit: float, drive_timeout_s: float, hold_s: float,
-                 ramp_rate: float, dt: float):
+                 ramp_rate: float, dt: float, challenge: Callable[[], int] = random_challenge):
         self.n = n
         self.stroke = stroke
         self.feedback_limit = feedback_limit
@@ -100,24 +151,47 @@ class Shaker:
         self.hold_t = 0.0
         self.mode: int | None = None  # the last RIG_HEARTBEAT MODE (None: none yet)
         self.trips: dict[str, int] = {}
+        self.challenge = 0
+        self._draw = challenge
+        self.resets = 0
+        self.bad_resets = 0
 
     def _latch(self, t: float, state: int, cause: int) -> None:
         if self.state in (INTERLOCK, HOLD) and not (state == INTERLOCK and self.state == HOLD):
             return  # keep the first cause (HOLD may still escalate to INTERLOCK)
         self.state, self.cause = state, cause
         self.hold_t = t
+        if state == INTERLOCK:
+            self.challenge = self._draw()
         name = CAUSE_NAMES[cause]
         self.trips[name] = self.trips.get(name, 0) + 1
 
     def on_heartbeat(self, t: float, mode: int) -> None:
         if mode == ESTOP:
             self._latch(t, INTERLOCK, CAUSE_ESTOP)
-        elif mode in REARM_MODES and ((self.state == INTERLOCK and mode != self.mode) or self.state == HOLD):
+        elif mode in REARM_MODES and self.state == HOLD:
             self.state, self.cause = READY, NONE
             self.target = [0.0] * self.n
         elif self.state == OFF:
             self.state = READY
         self.mode = mode
+
+    def on_reset(self, t: float, challenge: int) -> bool:
+        """A RIG_RESET: clears INTERLOCK (to READY, posts ramping to neutral) when
+        ``challenge`` is the one published. Returns True when it cleared."""
+        if self.state != INTERLOCK:
+            return False
+        if int(challenge) != self.challenge:
+            self.bad_resets += 1
+            return False
+        self.state, self.cause, self.challenge = READY, NONE, 0
+        self.target = [0.0] * self.n
+        self.resets += 1
+        return True
+
+    def status_values(self) -> list[int]:
+        """SHAKER_STATUS values: STATE, CAUSE, CHALLENGE."""
+        return [self.state, self.cause, self.challenge]
 
     def on_drive(self, t: float, setpoints: Sequence[float]) -> None:
         if self.state in (INTERLOCK, HOLD):

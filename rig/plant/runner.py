@@ -17,7 +17,8 @@ Clocks (docs/contract.md, "Plant protocol"):
 Frames with a bad CRC, wrong length, unknown ID, stale age (real time only: in lockstep
 time is simulated and the SAMPLE_ECHO says a command is current) or counter fault are
 counted by the codec and ignored. Frames that other plant-side nodes send (DAQ, status) are ignored
-without decoding. Nothing a frame holds can raise out of the loop.
+without decoding. A valid RIG_RESET goes to the nodes (each checks its own latch challenge,
+rig.plant.nodes) and is answered at once with SHAKER_STATUS and DRV_LATCH. Nothing a frame holds can raise out of the loop.
 """
 from __future__ import annotations
 
@@ -38,7 +39,7 @@ DRIVE, ANSWER = 1, 2  # `PlantRunner.handle` results
 RESYNC_PERIODS = 5
 POLL_S = 0.1  # longest blocking wait, so a stop request is seen quickly
 PLANT_SENT = ("DAQ_ACCEL_BODY", "DAQ_ACCEL_WHEEL", "DAQ_DEFLECTION", "DAQ_POST", "DAQ_TYRE_LOAD", "BENCH_FORCE",
-              "DRV_STATUS", "SHAKER_STATUS")
+              "DRV_STATUS", "SHAKER_STATUS", "DRV_LATCH")
 
 
 class PlantRunner:
@@ -67,6 +68,9 @@ class PlantRunner:
         self._hb_id = codec.frame_id("RIG_HEARTBEAT")
         self._dmp_id = codec.frame_id("RIG_DAMPER_CMD")
         self._drv_id = codec.frame_id("RIG_DRIVE_CMD")
+        self._rst_id = codec.frame_id("RIG_RESET") if "RIG_RESET" in codec.names else None
+        self.resets = 0
+        self.ignored = 0
         self._ignore = frozenset(codec.frame_id(n) for n in PLANT_SENT if n in codec.names)
         self._decode = codec.decode
         self._frames: list[can.Message] = []
@@ -97,7 +101,8 @@ class PlantRunner:
         current sample (lockstep's go signal), DRIVE for a valid RIG_DRIVE_CMD, else 0."""
         self.received += 1
         aid = msg.arbitration_id
-        if aid in self._ignore:
+        if aid in self._ignore and not (msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame):
+            self.ignored += 1  # another plant-side node's frame (not for the plant to check)
             return 0
         try:
             fr = self._decode(msg, time.time() if self.check_age else None)
@@ -119,7 +124,23 @@ class PlantRunner:
             self.seen_heartbeat = True
             plant.end_tick()
             plant.on_heartbeat(int(fr.values["MODE"]))
+        elif aid == self._rst_id:
+            self.resets += 1
+            plant.on_reset(fr.values)
+            self.send_latch_status()
         return 0
+
+    def send_latch_status(self) -> None:
+        """SHAKER_STATUS and DRV_LATCH now, out of their cycle (the answer to a RIG_RESET:
+        `rig reset` reads the challenges and sees the latch clear without waiting for a
+        cycle, which a lockstep plant without a controller takes 0.5 s a sample to reach)."""
+        frames = [self._status_encoders[name](values) for name, values in self.plant.latch_status_values()]
+        for msg in frames:
+            try:
+                self.bus.send(msg)
+                self.sent += 1
+            except can.CanError:
+                self.tx_errors += 1
 
     def encode_sample(self) -> None:
         """Encode the frames of the plant's current sample (sent by `send_sample`). DAQ (and
@@ -248,8 +269,10 @@ class PlantRunner:
         drops = ", ".join(f"{k} {v}" for k, v in self.codec.drops.items())
         p = self.plant
         return (f"samples {p.n} ({p.n * p.dt:.3f} s simulated), frames sent {self.sent}, received {self.received}, "
+                f"ignored {self.ignored}, "
                 f"dropped: {drops}; lockstep timeouts {self.lockstep_timeouts}, early steps {self.early_count}, overruns {self.overruns}, "
-                f"tx errors {self.tx_errors}, decode errors {self.decode_errors}, driver watchdog trips {p.driver.trips}, shaker trips {p.shaker.trips or 0}")
+                f"tx errors {self.tx_errors}, decode errors {self.decode_errors}, driver watchdog trips {p.driver.trips}, shaker trips {p.shaker.trips or 0}, "
+                f"resets {self.resets} (cleared: driver {p.driver.resets}, shaker {p.shaker.resets}; wrong challenge: driver {p.driver.bad_resets}, shaker {p.shaker.bad_resets})")
 
 
 def serve(plant: Plant, bus_spec: str | None, clock: str, *, lockstep_timeout_s: float, spin_s: float,

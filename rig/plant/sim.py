@@ -17,7 +17,7 @@ from rig import CORNERS
 from rig.codec import corner_signals
 from rig.plant.lag import CoilLag
 from rig.plant.models import make_model
-from rig.plant.nodes import Driver, Shaker
+from rig.plant.nodes import Driver, Shaker, random_challenge, seeded_challenges
 from rig.plant.settings import PlantSettings
 
 NOISE_KEYS = {
@@ -30,14 +30,19 @@ NOISE_KEYS = {
 _BLOCK = 512
 STATUS_SIGNALS = {
     "DRV_STATUS": (*corner_signals("COIL_CURRENT"), "WATCHDOG", "FAULT", "FAILSAFE"),
-    "SHAKER_STATUS": ("STATE", "CAUSE"),
+    "SHAKER_STATUS": ("STATE", "CAUSE", "CHALLENGE"),
+    "DRV_LATCH": ("LATCHED", "CAUSE", "CHALLENGE"),
 }
 
 
 class Plant:
-    """See module doc. `drv_period_s`/`shaker_period_s` are the status frames' cycle times."""
+    """See module doc. `drv_period_s`/`shaker_period_s` are the status frames' cycle times
+    (DRV_LATCH goes with SHAKER_STATUS). `challenge_seed`: None draws the latch challenges
+    from the OS's random source (a restarted plant never repeats a challenge); an int makes
+    them reproducible (tests comparing runs frame for frame)."""
 
-    def __init__(self, settings: PlantSettings, drv_period_s: float = 0.010, shaker_period_s: float = 0.020):
+    def __init__(self, settings: PlantSettings, drv_period_s: float = 0.010, shaker_period_s: float = 0.020,
+                 challenge_seed: int | None = None):
         self.settings = settings
         self.model = model = make_model(settings)
         self.dt = dt = settings.dt
@@ -47,11 +52,12 @@ class Plant:
         self.damper = settings.damper
         self.coils = [CoilLag(settings.lag) for _ in model.corners]
         drv = settings.section("driver")
+        draw = random_challenge if challenge_seed is None else seeded_challenges(challenge_seed)
         self.driver = Driver(len(CORNERS), drv["watchdog_s"], drv["failsafe_current_a"], self.damper.i_min,
-                             self.damper.i_max)
+                             self.damper.i_max, challenge=draw)
         sh, posts = settings.section("shaker"), settings.section("posts")
         self.shaker = Shaker(len(CORNERS), posts["stroke_m"], sh["feedback_limit_m"], sh["drive_timeout_s"],
-                             sh["hold_s"], sh["ramp_rate_mps"], dt)
+                             sh["hold_s"], sh["ramp_rate_mps"], dt, challenge=draw)
         self.drv_every = max(1, round(drv_period_s / dt))
         self.shaker_every = max(1, round(shaker_period_s / dt))
         # sensors
@@ -102,6 +108,12 @@ class Plant:
     def on_heartbeat(self, mode: int) -> None:
         self.driver.on_heartbeat(self.t, mode)
         self.shaker.on_heartbeat(self.t, mode)
+
+    def on_reset(self, values: dict) -> tuple[bool, bool]:
+        """A RIG_RESET: each node checks its own challenge. Returns (driver cleared, shaker
+        cleared)."""
+        return (self.driver.on_reset(self.t, values["DRV_CHALLENGE"]),
+                self.shaker.on_reset(self.t, values["SHAKER_CHALLENGE"]))
 
     def on_damper_cmd(self, values: dict) -> None:
         currents = (values["COIL_CURRENT_FL"], values["COIL_CURRENT_FR"], values["COIL_CURRENT_RL"],
@@ -219,15 +231,20 @@ class Plant:
 
     def status_values(self) -> list[tuple[str, list]]:
         """The node status frames due at sample n, as (message, values in the order of
-        `sample_signals[message]`): DRV_STATUS every drv_every samples, SHAKER_STATUS every
-        shaker_every."""
+        `sample_signals[message]`): DRV_STATUS every drv_every samples, SHAKER_STATUS and
+        DRV_LATCH every shaker_every."""
         out = []
         n = self.n
         if n % self.drv_every == 0:
             out.append(("DRV_STATUS", self.drv_status_values()))
         if n % self.shaker_every == 0:
-            out.append(("SHAKER_STATUS", [self.shaker.state, self.shaker.cause]))
+            out += self.latch_status_values()
         return out
+
+    def latch_status_values(self) -> list[tuple[str, list]]:
+        """SHAKER_STATUS and DRV_LATCH: the nodes' states and latch challenges (also sent
+        at once when a RIG_RESET comes, so `rig reset` need not wait for a cycle)."""
+        return [("SHAKER_STATUS", self.shaker.status_values()), ("DRV_LATCH", self.driver.latch_values())]
 
     def sample_values(self) -> list[tuple[str, list]]:
         """Frames of sample n in send order, each as (message, values in the order of

@@ -324,6 +324,14 @@ def _release(log, target, loop, result, bus, plant) -> None:
         plant.stop(grace=1.0)  # idempotent; removes the channel now that we have left it
 
 
+def _latch_hint(cfg: RunConfig, result) -> str:
+    """The run's message; after an ESTOP on a plant this run did not start, with the way out:
+    the ESTOP heartbeats latched the shaker and the driver (docs/safety.md)."""
+    if cfg.bus is not None and result.mode.name == "ESTOP":
+        return f"{result.message}; the shaker and the driver stay latched: rig reset --bus {cfg.bus}"
+    return result.message
+
+
 def summarise(cfg: RunConfig, result, profile, bus_spec: str, rt_info: dict) -> dict:
     """The `--json` object: config, exit reason, per-corner metrics, frame counts sent,
     received and dropped by reason, deadline misses, latency, wall time."""
@@ -340,7 +348,7 @@ def summarise(cfg: RunConfig, result, profile, bus_spec: str, rt_info: dict) -> 
         "controller": cfg.controller, "profile": cfg.profile, "plant": cfg.plant,
         "clock": cfg.clock, "rate_hz": cfg.rate, "duration_s": profile.duration_s,
         "bus": bus_spec, "log": cfg.log,
-        "exit_reason": result.reason, "message": result.message, "final_mode": result.mode.name,
+        "exit_reason": result.reason, "message": _latch_hint(cfg, result), "final_mode": result.mode.name,
         "ok": result.ok,
         "metrics": corner_metrics(history, cfg.rate, bump=bump, corners=corners),
         "frames": {

@@ -325,3 +325,16 @@ def test_reset_frame_fields_are_the_two_challenges():
     msg = codec.encode("RIG_RESET", {"SHAKER_CHALLENGE": 0xFFFF, "DRV_CHALLENGE": 1})
     back = Codec().decode(msg)
     assert back.values["SHAKER_CHALLENGE"] == 0xFFFF and back.values["DRV_CHALLENGE"] == 1
+
+
+def test_an_estop_on_a_joined_plant_says_how_to_clear_the_latch():
+    from types import SimpleNamespace
+
+    from rig.runner import _latch_hint
+    from rig.safety import Mode
+
+    result = SimpleNamespace(mode=Mode.ESTOP, message="body acceleration 60.0 m/s^2 at FL beyond the limit")
+    joined = _latch_hint(RunConfig(bus="rigvbus:bench"), result)
+    assert joined.endswith("; the shaker and the driver stay latched: rig reset --bus rigvbus:bench")
+    assert _latch_hint(RunConfig(), result) == result.message  # its own plant ends with the run
+    assert _latch_hint(RunConfig(bus="rigvbus:bench"), SimpleNamespace(mode=Mode.SAFE, message="x")) == "x"

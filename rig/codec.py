@@ -452,7 +452,7 @@ class Codec:
         self._resyncs: dict[int, deque] = {}
         self.integrity_faults: dict[str, int] = {}
         """Second-sender detections per message (see `on_integrity`)."""
-        self.on_integrity = None
+        self.on_integrity: Callable[[str, str], None] | None = None
         """Called as ``on_integrity(message, detail)`` when a message's counter looks like two
         senders (INTEGRITY_RESYNCS unexplained counter faults within INTEGRITY_WINDOW_S)."""
         for spec in self._by_name.values():

@@ -394,7 +394,7 @@ def main(argv: list[str] | None = None) -> int:
         print("\n".join(lines_bus))
         print(f"  loop: exit {bus['loop_exit']}, {bus['loop_samples']} samples, bus-integrity faults "
               f"{bus['integrity_faults']} (trip SAFE in rig run), ring overruns {bus['loop_overrun']}")
-        print(f"codec phase (in-process receiver, stale included): "
+        print("codec phase (in-process receiver, stale included): "
               + ", ".join(f"{k} {v}" for k, v in sorted(codec["sent"].items())))
         print("\n".join(lines_codec))
         print("every frame counted by reason" if ok else "MISMATCH: see above")

@@ -60,13 +60,13 @@ def test_rig_run_and_rig_report_count_and_warn(tmp_path):
     assert set(sat) == {"TYRE_LOAD_FL"}, sat
     # P(|N(0, 6000)| > 8190) = 17 %: of ~560 samples some, not all
     assert 0 < sat["TYRE_LOAD_FL"] < summary["samples"]
-    warned = [l for l in run.stderr.splitlines() if "warning: TYRE_LOAD_FL sat at an end" in l]
+    warned = [line for line in run.stderr.splitlines() if "warning: TYRE_LOAD_FL sat at an end" in line]
     assert len(warned) == 1 and f"in {sat['TYRE_LOAD_FL']} frames" in warned[0]
     rep = subprocess.run([sys.executable, "-m", "rig.cli", "report", str(log), "--no-plots", "--json"],
                          capture_output=True, text=True, timeout=120)
     assert rep.returncode == 0, rep.stderr
     assert json.loads(rep.stdout)["saturated"] == sat
-    assert sum("rig report: warning: TYRE_LOAD_FL sat at an end" in l for l in rep.stderr.splitlines()) == 1
+    assert sum("rig report: warning: TYRE_LOAD_FL sat at an end" in line for line in rep.stderr.splitlines()) == 1
 
 
 def test_report_of_a_log_without_summary_counts_the_sample_records(tmp_path):

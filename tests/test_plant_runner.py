@@ -6,9 +6,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from rig.codec import Codec
+from rig.plant.nodes import seeded_challenges
 from rig.plant.runner import ANSWER, PlantRunner
 from rig.plant.settings import build_settings
-from rig.plant.nodes import seeded_challenges
 from rig.plant.sim import Plant
 
 CHALLENGE_SEED = 5

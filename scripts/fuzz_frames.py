@@ -282,20 +282,26 @@ def bus_phase(frames: int, seed: int, rate: float, say) -> dict:
         bus = open_bus(plant.bus_spec)
         tune_for_lockstep(bus)
         codec = Codec()
-        loop = RigLoop(bus, core, codec, LoopOptions(clock="lockstep", keep_history=False, integrity_trip=False,
-                                                     max_duration=frames / rate + 120.0), None, plant.alive)
+        # no wall-time limit: the loop runs until the sender is done (a loaded machine sends slowly)
+        loop = RigLoop(bus, core, codec, LoopOptions(clock="lockstep", keep_history=False, integrity_trip=False),
+                       None, plant.alive)
         child: dict = {}
+        procs: list[subprocess.Popen] = []
 
         def fuzz():
             while loop.stats.samples < 20 and not core.finished:
                 time.sleep(0.01)
+            if core.finished:
+                return
             say(f"fuzzing {frames} frames at {rate:g}/s into {plant.bus_spec}")
-            proc = subprocess.run([sys.executable, __file__, "--send", plant.bus_spec, "--frames", str(frames),
-                                   "--seed", str(seed), "--rate", str(rate)],
-                                  capture_output=True, text=True)
-            child["rc"], child["stderr"] = proc.returncode, proc.stderr
+            proc = subprocess.Popen([sys.executable, __file__, "--send", plant.bus_spec, "--frames", str(frames),
+                                     "--seed", str(seed), "--rate", str(rate)],
+                                    stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            procs.append(proc)
+            out, err = proc.communicate()
+            child["rc"], child["stderr"] = proc.returncode, err
             try:
-                child.update(json.loads(proc.stdout.strip().splitlines()[-1]))
+                child.update(json.loads(out.strip().splitlines()[-1]))
             except (ValueError, IndexError):
                 pass
             time.sleep(0.5)  # the receivers read what is still queued
@@ -306,14 +312,17 @@ def bus_phase(frames: int, seed: int, rate: float, say) -> dict:
         try:
             result = loop.run()
         finally:
-            th.join(5)
+            for proc in procs:  # the loop ended before the sender (a trip): stop sending
+                if proc.poll() is None:
+                    proc.terminate()
+            th.join(30)
             stats = getattr(bus, "stats", {}) or {}
             overrun = stats.get("overrun", 0) if isinstance(stats, dict) else 0
             bus.shutdown()
         plant.stop(cleanup=False)
         plant_counts = _plant_counts(plant.report_line())
     if child.get("rc") != 0 or "expected" not in child:
-        raise SystemExit(f"fuzz_frames: the sender failed: {child.get('stderr', '').strip()[-500:]}")
+        raise SystemExit(f"fuzz_frames: the sender failed (exit {child.get('rc')}): {child.get('stderr', '').strip()[-500:]}")
     loop_counts = {r: n for r, n in codec.drops.items() if n}
     bench = codec.drops_by_message.get(LOOP_STREAM, {})
     loop_counts["accepted"] = loop.stats.received.get(LOOP_STREAM, 0) - sum(bench.values())

@@ -767,8 +767,8 @@ class Codec:
         self.drops[reason] += 1
         per = self.drops_by_message.get(where)
         if per is None:
-            if len(self.drops_by_message) >= _MAX_DROP_KEYS:  # a flood of random IDs
-                where = "other"
+            if len(self.drops_by_message) >= _MAX_DROP_KEYS and where not in self._by_name:
+                where = "other"  # a flood of random IDs; the DBC's messages keep their own keys
             per = self.drops_by_message.setdefault(where, dict.fromkeys(DROP_REASONS, 0))
         per[reason] += 1
         return None

@@ -6,7 +6,7 @@ that repeats the challenge each latched node publishes clears it; no heartbeat m
 new run does. This module is the person's side of that exchange:
 
 1. send a RIG_RESET with both challenges 0 (never a valid answer: challenges are nonzero):
-   a query, which the nodes answer with their status frames at once;
+   a query, which the nodes answer with their status frames in their next sample;
 2. read SHAKER_STATUS and DRV_LATCH (their challenges) within ``timeout``;
 3. if anything is latched, send RIG_RESET with the challenges read;
 4. read the status again until the latches are seen cleared (or ``timeout``).

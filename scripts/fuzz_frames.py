@@ -263,7 +263,7 @@ def _plant_counts(line: str | None) -> dict:
         for part in m.group(1).split(","):
             reason, _, n = part.strip().rpartition(" ")
             out[reason] = int(n)
-    for key, pat in (("ignored", r"ignored (\d+)"), ("accepted", r"resets (\d+)")):
+    for key, pat in (("ignored", r"ignored (\d+)"), ("accepted", r"resets (\d+)"), ("tx_errors", r"tx errors (\d+)")):
         m = re.search(pat, line)
         if m:
             out[key] = int(m.group(1))
@@ -325,13 +325,21 @@ def bus_phase(frames: int, seed: int, rate: float, say) -> dict:
         raise SystemExit(f"fuzz_frames: the sender failed (exit {child.get('rc')}): {child.get('stderr', '').strip()[-500:]}")
     loop_counts = {r: n for r, n in codec.drops.items() if n}
     bench = codec.drops_by_message.get(LOOP_STREAM, {})
+    # counter faults: the fuzzer makes them on its own stream only; any others are frames of
+    # the real streams that did not arrive (a plant that could not send under the flood:
+    # its tx errors), reported apart
+    legit = {}
+    for reason in ("counter_skip", "counter_repeat"):
+        legit[reason] = loop_counts.get(reason, 0) - bench.get(reason, 0)
+        loop_counts[reason] = bench.get(reason, 0)
     loop_counts["accepted"] = loop.stats.received.get(LOOP_STREAM, 0) - sum(bench.values())
     loop_counts["second_sender"] = sum(n for name, n in loop.stats.integrity.items() if name in RIG_SENT)
     return {"sent": child["sent"], "expected": child["expected"],
             "counted": {"loop": loop_counts, "plant": plant_counts},
             "loop_exit": result.reason, "loop_samples": loop.stats.samples,
             "integrity_faults": {n: c for n, c in loop.stats.integrity.items() if n not in RIG_SENT},
-            "loop_overrun": overrun, "send_seconds": round(child.get("seconds", 0.0), 2)}
+            "loop_overrun": overrun, "send_seconds": round(child.get("seconds", 0.0), 2),
+            "real_stream_counter_faults": legit, "plant_tx_errors": plant_counts.pop("tx_errors", None)}
 
 
 # -- phase 2: one in-process receiver, stale frames included -----------------------------------
@@ -403,6 +411,8 @@ def main(argv: list[str] | None = None) -> int:
         print("\n".join(lines_bus))
         print(f"  loop: exit {bus['loop_exit']}, {bus['loop_samples']} samples, bus-integrity faults "
               f"{bus['integrity_faults']} (trip SAFE in rig run), ring overruns {bus['loop_overrun']}")
+        print(f"  real streams (not fuzzed): counter faults at the loop {bus['real_stream_counter_faults']}, "
+              f"plant tx errors {bus['plant_tx_errors']} (frames the plant could not send)")
         print("codec phase (in-process receiver, stale included): "
               + ", ".join(f"{k} {v}" for k, v in sorted(codec["sent"].items())))
         print("\n".join(lines_codec))

@@ -33,5 +33,8 @@ def test_ten_thousand_fuzzed_frames_are_each_counted_by_reason():
         assert loop.get(reason, 0) > 0 and plant.get(reason, 0) > 0, reason
     assert codec["expected"]["codec"]["stale"] == codec["sent"]["stale"]
     assert bus["loop_overrun"] == 0 and out["ok"] and proc.returncode == 0
+    # the fuzzed frames left the real streams alone: a real frame lost is one the plant
+    # could not send (a send error under the flood), never one the fuzz displaced
+    assert sum(bus["real_stream_counter_faults"].values()) <= bus["plant_tx_errors"]
     # the flood of interleaved counters on one message is what a second sender looks like
     assert bus["integrity_faults"].get("BENCH_FORCE", 0) > 0

@@ -18,7 +18,8 @@ Frames with a bad CRC, wrong length, unknown ID, stale age (real time only: in l
 time is simulated and the SAMPLE_ECHO says a command is current) or counter fault are
 counted by the codec and ignored. Frames that other plant-side nodes send (DAQ, status) are ignored
 without decoding. A valid RIG_RESET goes to the nodes (each checks its own latch challenge,
-rig.plant.nodes) and is answered at once with SHAKER_STATUS and DRV_LATCH. Nothing a frame holds can raise out of the loop.
+rig.plant.nodes) and is answered with SHAKER_STATUS and DRV_LATCH in the next sample
+encoded (`Plant.on_reset`). Nothing a frame holds can raise out of the loop.
 """
 from __future__ import annotations
 
@@ -127,20 +128,7 @@ class PlantRunner:
         elif aid == self._rst_id:
             self.resets += 1
             plant.on_reset(fr.values)
-            self.send_latch_status()
         return 0
-
-    def send_latch_status(self) -> None:
-        """SHAKER_STATUS and DRV_LATCH now, out of their cycle (the answer to a RIG_RESET:
-        `rig reset` reads the challenges and sees the latch clear without waiting for a
-        cycle, which a lockstep plant without a controller takes 0.5 s a sample to reach)."""
-        frames = [self._status_encoders[name](values) for name, values in self.plant.latch_status_values()]
-        for msg in frames:
-            try:
-                self.bus.send(msg)
-                self.sent += 1
-            except can.CanError:
-                self.tx_errors += 1
 
     def encode_sample(self) -> None:
         """Encode the frames of the plant's current sample (sent by `send_sample`). DAQ (and

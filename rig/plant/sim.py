@@ -103,6 +103,7 @@ class Plant:
         self._fb4 = [0.0] * len(CORNERS)
         self.setpoints = [0.0] * len(CORNERS)
         self.currents_cmd = [0.0] * len(CORNERS)
+        self._latch_status_due = False  # a RIG_RESET came: the next sample answers it
 
     # ---------------------------------------------------------------- inputs
     def on_heartbeat(self, mode: int) -> None:
@@ -110,8 +111,11 @@ class Plant:
         self.shaker.on_heartbeat(self.t, mode)
 
     def on_reset(self, values: dict) -> tuple[bool, bool]:
-        """A RIG_RESET: each node checks its own challenge. Returns (driver cleared, shaker
-        cleared)."""
+        """A RIG_RESET: each node checks its own challenge, and the next sample carries
+        SHAKER_STATUS and DRV_LATCH whatever their cadence (the answer `rig reset` waits
+        for; sent in the sample, not at once, so the rolling counters of the frames already
+        encoded stay in order). Returns (driver cleared, shaker cleared)."""
+        self._latch_status_due = True
         return (self.driver.on_reset(self.t, values["DRV_CHALLENGE"]),
                 self.shaker.on_reset(self.t, values["SHAKER_CHALLENGE"]))
 
@@ -237,13 +241,14 @@ class Plant:
         n = self.n
         if n % self.drv_every == 0:
             out.append(("DRV_STATUS", self.drv_status_values()))
-        if n % self.shaker_every == 0:
+        if n % self.shaker_every == 0 or self._latch_status_due:
+            self._latch_status_due = False
             out += self.latch_status_values()
         return out
 
     def latch_status_values(self) -> list[tuple[str, list]]:
-        """SHAKER_STATUS and DRV_LATCH: the nodes' states and latch challenges (also sent
-        at once when a RIG_RESET comes, so `rig reset` need not wait for a cycle)."""
+        """SHAKER_STATUS and DRV_LATCH: the nodes' states and latch challenges (also in the
+        sample after a RIG_RESET, so `rig reset` need not wait for their cycle)."""
         return [("SHAKER_STATUS", self.shaker.status_values()), ("DRV_LATCH", self.driver.latch_values())]
 
     def sample_values(self) -> list[tuple[str, list]]:

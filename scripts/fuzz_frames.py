@@ -277,7 +277,9 @@ def bus_phase(frames: int, seed: int, rate: float, say) -> dict:
     from rig.virtual_rig import PlantProcess
 
     with PlantProcess("quarter", "lockstep") as plant:
-        cfg = RunConfig(controller="passive", duration=3600.0, clock="lockstep", bus=plant.bus_spec)
+        # a flood on a loaded machine may stall the lockstep plant for seconds: no sensor timeout
+        cfg = RunConfig(controller="passive", duration=3600.0, clock="lockstep", bus=plant.bus_spec,
+                        sensor_timeout=100000)
         core, _, _ = build_core(cfg)
         bus = open_bus(plant.bus_spec)
         tune_for_lockstep(bus)
@@ -322,7 +324,8 @@ def bus_phase(frames: int, seed: int, rate: float, say) -> dict:
         plant.stop(cleanup=False)
         plant_counts = _plant_counts(plant.report_line())
     if child.get("rc") != 0 or "expected" not in child:
-        raise SystemExit(f"fuzz_frames: the sender failed (exit {child.get('rc')}): {child.get('stderr', '').strip()[-500:]}")
+        raise SystemExit(f"fuzz_frames: the sender failed (exit {child.get('rc')}; the loop ended: {result.reason}, "
+                         f"{result.message}): {child.get('stderr', '').strip()[-500:]}")
     loop_counts = {r: n for r, n in codec.drops.items() if n}
     bench = codec.drops_by_message.get(LOOP_STREAM, {})
     # counter faults: the fuzzer makes them on its own stream only; any others are frames of

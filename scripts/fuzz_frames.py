@@ -263,7 +263,8 @@ def _plant_counts(line: str | None) -> dict:
         for part in m.group(1).split(","):
             reason, _, n = part.strip().rpartition(" ")
             out[reason] = int(n)
-    for key, pat in (("ignored", r"ignored (\d+)"), ("accepted", r"resets (\d+)"), ("tx_errors", r"tx errors (\d+)")):
+    for key, pat in (("ignored", r"ignored (\d+)"), ("accepted", r"resets (\d+)"), ("tx_errors", r"tx errors (\d+)"),
+                     ("ring_overruns", r"ring overruns (\d+)")):
         m = re.search(pat, line)
         if m:
             out[key] = int(m.group(1))
@@ -342,7 +343,8 @@ def bus_phase(frames: int, seed: int, rate: float, say) -> dict:
             "loop_exit": result.reason, "loop_samples": loop.stats.samples,
             "integrity_faults": {n: c for n, c in loop.stats.integrity.items() if n not in RIG_SENT},
             "loop_overrun": overrun, "send_seconds": round(child.get("seconds", 0.0), 2),
-            "real_stream_counter_faults": legit, "plant_tx_errors": plant_counts.pop("tx_errors", None)}
+            "real_stream_counter_faults": legit, "plant_tx_errors": plant_counts.pop("tx_errors", None),
+            "plant_overrun": plant_counts.pop("ring_overruns", None)}
 
 
 # -- phase 2: one in-process receiver, stale frames included -----------------------------------
@@ -383,7 +385,9 @@ def compare(phase: dict) -> tuple[bool, list[str]]:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--frames", type=int, default=1_000_000, help="fuzzed frames per phase (default 10^6)")
-    p.add_argument("--rate", type=float, default=20000.0, help="bus phase send rate [frames/s] (default 20000)")
+    p.add_argument("--rate", type=float, default=5000.0,
+                   help="bus phase send rate [frames/s] (default 5000: a receiver descheduled for 3 s on a "
+                        "loaded machine still does not fall a ring of 16384 frames behind)")
     p.add_argument("--seed", type=int, default=1, help="RNG seed of the fuzzer (default 1)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--send", metavar="SPEC", help=argparse.SUPPRESS)
@@ -404,7 +408,7 @@ def main(argv: list[str] | None = None) -> int:
     codec = codec_phase(args.frames, args.seed)
     ok_bus, lines_bus = compare(bus)
     ok_codec, lines_codec = compare(codec)
-    ok = ok_bus and ok_codec and bus["loop_overrun"] == 0
+    ok = ok_bus and ok_codec and bus["loop_overrun"] == 0 and not bus["plant_overrun"]
     if args.json:
         print(json.dumps({"ok": ok, "frames": args.frames, "seed": args.seed, "bus": bus, "codec": codec}))
     else:
@@ -413,7 +417,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  {'receiver':<6} {'outcome':<15} {'expected':>9} {'counted':>9}")
         print("\n".join(lines_bus))
         print(f"  loop: exit {bus['loop_exit']}, {bus['loop_samples']} samples, bus-integrity faults "
-              f"{bus['integrity_faults']} (trip SAFE in rig run), ring overruns {bus['loop_overrun']}")
+              f"{bus['integrity_faults']} (trip SAFE in rig run), ring overruns: loop {bus['loop_overrun']}, "
+              f"plant {bus['plant_overrun']} (frames a receiver lost by falling a ring behind)")
         print(f"  real streams (not fuzzed): counter faults at the loop {bus['real_stream_counter_faults']}, "
               f"plant tx errors {bus['plant_tx_errors']} (frames the plant could not send)")
         print("codec phase (in-process receiver, stale included): "

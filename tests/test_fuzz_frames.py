@@ -32,7 +32,7 @@ def test_ten_thousand_fuzzed_frames_are_each_counted_by_reason():
                    "bad_enum", "counter_skip", "counter_repeat"):
         assert loop.get(reason, 0) > 0 and plant.get(reason, 0) > 0, reason
     assert codec["expected"]["codec"]["stale"] == codec["sent"]["stale"]
-    assert bus["loop_overrun"] == 0 and out["ok"] and proc.returncode == 0
+    assert bus["loop_overrun"] == 0 and bus["plant_overrun"] == 0 and out["ok"] and proc.returncode == 0
     # the fuzzed frames left the real streams alone: a real frame lost is one the plant
     # could not send (a send error under the flood), never one the fuzz displaced
     assert sum(bus["real_stream_counter_faults"].values()) <= bus["plant_tx_errors"]

@@ -256,11 +256,16 @@ class PlantRunner:
     def summary(self) -> str:
         drops = ", ".join(f"{k} {v}" for k, v in self.codec.drops.items())
         p = self.plant
+        try:
+            stats = getattr(self.bus, "stats", None)
+            lost = stats.get("overrun", 0) if isinstance(stats, dict) else 0
+        except Exception:  # a closed bus may not say
+            lost = 0
         return (f"samples {p.n} ({p.n * p.dt:.3f} s simulated), frames sent {self.sent}, received {self.received}, "
                 f"ignored {self.ignored}, "
                 f"dropped: {drops}; lockstep timeouts {self.lockstep_timeouts}, early steps {self.early_count}, overruns {self.overruns}, "
                 f"tx errors {self.tx_errors}, decode errors {self.decode_errors}, driver watchdog trips {p.driver.trips}, shaker trips {p.shaker.trips or 0}, "
-                f"resets {self.resets} (cleared: driver {p.driver.resets}, shaker {p.shaker.resets}; wrong challenge: driver {p.driver.bad_resets}, shaker {p.shaker.bad_resets})")
+                f"ring overruns {lost}, resets {self.resets} (cleared: driver {p.driver.resets}, shaker {p.shaker.resets}; wrong challenge: driver {p.driver.bad_resets}, shaker {p.shaker.bad_resets})")
 
 
 def serve(plant: Plant, bus_spec: str | None, clock: str, *, lockstep_timeout_s: float, spin_s: float,

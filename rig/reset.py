@@ -151,8 +151,8 @@ class Resetter:
             raise RigError(f"no SHAKER_STATUS or DRV_LATCH within {self.timeout:g} s: is a plant on the bus?")
         if not before.latched:
             return ResetResult(before, before, self.sent)
-        shaker_c = before.shaker[2] if before.shaker_latched else 0
-        drv_c = before.driver[2] if before.driver_latched else 0
+        shaker_c = before.shaker[2] if before.shaker is not None and before.shaker_latched else 0
+        drv_c = before.driver[2] if before.driver is not None and before.driver_latched else 0
         self.send_reset(shaker_c, drv_c)
         after = self.read_status(until=lambda s: not s.latched)
         return ResetResult(before, after, self.sent)

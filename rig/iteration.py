@@ -13,10 +13,10 @@ from __future__ import annotations
 import csv
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from functools import lru_cache
+from functools import cache, lru_cache
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
@@ -36,7 +36,7 @@ class IterationError(RigError):
     """A target, drive or option that iteration cannot use (one line)."""
 
 
-@lru_cache(maxsize=None)
+@cache
 def signal_range_si(name: str) -> tuple[float, float, float]:
     """(minimum, maximum, resolution) of a DBC signal in SI units, read from the DBC."""
     import cantools
@@ -197,7 +197,7 @@ class RigSession:
         self.bus_spec = settings.bus
         self.runs: list[dict] = []
 
-    def __enter__(self) -> "RigSession":
+    def __enter__(self) -> RigSession:
         if self.s.bus is None:
             from rig.virtual_rig import PlantProcess
 
@@ -332,7 +332,7 @@ def identify(session: RigSession, channels: list[str], opts: IterateOptions, out
     say(f"identification: random {opts.ident_band[0]:g}-{opts.ident_band[1]:g} Hz ({opts.ident_shape} shape), "
         f"{opts.ident_amplitude_m * 1e3:g} mm RMS, {opts.ident_duration_s:g} s on {', '.join(active)}")
     t0 = time.perf_counter()
-    summary, history = session.run(path, log)
+    _summary, history = session.run(path, log)
     wall = time.perf_counter() - t0
     if opts.ident_from_log and log is not None:  # the same samples, read back from the MCAP log (slow: JSON)
         history = history_from_log(read_log(log))
@@ -425,7 +425,7 @@ def run_iteration(target: Target, settings: RigSettings, opts: IterateOptions, o
             drive = full[:, act_idx]
             path = save_drive_file(DriveProfile(rate, full, {"name": f"drive_{it:02d}"}), out / f"drive_{it:02d}.rsp")
             t0 = time.perf_counter()
-            summary, history = session.run(path, out / f"iteration_{it:02d}.mcap" if opts.log else None)
+            _summary, history = session.run(path, out / f"iteration_{it:02d}.mcap" if opts.log else None)
             run_s = time.perf_counter() - t0
             y = responses(history, target.channels, n)
             err = twr.rms_error_pct(target.data, y, rate, opts.error_band)
@@ -482,7 +482,7 @@ def plot_frf(frf: twr.Frf, inv: twr.Inverse, channels: list[str], inputs, path: 
             axes[0].loglog(f, np.abs(frf.H[band, i, j]), lw=lw, label=lab)
             axes[1].semilogx(f, np.degrees(np.unwrap(np.angle(frf.H[band, i, j]))), lw=lw)
             axes[2].semilogx(f, frf.coherence[band, i, j], lw=lw)
-    for i, c in enumerate(channels):
+    for i in range(len(channels)):
         axes[2].semilogx(f, frf.multiple_coherence[band, i], "k--", lw=0.8)
     s = inv.singular_values[band]
     for k in range(s.shape[1]):

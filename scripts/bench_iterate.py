@@ -27,11 +27,16 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
-
 from controllers import twr
-from rig.iteration import (IterateOptions, RigSession, RigSettings, identify, limit_drive, load_target,
-                           responses)
+from rig.iteration import (
+    IterateOptions,
+    RigSession,
+    RigSettings,
+    identify,
+    limit_drive,
+    load_target,
+    responses,
+)
 from rig.profiles import DriveProfile, save_drive_file
 from rig.runner import RunConfig, execute
 

@@ -71,7 +71,7 @@ def test_iteration_joined_to_a_plant_it_did_not_start_reduces_the_error(quarter_
 
 
 def test_drive_over_the_limits_is_scaled_or_refused(quarter_target, tmp_path):
-    target, _, n = quarter_target
+    target, _, _ = quarter_target
     f = read_rpc3(target)
     big = tmp_path / "big.rsp"
     write_rpc3(big, f.data * 40.0, f.dt, f.names, f.units)  # asks for far more than the posts can give

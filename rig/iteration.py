@@ -425,7 +425,14 @@ def run_iteration(target: Target, settings: RigSettings, opts: IterateOptions, o
             drive = full[:, act_idx]
             path = save_drive_file(DriveProfile(rate, full, {"name": f"drive_{it:02d}"}), out / f"drive_{it:02d}.rsp")
             t0 = time.perf_counter()
-            _summary, history = session.run(path, out / f"iteration_{it:02d}.mcap" if opts.log else None)
+            try:
+                _summary, history = session.run(path, out / f"iteration_{it:02d}.mcap" if opts.log else None)
+            except RigError as exc:
+                if history_best is None:
+                    raise
+                result["stopped"] = f"iteration {it}: {exc}"
+                say(f"stopped: {result['stopped']}; keeping the best drive so far")
+                break
             run_s = time.perf_counter() - t0
             y = responses(history, target.channels, n)
             err = twr.rms_error_pct(target.data, y, rate, opts.error_band)
@@ -434,7 +441,8 @@ def run_iteration(target: Target, settings: RigSettings, opts: IterateOptions, o
                    "scaled": round(k, 4) if k != 1.0 else None, "run_wall_s": round(run_s, 3),
                    "drive": str(path)}
             result["iterations"].append(row)
-            history_best = (y, full)
+            if history_best is None or float(np.max(err)) <= history_best[2]:
+                history_best = (y, full, float(np.max(err)), it)
             if on_iteration:
                 on_iteration(row)
             if np.all(err <= opts.tolerance_pct):
@@ -448,12 +456,13 @@ def run_iteration(target: Target, settings: RigSettings, opts: IterateOptions, o
                 inv = twr.regularised_inverse(frf, opts.band, opts.method, opts.threshold, min_coherence=opts.min_coherence)
             drive = twr.correct(drive, target.data - y, inv, rate, opts.gain, opts.taper_s)
             row["update_s"] = round(time.perf_counter() - t1, 3)
-    y, full = history_best
-    final = DriveProfile(rate, full, {"name": "drive_final"})
+    y, full, _, best_it = history_best
+    result["final_iteration"] = best_it  # the drive with the smallest worst-channel error
+    final = DriveProfile(rate, full, {"name": "drive_final", "iteration": best_it})
     result["drive_final"] = str(save_drive_file(final, out / "drive_final.rsp"))
     save_drive_file(final, out / "drive_final.csv")
     result["response_final"] = str(save_responses_rsp(out / "response_final.rsp", rate, y, target.channels))
-    result["final_rms_error_pct"] = result["iterations"][-1]["rms_error_pct"]
+    result["final_rms_error_pct"] = result["iterations"][best_it - 1]["rms_error_pct"]
     result["drive_peaks"] = final.peaks()
     plot_iterations(result, target, y, out / "iterations.png")
     result["plots"] = [str(out / "frf.png"), str(out / "iterations.png")]

@@ -143,6 +143,6 @@ def run(args) -> int:
         last = result["iterations"][-1]
         state = "converged" if result["converged"] else "not converged"
         print(f"iterate: {state} after {last['iteration']} iteration(s); worst channel "
-              f"{max(last['rms_error_pct'].values()):.2f} % (tolerance {args.tolerance:g} %); "
-              f"drive {result['drive_final']}")
+              f"{max(result['final_rms_error_pct'].values()):.2f} % in iteration {result['final_iteration']} "
+              f"(tolerance {args.tolerance:g} %); drive {result['drive_final']}")
     return 0 if result["converged"] else 4

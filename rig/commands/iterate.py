@@ -14,8 +14,8 @@ CONTROLLERS = ("passive", "skyhook", "II", "I", "lqg")
 def register(subparsers) -> None:
     p = subparsers.add_parser(
         "iterate", help="drive-file iteration: find the post drives that reproduce a measured target",
-        description="Time waveform replication. Identifies the rig (random drive on the posts, H1 FRF from "
-                    "the log), inverts the FRF per frequency (regularised), then iterates: drive -> rig -> "
+        description="Time waveform replication. Identifies the rig (random drive on the posts played and logged, H1 FRF from "
+                    "its record), inverts the FRF per frequency (regularised), then iterates: drive -> rig -> "
                     "response; drive += gain x inverse(target - response), until every channel's RMS error "
                     "(band-passed) is below the tolerance. Every drive is checked against the post limits "
                     "(as `rig profile` does) before it plays. Without --bus it starts one virtual plant for "

@@ -141,3 +141,24 @@ def force_velocity_schedule(
         current[k0:k1] = level
         windows.append((k0 + int(round(settle * rate)), k1, float(level)))
     return BenchSchedule(rate=rate, rod_setpoint=rod, current=current, windows=windows)
+
+
+def lag_repeat_schedule(
+    currents: tuple[float, ...],
+    rate: float = 500.0,
+    velocity: float = 0.004,
+    hold: float = 0.4,
+    amplitude: float | None = None,
+) -> BenchSchedule:
+    """A short lag test that plays the pairs 0 -> I -> 0 of `currents` again (damaged steps
+    of a test, repeated): the same rod speed and hold, a triangle just long enough for the
+    pairs plus 0.3 s of constant speed on each side (at most `amplitude`), two strokes."""
+    if not currents:
+        raise ConfigError("bench schedule: nothing to repeat")
+    block = hold * 2 * len(currents)
+    stroke = block / 0.8 + 0.6
+    amp = velocity * stroke / 2.0
+    if amplitude is not None:
+        amp = min(max(amp, 0.0), amplitude)
+    return lag_test_schedule(rate=rate, velocity=velocity, amplitude=amp, currents=tuple(currents), repeats=1,
+                             hold=hold, wave="triangle")

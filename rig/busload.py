@@ -146,9 +146,12 @@ def bus_load(
     nodes = CONFIGURATIONS[config]
     result = BusLoad(config=config, nodes=nodes, bitrate=rate_bits, rate_hz=rate)
     for message in db.messages:
-        sender = message.senders[0] if message.senders else ""
-        if nodes is not None and sender not in nodes:
+        # a message with several transmitters (BO_TX_BU_) is on a bus where one of them is
+        senders = list(message.senders or ())
+        on_bus = [s for s in senders if nodes is None or s in nodes]
+        if nodes is not None and not on_bus:
             continue
+        sender = on_bus[0] if on_bus else ""
         per_tick = _attr(message.dbc.attributes if message.dbc else None, "RigPerLoopTick", 0)
         if per_tick:
             period = 1.0 / rate

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 from controllers.estimator import SteadyStateEstimator
 from controllers.lag import LagLine
@@ -142,6 +143,17 @@ class FullCarController:
         return self.control.passive(None if meas is None else self._rows(meas), currents)
 
 
+def damper_from_option(damper: str) -> BinghamParams:
+    """The damper a controller assumes: a preset name (controllers.params.DAMPER_PRESETS) or
+    a `rig identify-damper` result file (damper.json: the identified Bingham parameters and
+    the current range they were identified over). ValueError / RigError with one line."""
+    if damper.endswith(".json") or "/" in damper or Path(damper).is_file():
+        from rig.identify import load_damper_result
+
+        return load_damper_result(damper)
+    return damper_preset(damper)
+
+
 def build_controls(controller: str, plant: str = "quarter", rate: float = 500.0,
                    damper: str = "automotive", lag: LagParams | None = None,
                    law_options: dict | None = None, failsafe_current: float = 0.5):
@@ -153,7 +165,7 @@ def build_controls(controller: str, plant: str = "quarter", rate: float = 500.0,
     if controller not in LAW_NAMES:
         raise ValueError(f"unknown controller {controller!r}; known: {', '.join(LAW_NAMES)}")
     dt = 1.0 / rate
-    bingham = damper_preset(damper)
+    bingham = damper_from_option(damper)
     lag = lag or LagParams()
     options = dict(law_options or {})
     if plant == "full" and controller in FULL_CAR_CONTROLLERS and options.get("predictor") != "quarter":

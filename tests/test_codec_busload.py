@@ -65,7 +65,10 @@ def test_configurations_hold_the_right_frames():
     every = {row.name for row in bus_load("all").rows}
     assert every == {m.name for m in db.messages}
     assert "BENCH_FORCE" not in rig and "BENCH_FORCE" in bench
-    assert not any(name.startswith("DAQ_") for name in bench)
+    # the DAQ sample frames are not on the bench; DAQ_TIMING has two transmitters (DAQ and
+    # BENCH, BO_TX_BU_) and is on both buses
+    assert not any(name.startswith("DAQ_") for name in bench - {"DAQ_TIMING"})
+    assert "DAQ_TIMING" in rig and "DAQ_TIMING" in bench
     assert {"RIG_HEARTBEAT", "RIG_DAMPER_CMD", "RIG_DRIVE_CMD", "DRV_STATUS", "SHAKER_STATUS"} <= rig & bench
     assert set(CONFIGURATIONS) == {"4-post", "bench", "all"}
 
@@ -73,8 +76,8 @@ def test_configurations_hold_the_right_frames():
 def test_load_is_the_sum_of_frames_over_their_periods():
     load = bus_load("4-post", rate_hz=500)
     # 7 x 8-byte frames and a 2-byte heartbeat per 2 ms tick, DRV_STATUS 8 bytes / 10 ms,
-    # SHAKER_STATUS 5 bytes / 20 ms, DRV_LATCH 4 bytes / 20 ms, RIG_RESET 6 bytes / 100 ms at most
-    expected = (7 * 135 + 75) / 2e-3 + 135 / 10e-3 + 105 / 20e-3 + 95 / 20e-3 + 115 / 100e-3
+    # SHAKER_STATUS 5 bytes / 20 ms, DRV_LATCH 4 bytes / 20 ms, RIG_RESET 6 bytes / 100 ms at most, DAQ_TIMING 8 bytes / 100 ms
+    expected = (7 * 135 + 75) / 2e-3 + 135 / 10e-3 + 105 / 20e-3 + 95 / 20e-3 + 115 / 100e-3 + 135 / 100e-3
     assert load.bits_per_second == pytest.approx(expected)
     assert load.load == pytest.approx(expected / 1e6)
 

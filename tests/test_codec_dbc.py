@@ -10,10 +10,10 @@ from rig.codec import Codec, load_database
 
 DESIGN_MESSAGES = {
     "RIG_DAMPER_CMD", "RIG_DRIVE_CMD", "RIG_HEARTBEAT", "DAQ_ACCEL_BODY", "DAQ_ACCEL_WHEEL",
-    "DAQ_DEFLECTION", "DAQ_POST", "DAQ_TYRE_LOAD", "DRV_STATUS", "SHAKER_STATUS", "BENCH_FORCE",
+    "DAQ_DEFLECTION", "DAQ_POST", "DAQ_TYRE_LOAD", "DRV_STATUS", "SHAKER_STATUS", "BENCH_FORCE", "DAQ_TIMING",
 }
 # beyond DESIGN.md's table: the latch reset (docs/safety.md)
-EXTRA_MESSAGES = {"RIG_RESET", "DRV_LATCH"}
+EXTRA_MESSAGES = {"RIG_RESET", "DRV_LATCH", "DAQ_TIMING"}
 # DESIGN.md: the quantisation stays at or below the sensor noise (plant defaults, [sensors]:
 # 0.02 m/s^2, 0.05 mm, 1 mA, 1 N; bench rod velocity 0.1 mm/s): the quantisation std of a
 # step q is q / sqrt(12)

@@ -39,6 +39,8 @@ def _cases(codec: Codec) -> list[dict]:
         "SHAKER_STATUS": {"STATE": "INTERLOCK", "CAUSE": "SETPOINT_STROKE", "CHALLENGE": 0xBEEF},
         "DRV_LATCH": {"LATCHED": 1, "CAUSE": "ESTOP", "CHALLENGE": 0x1234},
         "RIG_RESET": {"SHAKER_CHALLENGE": 0xBEEF, "DRV_CHALLENGE": 0x1234},
+        "DAQ_TIMING": {"LATE_SAMPLES": 1234, "OVERRUNS": 21, "LATE_MAX": 0.0123, "FIRST_LATE_AGE": 40,
+                       "LAST_LATE_AGE": 4000},
     }
     cases = []
     for name in codec.names:

@@ -140,7 +140,7 @@ def test_realtime_sensor_frames_rate_counters_coherent(bus_spec, rate):
                 fr = ctl.codec.decode(msg)
                 assert fr is not None, ctl.codec.drops
                 order.append(fr.name)
-                if fr.name.startswith("DAQ_"):
+                if fr.name.startswith("DAQ_") and fr.name != "DAQ_TIMING":  # the sample frames
                     seq.append((fr.name, fr.counter))
                 if fr.name == "DAQ_ACCEL_BODY":
                     stamps.append(msg.timestamp)

@@ -76,9 +76,10 @@ def test_valid_damper_command_answers_the_sample_and_sets_currents():
 def test_daq_frames_of_a_sample_share_the_sample_counter():
     r = runner()
     codec = Codec()
+    sample_names = {name for name, _ in r.plant.model.sample_frames}
     for n in range(20):
         r.encode_sample()
-        counters = {codec.decode(m).counter for m in r._frames if codec.name_of(m.arbitration_id).startswith("DAQ_")}
+        counters = {codec.decode(m).counter for m in r._frames if codec.name_of(m.arbitration_id) in sample_names}
         assert counters == {n % 16}
         r.plant.step()
 
@@ -168,8 +169,10 @@ def test_encoded_sample_is_the_codec_encode_of_the_sample_dicts():
             r.encode_sample()
             want = [ref.encode(name, values, b.n % 16 if name.startswith(("DAQ_", "BENCH_")) else None)
                     for name, values in b.sample()]
-            assert [(m.arbitration_id, bytes(m.data)) for m in r._frames] == \
+            timing = ref.frame_id("DAQ_TIMING")  # the runner's own report, every 100 ms (50 samples)
+            assert [(m.arbitration_id, bytes(m.data)) for m in r._frames if m.arbitration_id != timing] == \
                    [(m.arbitration_id, bytes(m.data)) for m in want], (model, sensors, n)
+            assert sum(m.arbitration_id == timing for m in r._frames) == (n % 50 == 0)
             a.step()
             b.step()
 

@@ -47,9 +47,9 @@ def register(subparsers) -> None:
     p.add_argument("--amplitude", type=float, default=None, metavar="M",
                    help="random/sweep drive amplitude [m] (profile default: 10 mm)")
     p.add_argument("--damper", default="automotive",
-                   help="damper preset the controller assumes (default automotive, the realistic damper the "
+                   help="damper the controller assumes: a preset (default automotive, the realistic damper the "
                         "virtual plant has; the design studies `delay-margin` and `seed-tables` default to seed, "
-                        "the chapter's Table 4.5 damper, because they reproduce the chapter's figures)")
+                        "the chapter's Table 4.5 damper, because they reproduce the chapter's figures), or a `rig identify-damper` result file (damper.json)")
     p.add_argument("--lag-file", default=None, metavar="FILE",
                    help="result of `rig identify-lag` (lag.json): controller I's tau and the loop's coil-lag "
                         "model come from it (default: tau 28 ms and controllers.params.LagParams: 7+12 ms rising, 12+18 ms falling)")

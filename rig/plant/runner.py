@@ -14,6 +14,16 @@ Clocks (docs/contract.md, "Plant protocol"):
   it steps anyway with the previous commands (counted in `lockstep_timeouts`), so the
   watchdogs trip in simulated time.
 
+Timing report (DAQ_TIMING, every 100 ms with that sample's frames): a *late sample* is one
+the plant stepped without the RIG_DAMPER_CMD that answers it (real time: the answer missed the
+step deadline, so the command acts one or more samples late; lockstep: the lockstep timeout),
+counted only while a controller answers (a valid damper command within the driver watchdog);
+LATE_SAMPLES and OVERRUNS are cumulative (modulo their field) over the samples up to n - 2
+(the frame goes with sample n; n - 1 may still be open after a lockstep early step),
+FIRST_LATE_AGE / LAST_LATE_AGE how many samples ago the earliest late sample this frame
+counts and the latest late sample were, LATE_MAX the worst lateness of a sample's frames behind its tick
+in the last 100 ms (real time). A bench identification uses them to find damaged steps.
+
 Frames with a bad CRC, wrong length, unknown ID, stale age (real time only: in lockstep
 time is simulated and the SAMPLE_ECHO says a command is current) or counter fault are
 counted by the codec and ignored. Frames that other plant-side nodes send (DAQ, status) are ignored
@@ -40,7 +50,9 @@ DRIVE, ANSWER = 1, 2  # `PlantRunner.handle` results
 RESYNC_PERIODS = 5
 POLL_S = 0.1  # longest blocking wait, so a stop request is seen quickly
 PLANT_SENT = ("DAQ_ACCEL_BODY", "DAQ_ACCEL_WHEEL", "DAQ_DEFLECTION", "DAQ_POST", "DAQ_TYRE_LOAD", "BENCH_FORCE",
-              "DRV_STATUS", "SHAKER_STATUS", "DRV_LATCH")
+              "DRV_STATUS", "SHAKER_STATUS", "DRV_LATCH", "DAQ_TIMING")
+TIMING_FRAME = "DAQ_TIMING"
+TIMING_SIGNALS = ("LATE_SAMPLES", "OVERRUNS", "LATE_MAX", "FIRST_LATE_AGE", "LAST_LATE_AGE")
 
 
 class PlantRunner:
@@ -62,6 +74,14 @@ class PlantRunner:
         self.seen_heartbeat = False
         self.lockstep_timeouts = 0
         self.overruns = 0
+        self.late_samples = 0
+        self._late_new: list[int] = []  # late samples not yet in a DAQ_TIMING frame
+        self._reported_late = 0  # late samples in the DAQ_TIMING frames sent
+        self._reported_last: int | None = None  # the latest of them
+        self.late_max_s = 0.0  # worst lateness of a sample's send in the current timing period
+        self._answered = False  # the damper command answering the current sample arrived
+        self._last_cmd_n: int | None = None  # plant.n at the latest valid damper command
+        self._active_samples = max(1, round(plant.driver.watchdog_s / plant.dt))
         self.tx_errors = 0
         self.decode_errors = 0
         self.sent = 0
@@ -79,6 +99,11 @@ class PlantRunner:
         # live signals (the others encode as 0); the status frames each with its own counter
         self._sample_encoder = codec.group_encoder(plant.live_frames)
         self._status_encoders = {name: codec.encoder(name, sigs) for name, sigs in STATUS_SIGNALS.items()}
+        if TIMING_FRAME in codec.names:
+            self._timing_encoder = codec.encoder(TIMING_FRAME, TIMING_SIGNALS)
+            self._timing_every = max(1, round(codec.cycle_time(TIMING_FRAME) / plant.dt))
+        else:  # a DBC without the timing frame: no report
+            self._timing_encoder, self._timing_every = None, 0
         # Stale-age check on wall time in real time only. In lockstep the plant's time is
         # simulated: a command that answers the current sample is current however late it
         # comes on a loaded machine (the echo, not the age, says it is fresh).
@@ -115,8 +140,12 @@ class PlantRunner:
         plant = self.plant
         if aid == self._dmp_id:
             plant.on_damper_cmd(fr.values)
+            self._last_cmd_n = plant.n if self._early is None else plant.n - 1  # the tick's sample
             want = plant.n % 16 if self._early is None else self._early
-            return ANSWER if fr.values["SAMPLE_ECHO"] == want else 0
+            if fr.values["SAMPLE_ECHO"] == want:
+                self._answered = True
+                return ANSWER
+            return 0
         if aid == self._drv_id:
             plant.end_tick()  # a second drive after an early step belongs to the next step
             plant.on_drive_cmd(fr.values)
@@ -137,7 +166,31 @@ class PlantRunner:
         frames = self._sample_encoder(plant.sample_live(), plant.n % 16)
         for name, values in plant.status_values():
             frames.append(self._status_encoders[name](values))
+        n = plant.n
+        if self._timing_every and n % self._timing_every == 0:
+            # samples up to n - 2: sample n - 1 is still open here after a lockstep early step
+            new = [m for m in self._late_new if m <= n - 2]
+            self._late_new = [m for m in self._late_new if m > n - 2]
+            self._reported_late += len(new)
+            if new:
+                self._reported_last = new[-1]
+            last = self._reported_last
+            frames.append(self._timing_encoder((
+                self._reported_late % 4096, self.overruns % 256, self.late_max_s,
+                min(n - new[0], 1023) if new else 1023, 4095 if last is None else min(n - last, 4095))))
+            self.late_max_s = 0.0
         self._frames = frames
+
+    def _account_step(self, n: int, answered: bool) -> None:
+        """Sample n is (or was, after an early step) stepped: count it late when a controller
+        is answering (a valid damper command within the driver watchdog) and its answer to n
+        was not in."""
+        late = not answered and self._last_cmd_n is not None and n - self._last_cmd_n <= self._active_samples
+        if late:
+            self.late_samples += 1
+            if len(self._late_new) < 4096:  # bounded (a report every 100 ms empties it)
+                self._late_new.append(n)
+        self._answered = False
 
     def send_sample(self) -> None:
         """Send the encoded sample: one burst (one lock, one wake-up of each reader) where the
@@ -194,10 +247,15 @@ class PlantRunner:
         plant, dt = self.plant, self.plant.dt
         self.encode_sample()
         tick = time.monotonic()
+        mono = time.monotonic
         while not self._done():
+            late = mono() - tick
+            if late > self.late_max_s:
+                self.late_max_s = late
             self.send_sample()
             tick += dt
             self._receive_until(tick - STEP_MARGIN_S)
+            self._account_step(plant.n, self._answered)
             plant.step()
             self.encode_sample()
             self._receive_until(tick)
@@ -220,6 +278,7 @@ class PlantRunner:
         self.encode_sample()
         while not self._done():
             # the whole sample in one burst: one wake-up of the controller per sample
+            tick_n = plant.n
             self.send_sample()
             deadline = mono() + self.lockstep_timeout_s
             answered = False
@@ -248,6 +307,7 @@ class PlantRunner:
                 break
             if not answered:
                 self.lockstep_timeouts += 1
+            self._account_step(tick_n, answered)
             if not stepped:
                 plant.step()
                 self.encode_sample()
@@ -264,6 +324,7 @@ class PlantRunner:
         return (f"samples {p.n} ({p.n * p.dt:.3f} s simulated), frames sent {self.sent}, received {self.received}, "
                 f"ignored {self.ignored}, "
                 f"dropped: {drops}; lockstep timeouts {self.lockstep_timeouts}, early steps {self.early_count}, overruns {self.overruns}, "
+                f"late samples {self.late_samples}, "
                 f"tx errors {self.tx_errors}, decode errors {self.decode_errors}, driver watchdog trips {p.driver.trips}, shaker trips {p.shaker.trips or 0}, "
                 f"ring overruns {lost}, resets {self.resets} (cleared: driver {p.driver.resets}, shaker {p.shaker.resets}; wrong challenge: driver {p.driver.bad_resets}, shaker {p.shaker.bad_resets})")
 

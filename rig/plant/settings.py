@@ -18,7 +18,7 @@ from controllers.params import (
     LagParams,
     QuarterCarParams,
 )
-from rig.config import Field, boolean, choice, integer, load_toml, number, schema_doc, validate
+from rig.config import Field, boolean, choice, integer, load_toml, number, schema_doc, text, validate
 from rig.errors import ConfigError
 
 MODELS = ("quarter", "full", "bench")
@@ -41,6 +41,8 @@ SCHEMA: dict[str, Any] = {
     },
     "damper": {
         "preset": Field(choice(tuple(DAMPER_PRESETS)), DEFAULT_DAMPER, "Bingham preset (controllers.params.DAMPER_PRESETS)"),
+        "file": Field(text(), None, "a `rig identify-damper` result (damper.json, relative to this config): its "
+                                    "cs, a1, a2, a3 and current range replace the preset's"),
         "cs": Field(number(ge=0), None, "viscous coefficient [N s/m] (overrides the preset)"),
         "a1": Field(number(), None, "Bingham a1 [N/A^2] (eq. 4.32)"),
         "a2": Field(number(), None, "Bingham a2 [N/A]"),
@@ -159,6 +161,17 @@ def build_settings(data: dict | None = None, *, source: str = "defaults", model:
         p["seed"] = int(seed)
     d = raw["damper"]
     base = DAMPER_PRESETS[d["preset"]]
+    if d["file"] is not None:
+        from rig.errors import RigError
+        from rig.identify import load_damper_result
+
+        path = Path(d["file"])
+        if not path.is_absolute() and source != "defaults":
+            path = Path(source).parent / path
+        try:
+            base = load_damper_result(path)
+        except RigError as exc:
+            raise ConfigError(f"config damper.file: {exc}") from None
     over = {k: d[k] for k in ("cs", "a1", "a2", "a3", "i_min", "i_max") if d[k] is not None}
     try:
         damper = replace(base, **over)

@@ -17,7 +17,7 @@ EXTRA_MESSAGES = {"RIG_RESET", "DRV_LATCH", "DAQ_TIMING"}
 # DESIGN.md: the quantisation stays at or below the sensor noise (plant defaults, [sensors]:
 # 0.02 m/s^2, 0.05 mm, 1 mA, 1 N; bench rod velocity 0.1 mm/s): the quantisation std of a
 # step q is q / sqrt(12)
-SENSOR_NOISE = {"m/s^2": 0.02, "mm": 0.05, "A": 0.001, "N": 1.0, "mm/s": 0.1}
+SENSOR_NOISE = {"m/s^2": 0.02, "mm": 0.05, "A": 0.001, "N": 1.0, "mm/s": 0.1, "ms": 0.1}  # ms: DAQ_TIMING.LATE_MAX
 
 DB = load_database(DBC_PATH)
 

@@ -65,7 +65,7 @@ def _choices(codec: Codec, message: str, signal: str) -> dict[int, str]:
     return {int(k): str(v) for k, v in (sig.choices or {}).items()}
 
 
-class BenchStopped(RigError):
+class BenchStopped(RigError):  # noqa: N818  (a stop the operator asked for, not an error)
     """SIGINT/SIGTERM during a bench test: the session left the bench safe and stopped."""
 
     def __init__(self, signame: str):
@@ -433,7 +433,7 @@ def lag_calibration(record: BenchRecord, schedule: BenchSchedule, damage: list |
     cs = within_window_slope(settled_f, settled_v)
     levels_i, levels_f = [], []
     try:
-        for rec, sched, event in chosen:
+        for rec, _sched, event in chosen:
             _, tw, fw, _ = _step_window(rec, event, cs)
             before, after = settled_forces(tw, fw, event.sample / rec.rate)
             levels_i += [event.current_from, event.current_to]
@@ -500,6 +500,7 @@ def step_damage(record: BenchRecord, schedule: BenchSchedule, steps: list[StepLa
     known, spans, _, _ = record.late_samples()
     overrun_at = []
     prev = None
+    k_prev = 0
     for k, values in record.timing:
         if prev is not None and (int(values["OVERRUNS"]) - int(prev["OVERRUNS"])) % 256:
             overrun_at.append((k_prev - 1, k - 2))

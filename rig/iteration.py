@@ -17,6 +17,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import cache, lru_cache
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -193,7 +194,7 @@ class RigSession:
     def __init__(self, settings: RigSettings, say: Callable[[str], None] = lambda m: None):
         self.s = settings
         self.say = say
-        self.plant = None
+        self.plant: Any = None  # the PlantProcess started here, if any
         self.bus_spec = settings.bus
         self.runs: list[dict] = []
 
@@ -417,7 +418,7 @@ def run_iteration(target: Target, settings: RigSettings, opts: IterateOptions, o
             say(f"starting from drive {opts.drive}")
         else:
             drive = twr.initial_drive(target.data, inv, rate, opts.taper_s)
-        history_best = None
+        history_best: Any = None  # (y, full, worst error, iteration) of the best so far
         for it in range(1, opts.iterations + 1):
             full = np.zeros((n, 4))
             full[:, act_idx] = drive

@@ -11,6 +11,7 @@ import sys
 import time
 from contextlib import ExitStack
 from pathlib import Path
+from typing import Any
 
 from controllers.identification import LAG_DEFINITION
 
@@ -109,12 +110,12 @@ class _Bench:
         self.log_path = Path(args.log) if args.log else Path(args.out) / log_name
         check_args(args, self.log_path)
         self.stack = ExitStack()
-        self.session = None
-        self.log = None
+        self.session: Any = None  # the BenchSession, once the bus is open
+        self.log: Any = None  # its McapLog
         self.records = 0
         self.signal_t = None  # session time of a SIGINT/SIGTERM
 
-    def __enter__(self) -> "_Bench":
+    def __enter__(self) -> _Bench:
         import signal
 
         from rig.bus import open_bus
@@ -186,7 +187,7 @@ class _Bench:
             warn_saturated(self.kind, s.codec.saturated if s else {})
             print(f"{self.kind}: raw log {self.log_path}", file=sys.stderr, flush=True)
 
-    def __exit__(self, exc_type, exc, tb) -> bool:
+    def __exit__(self, exc_type, exc, tb) -> bool:  # type: ignore[exit-return]  # False: exceptions propagate
         from rig.identify import BenchStopped
 
         try:
@@ -225,8 +226,17 @@ def _run_lag(args) -> int:
 
     from rig.bench_schedule import lag_repeat_schedule, lag_test_schedule
     from rig.errors import ConfigError, RigError
-    from rig.identify import (DAMAGE_REASONS, DEAD_TIME_OUTLIER_S, RESIDUAL_OUTLIER, analyse_lag_record,
-                              lag_calibration, lag_result, lag_table, plot_lag_steps, step_damage)
+    from rig.identify import (
+        DAMAGE_REASONS,
+        DEAD_TIME_OUTLIER_S,
+        RESIDUAL_OUTLIER,
+        analyse_lag_record,
+        lag_calibration,
+        lag_result,
+        lag_table,
+        plot_lag_steps,
+        step_damage,
+    )
 
     started = time.monotonic()
     if args.retries < 0:

@@ -108,7 +108,7 @@ def run(args) -> int:
     chans = target.channels
     say(f"target {args.target}: {', '.join(chans)}, {target.data.shape[0]} samples "
         f"({(target.data.shape[0] - 1) / target.rate:.2f} s)")
-    header_done = []
+    header_done: list[bool] = []
 
     def on_iteration(row: dict) -> None:
         if not header_done:

@@ -103,7 +103,7 @@ class PlantRunner:
             self._timing_encoder = codec.encoder(TIMING_FRAME, TIMING_SIGNALS)
             self._timing_every = max(1, round(codec.cycle_time(TIMING_FRAME) / plant.dt))
         else:  # a DBC without the timing frame: no report
-            self._timing_encoder, self._timing_every = None, 0
+            self._timing_encoder, self._timing_every = None, 0  # type: ignore[assignment]  # checked before use
         # Stale-age check on wall time in real time only. In lockstep the plant's time is
         # simulated: a command that answers the current sample is current however late it
         # comes on a loaded machine (the echo, not the age, says it is fresh).

@@ -15,7 +15,7 @@ from __future__ import annotations
 import json
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -365,7 +365,7 @@ class BenchSession:
 
 
 def check_rod_moved(record: BenchRecord, schedule: BenchSchedule, shaker: str = "",
-                    changes: list[tuple[int, str]] = ()) -> None:
+                    changes: Sequence[tuple[int, str]] = ()) -> None:
     """RigError when the rod did not follow the drive: a record of a rod standing still says
     nothing about the damper, and the fit would blame the data."""
     end = record.stopped_following if record.stopped_following and record.stopped_following > record.rate else None
@@ -403,7 +403,7 @@ def _step_windows(record: BenchRecord, schedule: BenchSchedule, cs: float):
 
 
 def lag_calibration(record: BenchRecord, schedule: BenchSchedule, damage: list | None = None,
-                    more: list = ()) -> LagCalibration:
+                    more: Sequence = ()) -> LagCalibration:
     """cs from the settled windows against the measured rod velocity (the rod's speed ripples
     under a quantised setpoint), then the settled force before and after every step gives
     the force curve |F|(I). Only the steps without timing damage (`damage`, as
@@ -454,7 +454,7 @@ def analyse_lag_record(record: BenchRecord, schedule: BenchSchedule,
     place instead of an error (a damaged step of a repeat round, say).
     """
     cal = calibration or lag_calibration(record, schedule)
-    steps = []
+    steps: list[StepLag | str] = []
     for event, tw, fw, _ in _step_windows(record, schedule, cal.cs):
         try:
             steps.append(analyse_step(tw, fw, event.sample / record.rate, event.current_from, event.current_to,
@@ -506,8 +506,10 @@ def step_damage(record: BenchRecord, schedule: BenchSchedule, steps: list[StepLa
             overrun_at.append((k_prev - 1, k - 2))
         prev, k_prev = values, k
     deadline = 1.0 / record.rate - LATE_MARGIN_S
-    residual_n = [s.fit_rms * abs(s.force_change) for s in steps] if steps else [None] * len(schedule.steps)
-    median = residual_median_n if residual_median_n is not None or not steps else float(np.median(residual_n))
+    residual_n: list[float | None] = ([s.fit_rms * abs(s.force_change) for s in steps] if steps
+                                      else [None] * len(schedule.steps))
+    median = residual_median_n if residual_median_n is not None or not steps \
+        else float(np.median([r for r in residual_n if r is not None]))
     out = []
     for event, res in zip(schedule.steps, residual_n):
         k = event.sample
@@ -664,7 +666,7 @@ def load_damper_result(path: str | Path):
     if bad:
         raise RigError(f"damper file {path}: missing or bad {', '.join(bad)}")
     try:
-        return BinghamParams(**{k: float(v) for k, v in vals.items()})
+        return BinghamParams(**{k: float(v) for k, v in vals.items() if v is not None})
     except ValueError as exc:
         raise RigError(f"damper file {path}: {exc}") from None
 

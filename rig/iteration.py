@@ -40,15 +40,17 @@ class IterationError(RigError):
 @cache
 def signal_range_si(name: str) -> tuple[float, float, float]:
     """(minimum, maximum, resolution) of a DBC signal in SI units, read from the DBC."""
-    import cantools
+    from rig.codec import load_database
 
-    db = cantools.database.load_file(str(DBC_PATH))
+    db = load_database(DBC_PATH)
     for msg in db.messages:
         for sig in msg.signals:
             if sig.name == name:
                 k = UNITS_SI.get((sig.unit or "").lower())
                 if k is None:
                     raise IterationError(f"DBC signal {name} has unit {sig.unit!r}, not one iteration knows")
+                if sig.minimum is None or sig.maximum is None:
+                    raise IterationError(f"DBC signal {name} has no range")
                 return float(sig.minimum) * k, float(sig.maximum) * k, abs(float(sig.scale)) * k
     raise IterationError(f"{name} is not a signal of {DBC_PATH.name}")
 

@@ -277,9 +277,9 @@ def _run_lag(args) -> int:
                 continue
             entries.append([r, rec, event, step, list(why)])
     fitted_labels = {e[3].label for e in entries if not e[4]}
-    for label, why in failures.items():
+    for label, reason in failures.items():
         if label not in fitted_labels:  # nothing else to report for it: say why
-            raise RigError(why)
+            raise RigError(reason)
     main_res = [e[3].fit_rms * abs(e[3].force_change) for e in entries if e[0] == 0 and not e[4]]
     all_res = [e[3].fit_rms * abs(e[3].force_change) for e in entries]
     median = float(np.median(main_res or all_res))

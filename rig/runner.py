@@ -129,6 +129,9 @@ def check_inputs(cfg: RunConfig) -> None:
         load_toml(cfg.plant_config)  # the plant checks its keys; the file itself is checked here
     if cfg.lag_file is not None:
         read_text(cfg.lag_file, "lag file")
+        from rig.identify import load_lag_result
+
+        load_lag_result(cfg.lag_file)  # parsed and its kind checked before the controllers load
 
 
 def build_core(cfg: RunConfig):

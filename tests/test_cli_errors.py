@@ -62,7 +62,7 @@ def test_one_drive_seed_default_across_commands():
     """The previewed profile (`rig profile`) is the one played (`rig run`, `rig experiment`)."""
     from rig.profiles import DRIVE_SEED
 
-    assert _defaults("profile")["seed"] == _defaults("run")["seed"] == _defaults("experiment")["seed"] == DRIVE_SEED
+    assert _defaults("profile")["seed"] == _defaults("run")["seed"] == _defaults("experiment")["first_seed"] == DRIVE_SEED
 
 
 def test_damper_defaults_that_differ_say_why():

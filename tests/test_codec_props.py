@@ -131,13 +131,20 @@ def test_any_length_change_is_rejected(name, data):
 @PROPS
 @given(st.sampled_from(NAMES), st.data())
 def test_any_payload_with_a_valid_crc_decodes_without_error(name, data):
-    """Arbitrary bits with a correct CRC (a misbehaving node) are decoded, never raise."""
+    """Arbitrary bits with a correct CRC (a misbehaving node) are decoded, never raise; the one
+    refusal is an enum value the DBC does not define (MODE 5-7, ...), counted as bad_enum."""
     message = CODEC.message(name)
     payload = bytearray(data.draw(st.binary(min_size=message.length, max_size=message.length)))
     crc_index = e2e.crc_byte_index(message.get_signal_by_name(CRC_SIGNAL), message.length)
     e2e.protect(message.frame_id, payload, crc_index)
-    frame = Codec().decode(can.Message(arbitration_id=message.frame_id, data=payload, is_extended_id=False))
-    assert frame is not None and frame.values[CRC_SIGNAL] == payload[crc_index]
+    rx = Codec()
+    frame = rx.decode(can.Message(arbitration_id=message.frame_id, data=payload, is_extended_id=False))
+    if frame is None:
+        raw = message.decode(bytes(payload), decode_choices=False, scaling=False)
+        undefined = [s.name for s in message.signals if s.choices and raw[s.name] not in s.choices]
+        assert undefined and {k: v for k, v in rx.drops.items() if v} == {"bad_enum": 1}, (undefined, rx.drops)
+    else:
+        assert frame.values[CRC_SIGNAL] == payload[crc_index]
 
 
 @PROPS

@@ -39,8 +39,15 @@ def _body_frames(data):
 
 
 def _samples(data):
-    """The loop's decoded samples (/rig/sample), one per DAQ body frame."""
+    """The loop's decoded samples (/rig/sample), one per DAQ body frame it processed."""
     return [r for _, r in data.topic("sample")]
+
+
+def _tail_only(exported: int, samples: list) -> int:
+    """The export holds every DAQ sample on the bus: the loop's samples, then at most the one
+    the plant sent as the run ended (logged by the drain, never processed)."""
+    assert 0 <= exported - len(samples) <= 1, (exported, len(samples))
+    return len(samples)
 
 
 def test_csv_one_row_per_sample_si_values_time_from_zero(run_log, tmp_path):
@@ -57,10 +64,10 @@ def test_csv_one_row_per_sample_si_values_time_from_zero(run_log, tmp_path):
     t = [float(r[0]) for r in body]
     assert t[0] == 0.0 and np.allclose(np.diff(t), 0.002)  # lockstep: simulated time
     samples = _samples(data)
-    assert len(samples) == len(body)
+    n = _tail_only(len(body), samples)
     for name in ("BODY_ACCEL_FL", "DEFLECTION_FL", "TYRE_LOAD_FL", "POST_DISP_FL", "WHEEL_ACCEL_FL"):
         col = header.index(next(h for h in header if h.startswith(name + " ")))
-        got = [float(r[col]) for r in body]
+        got = [float(r[col]) for r in body[:n]]
         assert got == pytest.approx([s[name] for s in samples], rel=1e-12, abs=1e-12)
     assert max(abs(float(r[header.index("DEFLECTION_FL [m]")])) for r in body) > 1e-4
 
@@ -75,8 +82,9 @@ def test_mat_reads_back_with_scipy(run_log, tmp_path):
     assert sorted(k for k in mat if not k.startswith("__")) == sorted(
         ["t", "units", "TYRE_LOAD_FL"] + [f"BODY_ACCEL_{c}" for c in ("FL", "FR", "RL", "RR")])
     samples = _samples(data)
-    assert mat["t"].ravel()[0] == 0.0 and len(mat["t"]) == len(samples)
-    assert mat["BODY_ACCEL_FL"].ravel() == pytest.approx([s["BODY_ACCEL_FL"] for s in samples], rel=1e-12, abs=1e-12)
+    n = _tail_only(len(mat["t"]), samples)
+    assert mat["t"].ravel()[0] == 0.0
+    assert mat["BODY_ACCEL_FL"].ravel()[:n] == pytest.approx([s["BODY_ACCEL_FL"] for s in samples], rel=1e-12, abs=1e-12)
     assert str(mat["units"]["TYRE_LOAD_FL"][0, 0][0]) == "N"
 
 
@@ -95,10 +103,10 @@ def test_mf4_bus_logging_decodes_with_asammdf(run_log, tmp_path):
     decoded = mdf.extract_bus_logging({"CAN": [(str(DBC_PATH), 0)]})
     samples = _samples(data)
     accel = decoded.get("BODY_ACCEL_FL").samples
-    assert len(accel) == len(samples)
-    assert accel == pytest.approx([s["BODY_ACCEL_FL"] for s in samples], rel=1e-9, abs=1e-9)
+    n = _tail_only(len(accel), samples)
+    assert accel[:n] == pytest.approx([s["BODY_ACCEL_FL"] for s in samples], rel=1e-9, abs=1e-9)
     defl_mm = decoded.get("DEFLECTION_FL").samples  # the DBC's unit
-    assert defl_mm * 1e-3 == pytest.approx([s["DEFLECTION_FL"] for s in samples], rel=1e-9, abs=1e-12)
+    assert defl_mm[:n] * 1e-3 == pytest.approx([s["DEFLECTION_FL"] for s in samples], rel=1e-9, abs=1e-12)
     mdf.close()
     decoded.close()
 

@@ -39,6 +39,7 @@ from controllers.identification import (
 from rig.bench_schedule import BenchSchedule
 from rig.codec import Codec
 from rig.errors import RigError
+from rig.inputs import load_lag_result  # noqa: F401 (its home is light, for rig run's checks)
 from rig.mcaplog import McapLog
 
 # Table 4.4 of the seed: response lag [ms] per transition.
@@ -558,23 +559,6 @@ def lag_result(steps: list[StepLag], rate: float, repeats: int) -> dict:
         "fall_t63_s": float(np.mean(falling)),
         "steps": [s.as_dict() for s in steps],
     }
-
-
-def load_lag_result(path: str | Path) -> dict:
-    """Read a `rig identify-lag` result file; RigError with one line when it is not one."""
-    from rig.inputs import read_text  # bounded, regular file, UTF-8
-
-    try:
-        data = json.loads(read_text(path, "lag file"))
-    except json.JSONDecodeError as exc:
-        raise RigError(f"lag file {path} is not JSON: {exc.msg} at line {exc.lineno}") from None
-    if not isinstance(data, dict) or data.get("kind") != "rig.identify-lag":
-        raise RigError(f"lag file {path} is not a `rig identify-lag` result")
-    tau = data.get("tau_s")
-    model = data.get("lag_model")
-    if not isinstance(tau, (int, float)) or not math.isfinite(tau) or tau < 0 or not isinstance(model, dict):
-        raise RigError(f"lag file {path}: missing or bad tau_s / lag_model")
-    return data
 
 
 def lag_table(summary: dict) -> str:

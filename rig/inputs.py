@@ -15,12 +15,13 @@ Limits (stated, and why):
 """
 from __future__ import annotations
 
+import json
 import math
 import os
 import stat
 from pathlib import Path
 
-from rig.errors import ConfigError
+from rig.errors import ConfigError, RigError
 
 MAX_DURATION_S = 4 * 3600.0
 MIN_RATE_HZ = 10.0
@@ -115,3 +116,18 @@ def check_run_options(*, duration: float | None, rate: float, sensor_timeout: in
     if sensor_timeout is not None:
         check_number("--sensor-timeout", sensor_timeout, 1, max(1.0, MAX_SENSOR_TIMEOUT_S * rate),
                      "samples", integer=True)
+
+
+def load_lag_result(path: str | Path) -> dict:
+    """Read a `rig identify-lag` result file; RigError with one line when it is not one."""
+    try:
+        data = json.loads(read_text(path, "lag file"))
+    except json.JSONDecodeError as exc:
+        raise RigError(f"lag file {path} is not JSON: {exc.msg} at line {exc.lineno}") from None
+    if not isinstance(data, dict) or data.get("kind") != "rig.identify-lag":
+        raise RigError(f"lag file {path} is not a `rig identify-lag` result")
+    tau = data.get("tau_s")
+    model = data.get("lag_model")
+    if not isinstance(tau, (int, float)) or not math.isfinite(tau) or tau < 0 or not isinstance(model, dict):
+        raise RigError(f"lag file {path}: missing or bad tau_s / lag_model")
+    return data

@@ -118,7 +118,7 @@ def check_inputs(cfg: RunConfig) -> None:
     and the lag file (JSON). The drive CSV is checked as it is read (rig.profiles.load_csv).
     RigError (one line) for the first fault."""
     from rig.faults import parse_inject
-    from rig.inputs import check_run_options, read_text
+    from rig.inputs import check_run_options, load_lag_result
 
     check_run_options(duration=cfg.duration, rate=cfg.rate, sensor_timeout=cfg.sensor_timeout)
     for spec in cfg.inject:
@@ -128,10 +128,7 @@ def check_inputs(cfg: RunConfig) -> None:
 
         load_toml(cfg.plant_config)  # the plant checks its keys; the file itself is checked here
     if cfg.lag_file is not None:
-        read_text(cfg.lag_file, "lag file")
-        from rig.identify import load_lag_result
-
-        load_lag_result(cfg.lag_file)  # parsed and its kind checked before the controllers load
+        load_lag_result(cfg.lag_file)  # read with bounds, parsed and its kind checked
 
 
 def build_core(cfg: RunConfig):
@@ -173,18 +170,17 @@ def execute(cfg: RunConfig, progress: Callable[[str], None] | None = None,
     Raises RigError (one line) for anything refused before the run starts: bad controller,
     over-limit profile, plant that will not start, bus that will not open.
     """
+    say = progress or (lambda _m: None)
+    if cfg.clock not in ("realtime", "lockstep"):
+        raise RigError(f"unknown clock {cfg.clock!r}; expected realtime or lockstep")
+    check_inputs(cfg)  # bounds on every option and input file: refused before anything is built (or imported)
     from rig.bus import open_bus, tune_for_lockstep
     from rig.codec import Codec
+    from rig.logfile import LogTarget
     from rig.loop import LoopOptions, RigLoop, SignalStop
     from rig.mcaplog import McapLog
     from rig.virtual_rig import PlantProcess
 
-    say = progress or (lambda _m: None)
-    if cfg.clock not in ("realtime", "lockstep"):
-        raise RigError(f"unknown clock {cfg.clock!r}; expected realtime or lockstep")
-    from rig.logfile import LogTarget
-
-    check_inputs(cfg)  # bounds on every option and input file: refused before anything is built
     target = LogTarget(cfg.log) if cfg.log is not None else None  # a --log that cannot be written: refused now
     core, profile, controls = build_core(cfg)  # a bad profile is refused here, before any process starts
     from rig.control import fingerprint

@@ -1,7 +1,7 @@
 """Damper identification from bench records (seed 4.4.2.1, Table 4.4; Bingham eq. 4.32).
 
 Pure math on arrays: step-response lag figures and the Bingham least-squares fit. The bench
-session that records the data lives in rig/identify.py.
+session that records the data lives in rig/bench/identify.py.
 
 Lag definitions (stated in the output and the README). For one current step commanded at
 t_cmd, with the force settled at F_before before and F_after at the end of the hold,

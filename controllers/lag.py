@@ -4,7 +4,7 @@ then a first-order lag, rise and fall apart, in whole samples of dt.
 Each change of the command takes effect after the dead time of its own direction (a change
 "rises" when it grows in magnitude or flips sign), and the output then follows the target
 with the time constant of the direction it moves in. Used for the loop's belief of the coil
-current (rig.control) and for the lagged damper level of the in-process simulation
+current (rig.loop.control) and for the lagged damper level of the in-process simulation
 (controllers.sim). The plant has its own, exact-in-time model (rig.plant.lag).
 """
 from __future__ import annotations

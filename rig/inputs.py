@@ -124,7 +124,7 @@ def load_lag_result(path: str | Path) -> dict:
         data = json.loads(read_text(path, "lag file"))
     except json.JSONDecodeError as exc:
         raise RigError(f"lag file {path} is not JSON: {exc.msg} at line {exc.lineno}") from None
-    if not isinstance(data, dict) or data.get("kind") != "rig.identify-lag":
+    if not isinstance(data, dict) or data.get("kind") != "rig.bench.identify-lag":
         raise RigError(f"lag file {path} is not a `rig identify-lag` result")
     tau = data.get("tau_s")
     model = data.get("lag_model")

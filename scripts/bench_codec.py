@@ -1,5 +1,5 @@
 #!/usr/bin/env python
-"""Codec benchmark: per-frame cost of decode + E2E check and of encode + protect (rig.codec),
+"""Codec benchmark: per-frame cost of decode + E2E check and of encode + protect (rig.wire.codec),
 against plain cantools Message.decode / Message.encode in the same run (issue 3 target:
 <= 5 us each).
 
@@ -24,8 +24,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 import can
 
-from rig import DBC_PATH, e2e
-from rig.codec import COUNTER_SIGNAL, CRC_SIGNAL, UNIT_FACTORS, Codec
+from rig import DBC_PATH
+from rig.wire import protection
+from rig.wire.codec import COUNTER_SIGNAL, CRC_SIGNAL, UNIT_FACTORS, Codec
 
 TARGET_US = 5.0
 
@@ -92,7 +93,7 @@ def run(n: int = 20000, message: str | None = None, dbc_path: Path = DBC_PATH) -
         for sig, v in values[name].items():
             uv[sig] = v / UNIT_FACTORS[objects[name].get_signal_by_name(sig).unit or ""][0]
         unit_values[name] = uv
-    crc_index = {name: e2e.crc_byte_index(objects[name].get_signal_by_name(CRC_SIGNAL), objects[name].length)
+    crc_index = {name: protection.crc_byte_index(objects[name].get_signal_by_name(CRC_SIGNAL), objects[name].length)
                  for name in names}
 
     block = 16 * len(names)  # whole counter cycles per message: each pass replays in order
@@ -111,7 +112,7 @@ def run(n: int = 20000, message: str | None = None, dbc_path: Path = DBC_PATH) -
     def naive_encode(name):
         m = objects[name]
         data = bytearray(m.encode(unit_values[name], strict=False))
-        e2e.protect(m.frame_id, data, crc_index[name])
+        protection.protect(m.frame_id, data, crc_index[name])
         return can.Message(arbitration_id=m.frame_id, data=data, is_extended_id=False)
 
     overhead = _timer_overhead_ns()

@@ -7,9 +7,9 @@ the inverse, and the identification's coherence against its length.
 
 Side by side, alternating, each ``--repeats`` times (median and max printed):
 - plain run: what `rig run --profile DRIVE.rsp --plant full --controller passive --no-log`
-  does (rig.runner.execute: starts a virtual plant, runs, ends it);
+  does (rig.loop.run.execute: starts a virtual plant, runs, ends it);
 - one iteration: what each `rig iterate` iteration does on its session's plant: check the
-  drive against the post limits, write DRIVE.rsp, play it (rig.runner.execute joined to the
+  drive against the post limits, write DRIVE.rsp, play it (rig.loop.run.execute joined to the
   plant), take the responses, RMS errors, correction through the inverse.
 The baseline ratio the issue asks for is iteration / plain run <= 1.5. Then the inverse's
 time (SVD per frequency), and for each identification length the averages and the multiple
@@ -28,7 +28,9 @@ import time
 from pathlib import Path
 
 from controllers import twr
-from rig.iteration import (
+from rig.loop.run import RunConfig, execute
+from rig.profiles.drive import DriveProfile, save_drive_file
+from rig.profiles.iteration import (
     IterateOptions,
     RigSession,
     RigSettings,
@@ -37,8 +39,6 @@ from rig.iteration import (
     load_target,
     responses,
 )
-from rig.profiles import DriveProfile, save_drive_file
-from rig.runner import RunConfig, execute
 
 
 def main(argv=None) -> int:

@@ -2,14 +2,14 @@
 
 One tick is what the loop logs for a DAQ sample: 5 DAQ frames received, 3 command frames
 sent, /rig/sample, /rig/command, /rig/force, /rig/estimate (and a status record every other
-tick), held while the sample is pending and written by ``commit()`` (rig.loop). The records
+tick), held while the sample is pending and written by ``commit()`` (rig.loop.shell). The records
 are taken from the golden log (tests/golden/replay_I_random.mcap), replayed for N ticks, and
 timed per tick with perf_counter and with the thread's CPU time (p50, p99, max [us]; on a
 loaded machine the wall figures are dominated by preemption, the CPU figures are not) for:
 
 - ``before``: the writer before zstd (in the loop's thread, no compression, 16 KiB chunks),
 - ``inline-zstd``: zstd chunks written in the loop's thread,
-- ``process-zstd``: what `rig run` uses: records piped to the writer process (rig.logwriter).
+- ``process-zstd``: what `rig run` uses: records piped to the writer process (rig.logs.writer).
 
     python scripts/bench_log.py [--ticks 20000] [--json]
 
@@ -23,7 +23,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from rig.mcaplog import McapLog, read_log
+from rig.logs.mcaplog import McapLog, read_log
 
 GOLDEN = Path(__file__).resolve().parent.parent / "tests" / "golden" / "replay_I_random.mcap"
 RATE = 500.0

@@ -17,7 +17,7 @@ import argparse
 import json
 import sys
 
-from rig.runner import RunConfig, execute
+from rig.loop.run import RunConfig, execute
 
 
 def bench(rate: float, duration: float, controller: str, plant_rt: bool, timeout: int) -> dict:

@@ -31,13 +31,14 @@ import subprocess
 import sys
 import time
 
-from rig import CORNERS, rt
+from rig import CORNERS
 from rig.bus import LOCKSTEP_SPIN_S, open_bus, send_burst, tune_for_lockstep
-from rig.codec import Codec
 from rig.commands.plant import one_blas_thread
-from rig.plant.runner import PlantRunner
+from rig.loop import rt
+from rig.plant.node import PlantRunner
 from rig.plant.settings import build_settings
 from rig.plant.sim import Plant
+from rig.wire.codec import Codec
 
 
 def proc_cpu_s(pid: int) -> float:
@@ -88,7 +89,7 @@ PATTERNS = ("ahead", "first-frame", "after-sample")
 
 def pinned_cpus(pin: bool) -> tuple[int, int] | None:
     """(plant CPU, controller CPU) when pinning: the first and the last CPU this process may
-    use, as `rig run`'s real-time benchmark pins its plant and loop (rig.rt); None on one CPU
+    use, as `rig run`'s real-time benchmark pins its plant and loop (rig.loop.rt); None on one CPU
     or without ``pin``."""
     cpus = sorted(os.sched_getaffinity(0))
     return (cpus[0], cpus[-1]) if pin and len(cpus) > 1 else None

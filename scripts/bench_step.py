@@ -13,7 +13,7 @@ and, in the same run, filterpy's generic KalmanFilter predict + update on the sa
 Prints p50 and p99 in microseconds (timer overhead, measured and printed, is not subtracted).
 Targets (issue 4): step p50 <= 15 us; estimator >= 3x faster than the generic filter step.
 Full car (issue 15): controller I's step on the full car (7-DOF estimator + coupled predictor
-+ four laws + four inverses, rig.control.FullCarController.step_all) p50 <= 60 us.
++ four laws + four inverses, rig.loop.control.FullCarController.step_all) p50 <= 60 us.
 The measurement stream is a synthetic random-road-like signal (deterministic seed), so the
 sign branches of the laws and the inverse are exercised.
 
@@ -140,11 +140,11 @@ def bench_generic(data, damper) -> dict[str, dict[str, float]]:
 
 
 def bench_fullcar(data, damper_name: str) -> dict[str, dict[str, float]]:
-    """Full-car controllers I and II (rig.control.FullCarController: the 7-DOF estimator, the
+    """Full-car controllers I and II (rig.loop.control.FullCarController: the 7-DOF estimator, the
     coupled predictor over all four dampers' command histories, the four laws and inverses,
     the current beliefs), one step_all per sample for the four corners; and the estimator
     alone. Corners get the stream shifted by a quarter of it each, so they differ."""
-    from rig.control import build_controls
+    from rig.loop.control import build_controls
 
     n = len(data)
     out = {}

@@ -43,8 +43,8 @@ sys.path.insert(0, str(ROOT))
 
 import can  # noqa: E402
 
-from rig import e2e  # noqa: E402
-from rig.codec import DROP_REASONS, Codec  # noqa: E402
+from rig.wire import protection as e2e  # noqa: E402
+from rig.wire.codec import DROP_REASONS, Codec  # noqa: E402
 
 CATEGORIES = ("valid", "bad_crc", "wrong_length", "unknown_id", "remote_frame", "error_frame", "extended_id",
               "bad_enum", "counter_skip", "counter_repeat", "replay", "stale")
@@ -56,7 +56,7 @@ ENUM_BAD = {"RIG_HEARTBEAT": {"MODE": (5, 6, 7)}, "SHAKER_STATUS": {"STATE": (5,
 
 class Stream:
     """Frames of one message that only the fuzzer sends to a receiver: the fuzzer tracks that
-    receiver's counter reference (rig.codec rules) and so knows each frame's outcome."""
+    receiver's counter reference (rig.wire.codec rules) and so knows each frame's outcome."""
 
     def __init__(self, codec: Codec, name: str, rng: random.Random, values):
         self.codec, self.name, self.rng, self.values = codec, name, rng, values
@@ -120,7 +120,7 @@ class Fuzzer:
     unchecked), ``codec`` (an in-process receiver of everything, the stale phase)."""
 
     def __init__(self, seed: int, stale: bool = False):
-        from rig.plant.runner import PLANT_SENT
+        from rig.plant.node import PLANT_SENT
 
         self.rng = rng = random.Random(seed)
         self.codec = Codec()
@@ -273,9 +273,9 @@ def _plant_counts(line: str | None) -> dict:
 
 def bus_phase(frames: int, seed: int, rate: float, say) -> dict:
     from rig.bus import open_bus, tune_for_lockstep
-    from rig.loop import LoopOptions, RigLoop
-    from rig.runner import RunConfig, build_core
-    from rig.virtual_rig import PlantProcess
+    from rig.loop.run import RunConfig, build_core
+    from rig.loop.shell import LoopOptions, RigLoop
+    from rig.plant.process import PlantProcess
 
     with PlantProcess("quarter", "lockstep") as plant:
         # a flood on a loaded machine may stall the lockstep plant for seconds: no sensor timeout

@@ -6,7 +6,7 @@ shaker state as state transitions, the drop / saturation counts, and the event l
     python scripts/make_foxglove_layout.py [--out docs/foxglove_layout.json]
 
 The file is the layout JSON that Foxglove's "Import from file" takes (panels by id in
-``configById``, the split tree in ``layout``); it names only topics and fields that rig.mcaplog
+``configById``, the split tree in ``layout``); it names only topics and fields that rig.logs.mcaplog
 writes, and tests/test_live.py checks that every path resolves in a real run's log.
 """
 from __future__ import annotations

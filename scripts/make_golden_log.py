@@ -11,7 +11,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from rig.runner import RunConfig, execute
+from rig.loop.run import RunConfig, execute
 
 GOLDEN = Path(__file__).resolve().parent.parent / "tests" / "golden" / "replay_I_random.mcap"
 CONFIG = dict(controller="I", profile="random", duration=2.0, plant="quarter", clock="lockstep",

@@ -23,8 +23,8 @@ import numpy as np
 
 from controllers import road as road_model
 from rig import CORNERS
-from rig.iteration import RigSession, RigSettings, load_target, responses, save_responses_rsp
-from rig.profiles import SEED_WHEELBASE_M, DriveProfile, check_limits, make_profile, save_drive_file
+from rig.profiles.drive import SEED_WHEELBASE_M, DriveProfile, check_limits, make_profile, save_drive_file
+from rig.profiles.iteration import RigSession, RigSettings, load_target, responses, save_responses_rsp
 
 CHANNELS = [f"WHEEL_ACCEL_{c}" for c in CORNERS]
 

@@ -2,7 +2,7 @@
 
     .venv/bin/python scripts/soak.py --duration 600 [--json] [--log FILE] [--controller I]
 
-Runs `rig run`'s own code path (rig.runner.execute: a real-time `rig plant` process on a
+Runs `rig run`'s own code path (rig.loop.run.execute: a real-time `rig plant` process on a
 fresh rigvbus channel, the loop, an MCAP log) without the per-sample history (a long run keeps
 running figures, not a list per sample), then reads the log back. Reports:
 
@@ -15,7 +15,7 @@ running figures, not a list per sample), then reads the log back. Reports:
 - RSS of this process (the loop) at its start and end, and while the loop runs (first and
   last second of the profile: ``rss_growth_mb`` is their difference, imports and the profile
   excluded), its peak before and after reading the log back;
-- log size (MB and MB per second of run) and the time to read it back (rig.mcaplog.read_log)
+- log size (MB and MB per second of run) and the time to read it back (rig.logs.mcaplog.read_log)
   and to build `rig report`'s figures from it (no plots).
 
 Targets (issue 13): 0 frames lost after join; p99 <= 250 us; <= 1 deadline miss in 10^4
@@ -43,9 +43,9 @@ def rss_mb() -> float:
 
 def soak(duration: float, controller: str = "I", log: str | None = None, progress=None,
          sensor_timeout: int = 10) -> dict:
-    from rig.mcaplog import read_log
-    from rig.report import build_report
-    from rig.runner import RunConfig, execute
+    from rig.logs.mcaplog import read_log
+    from rig.logs.report import build_report
+    from rig.loop.run import RunConfig, execute
 
     tmpdir = None
     if log is None:

@@ -60,7 +60,7 @@ def _files(tmp: Path) -> dict[str, Path]:
     f["text"].write_text("this is not an MCAP file\n" * 20)
     f["empty"] = tmp / "empty.mcap"
     f["empty"].write_bytes(b"")
-    from rig.mcaplog import McapLog
+    from rig.logs.mcaplog import McapLog
 
     f["idlog"] = tmp / "identify-lag.mcap"
     McapLog(f["idlog"], "rigvbus:x", {"command": "identify-lag"}).close({"kind": "identify-lag"})

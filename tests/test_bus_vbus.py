@@ -428,8 +428,8 @@ def test_bus_inherited_through_fork_refuses_to_send(spec, buses):
 def test_python_can_logger_records_a_running_rig(tmp_path):
     """`python -m can.logger -i rigvbus -c CHANNEL` beside a real-time `rig plant`: every DAQ
     frame it records decodes with a good CRC and consecutive counters."""
-    from rig.codec import Codec
-    from rig.virtual_rig import PlantProcess
+    from rig.plant.process import PlantProcess
+    from rig.wire.codec import Codec
 
     log = tmp_path / "rig.log"
     with PlantProcess(model="quarter", clock="realtime") as plant:

@@ -60,7 +60,7 @@ def _defaults(command: str) -> dict:
 
 def test_one_drive_seed_default_across_commands():
     """The previewed profile (`rig profile`) is the one played (`rig run`, `rig experiment`)."""
-    from rig.profiles import DRIVE_SEED
+    from rig.profiles.drive import DRIVE_SEED
 
     assert _defaults("profile")["seed"] == _defaults("run")["seed"] == _defaults("experiment")["first_seed"] == DRIVE_SEED
 

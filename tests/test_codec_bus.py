@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import can
 
-from rig.codec import Codec, corner_dict, corner_values
+from rig.wire.codec import Codec, corner_dict, corner_values
 
 
 def test_frames_through_a_python_can_bus_decode_in_order():

@@ -1,4 +1,4 @@
-"""Worst-case bus load from the DBC (rig.busload) and `rig busload`.
+"""Worst-case bus load from the DBC (rig.wire.busload) and `rig busload`.
 
 The default loop rate is 500 Hz, not 1 kHz, because of this test: on classic CAN at
 1 Mbit/s the 4-post rig sends 7 eight-byte frames and a heartbeat per tick, which with
@@ -12,7 +12,8 @@ import json
 import pytest
 
 from rig import DBC_PATH
-from rig.busload import (
+from rig.errors import CodecError
+from rig.wire.busload import (
     CONFIGURATIONS,
     LOAD_LIMIT,
     all_bus_loads,
@@ -23,8 +24,7 @@ from rig.busload import (
     format_table,
     frame_time,
 )
-from rig.codec import load_database
-from rig.errors import CodecError
+from rig.wire.codec import load_database
 
 
 def test_classic_worst_case_frame_bits():

@@ -6,13 +6,13 @@ import cantools
 import pytest
 
 from rig import DBC_PATH
-from rig.codec import CANTOOLS_CHECKED, Codec, compiled_formats
 from rig.errors import CodecError
+from rig.wire.codec import CANTOOLS_CHECKED, Codec, compiled_formats
 
 
 def test_installed_cantools_is_a_checked_version():
     assert cantools.__version__.split(".")[0] == CANTOOLS_CHECKED, (
-        f"cantools {cantools.__version__} is installed; rig/codec.py's fast path was checked on "
+        f"cantools {cantools.__version__} is installed; rig/wire/codec.py's fast path was checked on "
         f"{CANTOOLS_CHECKED}.x: re-check Message._codecs and update CANTOOLS_CHECKED and the pin")
 
 

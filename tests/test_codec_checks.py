@@ -8,8 +8,8 @@ import can
 import pytest
 
 from rig import CORNERS
-from rig.codec import DROP_REASONS, Codec, corner_dict, corner_signals, corner_values
 from rig.errors import CodecError
+from rig.wire.codec import DROP_REASONS, Codec, corner_dict, corner_signals, corner_values
 
 DAQ = ("DAQ_POST", "DAQ_DEFLECTION", "DAQ_ACCEL_WHEEL", "DAQ_TYRE_LOAD", "DAQ_ACCEL_BODY")
 
@@ -207,7 +207,7 @@ def test_error_remote_and_29_bit_frames_are_drops_of_their_own(tx, rx):
 @pytest.mark.parametrize("name,sig,bad", [("RIG_HEARTBEAT", "MODE", (5, 6, 7)), ("SHAKER_STATUS", "STATE", (5, 6, 7)),
                                           ("SHAKER_STATUS", "CAUSE", (5, 9, 15)), ("DRV_LATCH", "CAUSE", (3, 7))])
 def test_enum_values_outside_the_dbc_are_a_counted_drop(rx, name, sig, bad):
-    from rig import e2e
+    from rig.wire import protection as e2e
 
     codec = Codec()
     message = codec.message(name)
@@ -375,7 +375,7 @@ BO_ 301 BIG: 4 A
 
 
 def test_motorola_and_mixed_layouts_match_cantools(tmp_path):
-    from rig import e2e
+    from rig.wire import protection as e2e
 
     path = tmp_path / "mixed.dbc"
     path.write_text(_MIXED)

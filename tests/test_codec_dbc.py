@@ -6,7 +6,7 @@ import re
 import pytest
 
 from rig import DBC_PATH
-from rig.codec import Codec, load_database
+from rig.wire.codec import Codec, load_database
 
 DESIGN_MESSAGES = {
     "RIG_DAMPER_CMD", "RIG_DRIVE_CMD", "RIG_HEARTBEAT", "DAQ_ACCEL_BODY", "DAQ_ACCEL_WHEEL",

@@ -8,9 +8,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-import rig.codec
-from rig.codec import COUNTER_SIGNAL, CRC_SIGNAL, Codec
+import rig.wire.codec
 from rig.errors import CodecError
+from rig.wire.codec import COUNTER_SIGNAL, CRC_SIGNAL, Codec
 
 CODEC = Codec()
 NAMES = CODEC.names
@@ -78,10 +78,10 @@ def test_encoder_errors_name_the_problem(name, sigs, values, match):
 
 @pytest.mark.parametrize("name", NAMES)
 def test_message_without_init_equals_the_constructed_one(name, monkeypatch):
-    assert rig.codec._FAST_MESSAGE, "python-can's Message slots changed: the fast path is off"
+    assert rig.wire.codec._FAST_MESSAGE, "python-can's Message slots changed: the fast path is off"
     values = {s.name: 1 for s in CODEC.message(name).signals if s.name not in (COUNTER_SIGNAL, CRC_SIGNAL)}
     fast = Codec().encode(name, values, 3)
-    monkeypatch.setattr(rig.codec, "_FAST_MESSAGE", False)
+    monkeypatch.setattr(rig.wire.codec, "_FAST_MESSAGE", False)
     slow = Codec().encode(name, values, 3)
     assert type(fast) is can.Message and fast.equals(slow)
     for field in MESSAGE_FIELDS:

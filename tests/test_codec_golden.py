@@ -15,7 +15,7 @@ import can
 import pytest
 from crccheck.crc import Crc8SaeJ1850
 
-from rig.codec import COUNTER_SIGNAL, CRC_SIGNAL, Codec
+from rig.wire.codec import COUNTER_SIGNAL, CRC_SIGNAL, Codec
 
 GOLDEN = Path(__file__).resolve().parent / "golden" / "frames.json"
 

@@ -8,9 +8,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from rig import e2e
-from rig.codec import COUNTER_SIGNAL, CRC_SIGNAL, UNIT_FACTORS, Codec
 from rig.errors import CodecError
+from rig.wire import protection as e2e
+from rig.wire.codec import COUNTER_SIGNAL, CRC_SIGNAL, UNIT_FACTORS, Codec
 
 CODEC = Codec()
 NAMES = CODEC.names

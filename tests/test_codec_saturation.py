@@ -9,7 +9,7 @@ import sys
 
 import pytest
 
-from rig.codec import Codec, corner_dict
+from rig.wire.codec import Codec, corner_dict
 
 
 def test_range_ends_are_counted_per_signal_and_mid_range_is_not():
@@ -71,8 +71,8 @@ def test_rig_run_and_rig_report_count_and_warn(tmp_path):
 
 def test_report_of_a_log_without_summary_counts_the_sample_records(tmp_path):
     """A killed run's log has no summary: the sample records are counted against the DBC."""
-    from rig.mcaplog import McapLog, read_log
-    from rig.report import log_saturation
+    from rig.logs.mcaplog import McapLog, read_log
+    from rig.logs.report import log_saturation
 
     path = tmp_path / "cut.mcap"
     log = McapLog(str(path), "rigvbus:x", {"rate_hz": 500.0})

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import multiprocessing as mp
 
-from rig.runner import RunConfig, execute
+from rig.loop.run import RunConfig, execute
 
 SEEDS = (1, 2, 3)
 CONTROLLERS = ("passive", "II", "I")

@@ -14,9 +14,9 @@ import sys
 import time
 from pathlib import Path
 
-from rig.mcaplog import read_log
-from rig.report import build_report
-from rig.virtual_rig import remove_channel
+from rig.logs.mcaplog import read_log
+from rig.logs.report import build_report
+from rig.plant.process import remove_channel
 
 RIG = [sys.executable, "-m", "rig.cli"]
 GUARD_S = 120.0  # only so a broken build fails instead of hanging; never asserted on
@@ -58,7 +58,7 @@ def wait_running(proc, log: Path, min_bytes: int = 60_000) -> int:
     while time.monotonic() < end:
         assert proc.poll() is None, proc.stderr.read()
         if log.exists() and log.stat().st_size > min_bytes:
-            plants = [p for p, cmd in descendants(proc.pid).items() if "rig.virtual_rig plant" in cmd]
+            plants = [p for p, cmd in descendants(proc.pid).items() if "rig.plant.process plant" in cmd]
             assert len(plants) == 1
             return plants[0]
         time.sleep(0.05)
@@ -119,7 +119,7 @@ def test_kill_9_of_the_controller_leaves_a_readable_log(tmp_path):
                 os.kill(plant, signal.SIGKILL)
             if channel:
                 remove_channel(channel)
-    # the log writer process (rig.logwriter) sees its pipe close and still writes the footer
+    # the log writer process (rig.logs.writer) sees its pipe close and still writes the footer
     end = time.monotonic() + GUARD_S
     while log.read_bytes()[-8:] != b"\x89MCAP0\r\n" and time.monotonic() < end:
         time.sleep(0.05)

@@ -14,10 +14,10 @@ import pytest
 
 from rig import CORNERS
 from rig.bus import open_bus
-from rig.codec import Codec
-from rig.runner import RunConfig, execute
-from rig.sample import DAQ_FRAMES
-from rig.virtual_rig import fresh_channel, remove_channel
+from rig.loop.run import RunConfig, execute
+from rig.loop.sample import DAQ_FRAMES
+from rig.plant.process import fresh_channel, remove_channel
+from rig.wire.codec import Codec
 
 PREFIX = {"DAQ_POST": "POST_DISP", "DAQ_DEFLECTION": "DEFLECTION", "DAQ_ACCEL_WHEEL": "WHEEL_ACCEL",
           "DAQ_TYRE_LOAD": "TYRE_LOAD", "DAQ_ACCEL_BODY": "BODY_ACCEL"}

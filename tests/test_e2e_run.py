@@ -11,10 +11,10 @@ import pytest
 from mcap.reader import make_reader
 
 from rig.errors import ProfileError
-from rig.mcaplog import read_log
-from rig.replay import replay_log
-from rig.report import build_report
-from rig.runner import RunConfig, execute
+from rig.logs.mcaplog import read_log
+from rig.logs.report import build_report
+from rig.loop.replay import replay_log
+from rig.loop.run import RunConfig, execute
 
 
 def test_log_holds_every_plant_frame_and_replays_exactly(tmp_path):
@@ -46,7 +46,7 @@ def test_log_holds_every_plant_frame_and_replays_exactly(tmp_path):
     frame = data.frames[k]
     changed = bytearray(frame.data)
     changed[0] ^= 0x40  # body acceleration LSBs; then fix the CRC so the codec accepts it
-    from rig.e2e import protect
+    from rig.wire.protection import protect
     protect(512, changed, 7)
     data.frames[k] = replace(frame, data=bytes(changed))
     assert replay_log(data).mismatches
@@ -99,7 +99,7 @@ def test_over_limit_profile_is_refused_before_the_run_starts():
 
 
 def test_joins_an_existing_bus_and_plant_with_bus_option():
-    from rig.virtual_rig import PlantProcess
+    from rig.plant.process import PlantProcess
 
     with PlantProcess("full", "lockstep") as plant:
         s = execute(RunConfig(controller="skyhook", profile="random", duration=2.0, plant="full",

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from rig.cli import main
-from rig.experiment import make_tables, run_experiment
+from rig.experiment.campaign import make_tables, run_experiment
 
 SMALL = {"plants": ("quarter",), "drives": ("random-road",), "controllers": ("passive", "I"), "seeds": 2,
              "duration": 4.0, "workers": 2, "plots": False}

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from rig import DBC_PATH
-from rig.mcaplog import read_log
-from rig.runner import RunConfig, execute
+from rig.logs.mcaplog import read_log
+from rig.loop.run import RunConfig, execute
 
 RIG = [sys.executable, "-m", "rig.cli"]
 

@@ -59,7 +59,7 @@ def test_identified_lag_matches_configured_response(case, tmp_path):
         assert row["t90"]["mean"] == pytest.approx(expected["t90"], abs=1e-3), label
     # rising vs falling kept apart, and the lag model file is there for `rig run --lag-file`
     saved = json.loads((out / "lag.json").read_text())
-    assert saved["kind"] == "rig.identify-lag"
+    assert saved["kind"] == "rig.bench.identify-lag"
     assert saved["rise_t63_s"] == pytest.approx(
         sum(expected_step_times(lag, damper, 0.0, c)["t63"] for c in (0.5, 1.0, 1.5, 2.0)) / 4, abs=5e-4)
     assert len(list(out.glob("lag_*.png"))) == 8
@@ -110,7 +110,7 @@ def test_identification_output_configures_controller_i(tmp_path):
     """`rig identify-lag` writes lag.json; `rig run --lag-file` takes controller I's tau and
     the loop's coil-lag model from it, and the run goes through."""
     from controllers.params import LagParams
-    from rig.runner import RunConfig, build_core
+    from rig.loop.run import RunConfig, build_core
 
     config = write_config(tmp_path / "bench.toml", LagParams(0.012, 0.010, 0.015, 0.020), AUTOMOTIVE_DAMPER)
     out = tmp_path / "ident"

@@ -22,8 +22,8 @@ import pytest
 
 from controllers.identification import LAG_FIGURES, expected_step_times
 from controllers.params import BinghamParams, LagParams
-from rig.codec import Codec
-from rig.mcaplog import read_log
+from rig.logs.mcaplog import read_log
+from rig.wire.codec import Codec
 
 ROOT = Path(__file__).resolve().parent.parent
 BENCH_TOML = ROOT / "configs" / "bench.toml"
@@ -56,7 +56,7 @@ class BenchPlant:
         except subprocess.TimeoutExpired:
             self.proc.kill()
             _, err = self.proc.communicate()
-        from rig.virtual_rig import remove_channel
+        from rig.plant.process import remove_channel
 
         remove_channel(self.channel)
         return err
@@ -219,8 +219,8 @@ def test_identified_damper_feeds_rig_run_and_the_plant_config(tmp_path):
     assert proc.returncode == 0, proc.stderr
     damper_file = out / "damper.json"
     saved = json.loads(damper_file.read_text())
-    assert saved["kind"] == "rig.identify-damper" and (saved["i_min"], saved["i_max"]) == (0.0, 2.0)
-    from rig.control import build_controls
+    assert saved["kind"] == "rig.bench.identify-damper" and (saved["i_min"], saved["i_max"]) == (0.0, 2.0)
+    from rig.loop.control import build_controls
     from rig.plant.settings import load_settings
 
     controls = build_controls("I", damper=str(damper_file))
@@ -235,7 +235,7 @@ def test_identified_damper_feeds_rig_run_and_the_plant_config(tmp_path):
     assert json.loads(run.stdout)["exit_reason"] == "completed"
     # not a damper result: one line, exit 1
     bad = tmp_path / "bad.json"
-    bad.write_text('{"kind": "rig.identify-lag"}')
+    bad.write_text('{"kind": "rig.bench.identify-lag"}')
     run = rig("run", "--duration", "2", "--no-log", "--damper", str(bad))
     assert run.returncode == 1 and "not a `rig identify-damper` result" in run.stderr and "Traceback" not in run.stderr
     plant_cfg.write_text(f'[damper]\nfile = "{bad}"\n')
@@ -246,8 +246,8 @@ def test_identified_damper_feeds_rig_run_and_the_plant_config(tmp_path):
 def test_plant_timing_report_names_the_late_samples():
     """The plant's DAQ_TIMING frames, read as `rig identify-lag` reads them, name the samples
     the controller did not answer in time: single ones exactly, a burst as its span."""
-    from rig.identify import BenchRecord
-    from rig.plant.runner import PlantRunner
+    from rig.bench.identify import BenchRecord
+    from rig.plant.node import PlantRunner
     from rig.plant.settings import build_settings
     from rig.plant.sim import Plant
 

@@ -19,16 +19,16 @@ PROJECT = ("rig", "controllers")
 
 # The pure loop core: inputs and the time in, frames to send / events out. Update this list
 # when the core moves (the test fails on a listed module that does not exist).
-CORE_MODULES = ("rig.core", "rig.safety", "rig.sample")
+CORE_MODULES = ("rig.loop.core", "rig.loop.safety", "rig.loop.sample")
 
 # name -> what it is; a module is forbidden if it is one of these or inside one
 FORBIDDEN = {
-    "can": "bus", "rig.bus": "bus", "rig.faults": "bus", "rig.virtual_rig": "bus",
-    "time": "clock", "datetime": "clock", "rig.rt": "clock",
+    "can": "bus", "rig.bus": "bus", "rig.bus.faults": "bus", "rig.plant.process": "bus",
+    "time": "clock", "datetime": "clock", "rig.loop.rt": "clock",
     "socket": "socket", "select": "socket", "selectors": "socket",
     "subprocess": "subprocess", "multiprocessing": "subprocess",
     "os": "file", "io": "file", "pathlib": "file", "shutil": "file", "tempfile": "file", "mmap": "file",
-    "mcap": "file", "rig.mcaplog": "file",
+    "mcap": "file", "rig.logs.mcaplog": "file",
 }
 FORBIDDEN_CALLS = {"open": "file", "__import__": "dynamic import"}
 
@@ -157,21 +157,21 @@ def test_the_rules_catch_violations(tmp_path):
     (tmp_path / "controllers").mkdir()
     files = {
         "rig/__init__.py": "from pathlib import Path\n",
-        "rig/core.py": "from rig import helper\nfrom . import typed\n",
+        "rig/loop/core.py": "from rig import helper\nfrom . import typed\n",
         "rig/helper.py": "def f():\n    import time\n    return open('x')\n",
         "rig/typed.py": "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    import socket\n",
         "rig/relative.py": "from .bus import vbus\n",
         "controllers/__init__.py": "",
-        "controllers/law.py": "import math\n\ndef f():\n    from rig.codec import Codec\n",
+        "controllers/law.py": "import math\n\ndef f():\n    from rig.wire.codec import Codec\n",
     }
     for rel, text in files.items():
         (tmp_path / rel).write_text(text)
-    assert core_violations(tmp_path, "rig.core") == [
-        "rig/helper.py:2 imports time (clock code) (through rig.core)",
-        "rig/helper.py:3 calls open() (file) (through rig.core)",
+    assert core_violations(tmp_path, "rig.loop.core") == [
+        "rig/helper.py:2 imports time (clock code) (through rig.loop.core)",
+        "rig/helper.py:3 calls open() (file) (through rig.loop.core)",
     ]
     assert core_violations(tmp_path, "rig.typed") == []
     assert core_violations(tmp_path, "rig.relative") == ["rig/relative.py:1 imports rig.bus (bus code)",
                                                          "rig/relative.py:1 imports rig.bus.vbus (bus code)"]
-    assert controllers_violations(tmp_path) == ["controllers/law.py:4 imports rig.codec",
-                                                "controllers/law.py:4 imports rig.codec.Codec"]
+    assert controllers_violations(tmp_path) == ["controllers/law.py:4 imports rig.wire.codec",
+                                                "controllers/law.py:4 imports rig.wire.codec.Codec"]

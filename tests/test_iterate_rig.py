@@ -10,9 +10,9 @@ import sys
 import numpy as np
 import pytest
 
-from rig.iteration import RigSession, RigSettings, responses, save_responses_rsp
-from rig.profiles import make_profile, save_drive_file
-from rig.rpc3 import read_rpc3, write_rpc3
+from rig.profiles.drive import make_profile, save_drive_file
+from rig.profiles.iteration import RigSession, RigSettings, responses, save_responses_rsp
+from rig.profiles.rpc3 import read_rpc3, write_rpc3
 
 
 @pytest.fixture(scope="module")
@@ -37,7 +37,7 @@ def test_iteration_joined_to_a_plant_it_did_not_start_reduces_the_error(quarter_
     """The bench case: the plant runs on its own (here a `rig plant` process started apart);
     rig iterate joins its bus for the identification and every iteration and leaves it running.
     (The self-started virtual rig is exercised by the limit test below.)"""
-    from rig.virtual_rig import PlantProcess
+    from rig.plant.process import PlantProcess
 
     target, road, n = quarter_target
     out = tmp_path / "it"

@@ -15,8 +15,8 @@ from pathlib import Path
 import pytest
 from mcap.reader import make_reader
 
-from rig.mcaplog import read_log, repair
-from rig.runner import RunConfig, execute
+from rig.logs.mcaplog import read_log, repair
+from rig.loop.run import RunConfig, execute
 
 RIG = [sys.executable, "-m", "rig.cli"]
 
@@ -146,7 +146,7 @@ def _writer_of(pid: int) -> int | None:
             cmd = (entry / "cmdline").read_bytes()
         except OSError:
             continue
-        if int(stat[stat.rfind(")") + 2:].split()[1]) == pid and b"rig.logwriter" in cmd:
+        if int(stat[stat.rfind(")") + 2:].split()[1]) == pid and b"rig.logs.writer" in cmd:
             return int(entry.name)
     return None
 

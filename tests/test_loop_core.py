@@ -7,9 +7,9 @@ from types import SimpleNamespace
 import pytest
 
 from rig import CORNERS
-from rig.core import CoreConfig, LoopCore
-from rig.safety import Mode, SafetyLimits
-from rig.sample import DAQ_FRAMES, SampleAssembler
+from rig.loop.core import CoreConfig, LoopCore
+from rig.loop.safety import Mode, SafetyLimits
+from rig.loop.sample import DAQ_FRAMES, SampleAssembler
 
 
 def frame(name, counter, **values):
@@ -228,8 +228,8 @@ def test_late_frames_of_a_flushed_sample_are_ignored():
 def test_fault_injection_specs():
     import can
 
+    from rig.bus.faults import FaultyBus, parse_inject
     from rig.errors import RigError
-    from rig.faults import FaultyBus, parse_inject
 
     assert parse_inject("corrupt:10") == ("corrupt", (10.0,))
     assert parse_inject("dropout:5:3") == ("dropout", (5.0, 3.0))
@@ -263,7 +263,7 @@ def test_current_belief_each_change_takes_its_own_dead_time():
     """Rising dead time longer than falling (as a bench may identify): a down step starts
     falling after the fall dead time and is not pulled back up while the rise one runs."""
     from controllers.params import LagParams
-    from rig.control import CurrentBelief
+    from rig.loop.control import CurrentBelief
 
     dt = 0.002
     belief = CurrentBelief(LagParams(0.012, 0.008, 0.006, 0.022), dt, i0=1.0)

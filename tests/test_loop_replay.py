@@ -8,10 +8,10 @@ from pathlib import Path
 
 import pytest
 
-from rig.control import fingerprint
-from rig.mcaplog import read_log
-from rig.replay import replay_log
-from rig.runner import RunConfig, _jsonable, build_core
+from rig.logs.mcaplog import read_log
+from rig.loop.control import fingerprint
+from rig.loop.replay import replay_log
+from rig.loop.run import RunConfig, _jsonable, build_core
 
 GOLDEN = Path(__file__).parent / "golden" / "replay_I_random.mcap"
 

@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 from mcap.reader import make_reader
 
-from rig.mcaplog import McapLog, raw_topic, read_log
+from rig.logs.mcaplog import McapLog, raw_topic, read_log
 
 GOLDEN = Path(__file__).parent / "golden" / "replay_I_random.mcap"  # written before base64/zstd
 
@@ -90,7 +90,7 @@ def _killed_writer_log(path: Path) -> None:
     """A log whose writing process was killed with SIGKILL mid-run (no footer, torn chunk)."""
     code = textwrap.dedent(f"""
         import sys, time
-        from rig.mcaplog import McapLog
+        from rig.logs.mcaplog import McapLog
         log = McapLog({str(path)!r}, "rigvbus:k", {{"controller": "passive"}})
         i = 0
         while True:

@@ -16,7 +16,7 @@ from scipy import signal as sps
 
 from rig import CORNERS
 from rig.bus import open_bus
-from rig.codec import Codec
+from rig.wire.codec import Codec
 
 DT = 0.002
 RIG_RUN, RIG_IDLE, RIG_ESTOP = 2, 0, 4

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from rig.cli import main
-from rig.profiles import load_csv
+from rig.profiles.drive import load_csv
 
 
 def _run(capsys, *argv):

@@ -9,7 +9,7 @@ import pytest
 from controllers import road
 from rig import CORNERS
 from rig.errors import ConfigError, ProfileError
-from rig.profiles import (
+from rig.profiles.drive import (
     DEFAULT_BUMP,
     SEED_WHEELBASE_M,
     DriveProfile,

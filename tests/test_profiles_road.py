@@ -10,7 +10,7 @@ import pytest
 from scipy import signal
 
 from controllers import road
-from rig.profiles import SEED_WHEELBASE_M, make_profile
+from rig.profiles.drive import SEED_WHEELBASE_M, make_profile
 
 RATE = 500.0
 

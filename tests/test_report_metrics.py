@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from rig import CORNERS
-from rig.mcaplog import McapLog
-from rig.metrics import corner_metrics, peak, response, rms, settling_time
-from rig.report import build_report
+from rig.logs.mcaplog import McapLog
+from rig.logs.metrics import corner_metrics, peak, response, rms, settling_time
+from rig.logs.report import build_report
 
 RATE = 500.0
 
@@ -89,8 +89,8 @@ def test_response_is_blank_where_the_post_does_not_move():
     """Above a band-limited drive the H1 ratio is noise over noise: it must not be plotted."""
     import numpy as np
 
-    from rig.metrics import response
-    from rig.profiles import random_profile
+    from rig.logs.metrics import response
+    from rig.profiles.drive import random_profile
 
     rate = 500.0
     post = random_profile(20.0, rate, np.random.default_rng(0), f_hi_hz=20.0).x[:, 0]

@@ -1,4 +1,4 @@
-"""RPC III time-history files (rig.rpc3): round trips, a file from an independent writer, bad
+"""RPC III time-history files (rig.profiles.rpc3): round trips, a file from an independent writer, bad
 files (one line naming the record), drive files through `rig profile` and `rig run`."""
 from __future__ import annotations
 
@@ -10,8 +10,8 @@ import sys
 import numpy as np
 import pytest
 
-from rig.profiles import make_profile
-from rig.rpc3 import INT_FULL_SCALE, Rpc3Error, load_drive_rsp, read_rpc3, save_drive_rsp, write_rpc3
+from rig.profiles.drive import make_profile
+from rig.profiles.rpc3 import INT_FULL_SCALE, Rpc3Error, load_drive_rsp, read_rpc3, save_drive_rsp, write_rpc3
 
 
 def _rng(seed=3):
@@ -69,7 +69,7 @@ def test_rig_profile_out_rsp_then_rig_run_profile_rsp(tmp_path):
     assert s["exit_reason"] == "completed" and s["run_samples"] == f.n
 
 
-# --- an independent writer, built only from the format description (not from rig.rpc3) ----
+# --- an independent writer, built only from the format description (not from rig.profiles.rpc3) ----
 
 def independent_writer(path, channels, dt, *, kind="SHORT_INTEGER", ppf=256, ppg=512, full_last_group=False,
                        header_order=None):

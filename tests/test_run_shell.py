@@ -20,8 +20,8 @@ from pathlib import Path
 import pytest
 
 from rig.bus.vbus import channel_dir
-from rig.mcaplog import read_log
-from rig.virtual_rig import fresh_channel, remove_channel
+from rig.logs.mcaplog import read_log
+from rig.plant.process import fresh_channel, remove_channel
 
 ROOT = Path(__file__).resolve().parent.parent
 RIG = [sys.executable, "-m", "rig.cli"]
@@ -304,12 +304,12 @@ def test_readme_recording_example_records_every_frame_of_the_run(tmp_path):
 
 def test_a_legal_profile_exactly_at_the_stroke_does_not_trip(tmp_path):
     """Issue 13 point 7: the loop's displacement limit sits above the stroke with a margin
-    (rig.runner.POST_DISP_MARGIN_M), so a drive that holds every post at exactly +100 mm (the
+    (rig.loop.run.POST_DISP_MARGIN_M), so a drive that holds every post at exactly +100 mm (the
     stroke) plays to the end on a noisy post sensor."""
     import numpy as np
 
-    from rig.profiles import DriveProfile, PostLimits, check_limits, save_csv
-    from rig.runner import POST_DISP_LIMIT_M
+    from rig.loop.run import POST_DISP_LIMIT_M
+    from rig.profiles.drive import DriveProfile, PostLimits, check_limits, save_csv
 
     rate = 500.0
     stroke = PostLimits().stroke_m

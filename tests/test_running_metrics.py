@@ -1,12 +1,12 @@
-"""rig.metrics.RunningMetrics: the rms/peak figures of corner_metrics in constant memory, for
+"""rig.logs.metrics.RunningMetrics: the rms/peak figures of corner_metrics in constant memory, for
 runs too long to keep a per-sample history (issue 13 point 6: RSS growth of a long run)."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from rig.metrics import QUANTITIES, RunningMetrics, corner_metrics
-from rig.runner import RunConfig, execute
+from rig.logs.metrics import QUANTITIES, RunningMetrics, corner_metrics
+from rig.loop.run import RunConfig, execute
 
 
 def test_running_figures_equal_the_history_figures():

@@ -21,10 +21,10 @@ import time
 import pytest
 
 from rig.bus import open_bus
-from rig.codec import INTEGRITY_RESYNCS, Codec, corner_dict
-from rig.mcaplog import read_log
-from rig.runner import RunConfig, execute
-from rig.virtual_rig import PlantProcess
+from rig.logs.mcaplog import read_log
+from rig.loop.run import RunConfig, execute
+from rig.plant.process import PlantProcess
+from rig.wire.codec import INTEGRITY_RESYNCS, Codec, corner_dict
 
 INTERLOCK, READY = 3, 1
 
@@ -330,8 +330,8 @@ def test_reset_frame_fields_are_the_two_challenges():
 def test_an_estop_on_a_joined_plant_says_how_to_clear_the_latch():
     from types import SimpleNamespace
 
-    from rig.runner import _latch_hint
-    from rig.safety import Mode
+    from rig.loop.run import _latch_hint
+    from rig.loop.safety import Mode
 
     result = SimpleNamespace(mode=Mode.ESTOP, message="body acceleration 60.0 m/s^2 at FL beyond the limit")
     joined = _latch_hint(RunConfig(bus="rigvbus:bench"), result)

@@ -15,7 +15,7 @@ from controllers.vehicle import (
     _discretise,
     full_car_matrices,
 )
-from rig.control import FullCarController, build_controls, corner_params, fingerprint
+from rig.loop.control import FullCarController, build_controls, corner_params, fingerprint
 
 DT = 0.002
 DAMPER = damper_preset("automotive")
@@ -151,8 +151,8 @@ def test_rig_builds_the_full_car_controller_for_i_and_ii_on_the_full_plant_only(
 
 def test_full_plant_run_through_the_rig_uses_the_full_car_controller(tmp_path):
     """A real run (plant process, CAN frames, lockstep) of controller I on the full plant."""
-    from rig.mcaplog import read_log
-    from rig.runner import RunConfig, execute
+    from rig.logs.mcaplog import read_log
+    from rig.loop.run import RunConfig, execute
 
     log = tmp_path / "full_I.mcap"
     s = execute(RunConfig(controller="I", plant="full", profile="random-road", duration=3.0, seed=4, log=str(log)))

@@ -1,4 +1,4 @@
-"""`rig busload`: worst-case CAN bus load from the DBC, per bus configuration (rig.busload)."""
+"""`rig busload`: worst-case CAN bus load from the DBC, per bus configuration (rig.wire.busload)."""
 from __future__ import annotations
 
 import argparse
@@ -6,7 +6,7 @@ import json
 import sys
 
 from rig import DBC_PATH
-from rig.busload import CONFIGURATIONS, LOAD_LIMIT, all_bus_loads, bus_load, format_table
+from rig.wire.busload import CONFIGURATIONS, LOAD_LIMIT, all_bus_loads, bus_load, format_table
 
 RUN_CONFIGURATIONS = ("4-post", "bench")
 """The configurations the rig runs; "all" (every message summed) is not one."""

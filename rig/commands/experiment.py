@@ -8,7 +8,7 @@ import os
 import sys
 
 from rig.errors import ConfigError
-from rig.experiment import (
+from rig.experiment.campaign import (
     CONTROLLERS,
     DEFAULT_SEEDS,
     DRIVES,
@@ -17,7 +17,7 @@ from rig.experiment import (
     format_tables,
     run_experiment,
 )
-from rig.profiles import DRIVE_SEED
+from rig.profiles.drive import DRIVE_SEED
 
 
 def register(subparsers) -> None:
@@ -82,13 +82,13 @@ def run(args) -> int:
     if args.scheduler and args.executor != "dask":
         raise ConfigError("--scheduler goes with --executor dask")
     controllers = _list(args.controllers, "controllers")
-    from rig.control import LAW_NAMES
+    from rig.loop.control import LAW_NAMES
 
     bad = [c for c in controllers if c not in LAW_NAMES]
     if bad:
         raise ConfigError(f"unknown controller {bad[0]!r}; known: {', '.join(LAW_NAMES)}")
     drives = _list(args.drives, "drives")
-    from rig.profiles import make_profile
+    from rig.profiles.drive import make_profile
 
     for d in drives:  # refuse a bad drive before any process starts
         make_profile(d, duration=args.duration, seed=args.first_seed)

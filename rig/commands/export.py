@@ -4,7 +4,7 @@ from __future__ import annotations
 import json
 import sys
 
-FORMATS = ("csv", "mat", "mf4", "blf", "asc")  # rig.export.FORMATS (imported on use)
+FORMATS = ("csv", "mat", "mf4", "blf", "asc")  # rig.logs.export.FORMATS (imported on use)
 
 
 def register(subparsers) -> None:
@@ -28,7 +28,7 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
-    from rig.export import export
+    from rig.logs.export import export
 
     result = export(args.log, args.to, args.out, args.signals)
     if args.json:

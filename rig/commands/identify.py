@@ -71,9 +71,9 @@ def register(subparsers) -> None:
 
 def check_args(args, log_path: Path | None = None) -> None:
     """Options that size the test and the log path: refused (one line) before anything is
-    built or started (rig.inputs, rig.logfile)."""
+    built or started (rig.inputs, rig.logs.logfile)."""
     from rig.inputs import MAX_RATE_HZ, MIN_RATE_HZ, check_number
-    from rig.logfile import check_log_path
+    from rig.logs.logfile import check_log_path
 
     check_number("--rate", args.rate, MIN_RATE_HZ, MAX_RATE_HZ, "Hz")
     if log_path is not None:
@@ -118,10 +118,10 @@ class _Bench:
     def __enter__(self) -> _Bench:
         import signal
 
+        from rig.bench.identify import BenchSession
         from rig.bus import open_bus
-        from rig.identify import BenchSession
-        from rig.mcaplog import McapLog
-        from rig.virtual_rig import PlantProcess
+        from rig.logs.mcaplog import McapLog
+        from rig.plant.process import PlantProcess
 
         stack = self.stack
         for sig in (signal.SIGINT, signal.SIGTERM):
@@ -141,7 +141,7 @@ class _Bench:
             bus = open_bus(bus_spec)
             stack.callback(bus.shutdown)
             config = {k: v for k, v in vars(args).items() if k != "func"}
-            # the writer process compresses and writes off this loop's core (rig.logwriter)
+            # the writer process compresses and writes off this loop's core (rig.logs.writer)
             self.log = McapLog(self.log_path, bus_spec, {"command": self.kind, **config}, process=True)
             self.session = BenchSession(bus, rate=args.rate, log=self.log)
         except BaseException:
@@ -152,7 +152,7 @@ class _Bench:
     def _on_signal(self, signum, _frame) -> None:
         import signal
 
-        from rig.identify import BenchStopped
+        from rig.bench.identify import BenchStopped
 
         name = signal.Signals(signum).name
         if self.session is not None and self.signal_t is None:
@@ -188,7 +188,7 @@ class _Bench:
             print(f"{self.kind}: raw log {self.log_path}", file=sys.stderr, flush=True)
 
     def __exit__(self, exc_type, exc, tb) -> bool:  # type: ignore[exit-return]  # False: exceptions propagate
-        from rig.identify import BenchStopped
+        from rig.bench.identify import BenchStopped
 
         try:
             if exc is not None and self.session is not None:
@@ -213,7 +213,7 @@ def _stopped(kind: str, exc) -> int:
 
 def run_lag(args) -> int:
     check_args(args, Path(args.log) if args.log else None)
-    from rig.identify import BenchStopped
+    from rig.bench.identify import BenchStopped
 
     try:
         return _run_lag(args)
@@ -224,9 +224,7 @@ def run_lag(args) -> int:
 def _run_lag(args) -> int:
     import numpy as np
 
-    from rig.bench_schedule import lag_repeat_schedule, lag_test_schedule
-    from rig.errors import ConfigError, RigError
-    from rig.identify import (
+    from rig.bench.identify import (
         DAMAGE_REASONS,
         DEAD_TIME_OUTLIER_S,
         RESIDUAL_OUTLIER,
@@ -237,6 +235,8 @@ def _run_lag(args) -> int:
         plot_lag_steps,
         step_damage,
     )
+    from rig.bench.schedule import lag_repeat_schedule, lag_test_schedule
+    from rig.errors import ConfigError, RigError
 
     started = time.monotonic()
     if args.retries < 0:
@@ -393,7 +393,7 @@ def _timing_summary(rounds) -> dict:
 
 def run_damper(args) -> int:
     check_args(args, Path(args.log) if args.log else None)
-    from rig.identify import BenchStopped
+    from rig.bench.identify import BenchStopped
 
     try:
         return _run_damper(args)
@@ -403,9 +403,9 @@ def run_damper(args) -> int:
 
 def _run_damper(args) -> int:
     from controllers.identification import fit_bingham
-    from rig.bench_schedule import force_velocity_schedule
+    from rig.bench.identify import damper_result, force_velocity_data, plot_force_velocity
+    from rig.bench.schedule import force_velocity_schedule
     from rig.errors import ConfigError, RigError
-    from rig.identify import damper_result, force_velocity_data, plot_force_velocity
 
     try:
         currents = tuple(float(c) for c in args.currents.split(","))

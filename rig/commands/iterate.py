@@ -6,7 +6,14 @@ import sys
 from pathlib import Path
 
 from rig.errors import RigError
-from rig.iteration import GROUPS, IterateOptions, IterationError, RigSettings, load_target, run_iteration
+from rig.profiles.iteration import (
+    GROUPS,
+    IterateOptions,
+    IterationError,
+    RigSettings,
+    load_target,
+    run_iteration,
+)
 
 CONTROLLERS = ("passive", "skyhook", "II", "I", "lqg")
 
@@ -125,8 +132,8 @@ def run(args) -> int:
             print(json.dumps({"converged": False, "iterations": [], "error": str(exc)}))
         raise
     if args.reference_drive:
-        from rig.iteration import drive_vs_road
-        from rig.profiles import load_drive_file
+        from rig.profiles.drive import load_drive_file
+        from rig.profiles.iteration import drive_vs_road
 
         ref = load_drive_file(args.reference_drive)
         if ref.rate_hz != args.rate:

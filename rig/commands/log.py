@@ -26,7 +26,7 @@ def register(subparsers) -> None:
 
 
 def run_repair(args) -> int:
-    from rig.mcaplog import repair
+    from rig.logs.mcaplog import repair
 
     src = Path(args.log)
     out = Path(args.out) if args.out else src.with_name(src.stem + "-repaired.mcap")

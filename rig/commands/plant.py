@@ -93,10 +93,10 @@ def run(args: argparse.Namespace) -> int:
     one_blas_thread()
     if getattr(args, "exit_with_stdin", False):
         exit_with_stdin()
-    from rig.codec import Codec
-    from rig.plant.runner import serve
+    from rig.plant.node import serve
     from rig.plant.settings import load_settings
     from rig.plant.sim import Plant
+    from rig.wire.codec import Codec
 
     settings = load_settings(args.config, model=args.model, rate=args.rate, seed=args.seed)
     codec = Codec()

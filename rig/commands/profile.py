@@ -12,7 +12,7 @@ import numpy as np
 
 from rig import CORNERS
 from rig.errors import ConfigError, ProfileError
-from rig.profiles import (
+from rig.profiles.drive import (
     DEFAULT_RATE_HZ,
     DRIVE_SEED,
     PROFILES,

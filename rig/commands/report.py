@@ -4,7 +4,7 @@ from __future__ import annotations
 import json
 import sys
 
-from rig.report import build_report
+from rig.logs.report import build_report
 
 
 def register(subparsers) -> None:

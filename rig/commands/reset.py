@@ -1,5 +1,5 @@
 """`rig reset`: clear a latched e-stop or interlock, as a person does with a reset button
-(rig.reset, docs/safety.md). The only way a latch clears: no heartbeat mode and no new run
+(rig.loop.reset, docs/safety.md). The only way a latch clears: no heartbeat mode and no new run
 does."""
 from __future__ import annotations
 
@@ -28,7 +28,7 @@ def register(subparsers) -> None:
 def run(args) -> int:
     from rig.bus import DEFAULT_BUS, open_bus
     from rig.errors import RigError
-    from rig.reset import Resetter
+    from rig.loop.reset import Resetter
 
     if not 0 < args.timeout <= 60:
         raise RigError(f"--timeout must be in (0, 60] s, got {args.timeout:g}")

@@ -5,8 +5,8 @@ import json
 import sys
 
 from rig.errors import RigError
-from rig.profiles import DRIVE_SEED
-from rig.runner import RunConfig, execute
+from rig.loop.run import RunConfig, execute
+from rig.profiles.drive import DRIVE_SEED
 
 CONTROLLERS = ("passive", "skyhook", "II", "I", "lqg", "smc")
 EXIT_TRIPPED = 3
@@ -121,7 +121,7 @@ def warn_saturated(command: str, saturated: dict, what: str = "frames") -> None:
     """One stderr warning line per saturated signal (DBC range end reached)."""
     if not saturated:
         return
-    from rig.codec import Codec
+    from rig.wire.codec import Codec
 
     for line in Codec().saturation_lines(saturated, what):
         print(f"{command}: warning: {line}", file=sys.stderr)

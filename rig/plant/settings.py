@@ -162,8 +162,8 @@ def build_settings(data: dict | None = None, *, source: str = "defaults", model:
     d = raw["damper"]
     base = DAMPER_PRESETS[d["preset"]]
     if d["file"] is not None:
+        from rig.bench.identify import load_damper_result
         from rig.errors import RigError
-        from rig.identify import load_damper_result
 
         path = Path(d["file"])
         if not path.is_absolute() and source != "defaults":

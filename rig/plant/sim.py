@@ -1,5 +1,5 @@
 """The plant on simulated time, without a bus or a clock: model + coil lags + driver + shaker +
-sensors. `rig.plant.runner` feeds it decoded frames and sends what it returns.
+sensors. `rig.plant.node` feeds it decoded frames and sends what it returns.
 
 Timing: sample n is the state at t_n = n dt. Frames handled before `step()` act from t_n
 (lockstep: the controller's answer to sample n; real time: the latest commands). `step()`
@@ -14,11 +14,11 @@ from __future__ import annotations
 import numpy as np
 
 from rig import CORNERS
-from rig.codec import corner_signals
+from rig.plant.devices import Driver, Shaker, random_challenge, seeded_challenges
 from rig.plant.lag import CoilLag
 from rig.plant.models import make_model
-from rig.plant.nodes import Driver, Shaker, random_challenge, seeded_challenges
 from rig.plant.settings import PlantSettings
+from rig.wire.codec import corner_signals
 
 NOISE_KEYS = {
     "accel": "accel_std_mps2",

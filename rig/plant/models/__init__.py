@@ -3,7 +3,7 @@
 A model is the physics only: it advances its state by one sample given the post setpoints
 and the dampers' Coulomb force magnitudes, and reports the true values of the signals of one
 DAQ sample. The nodes (driver, shaker), coil lag, noise and the bus are `rig.plant.sim` and
-`rig.plant.runner`.
+`rig.plant.node`.
 """
 from __future__ import annotations
 

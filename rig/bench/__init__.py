@@ -1,0 +1,1 @@
+"""Bench identification: the damper lag and Bingham tests."""

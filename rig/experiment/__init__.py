@@ -1,0 +1,1 @@
+"""Closed-loop experiment campaigns: runs over drives and RNG seeds, tables, plots."""

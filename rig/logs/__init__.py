@@ -1,0 +1,1 @@
+"""Run logs: MCAP writing and reading, metrics, reports, export, the live view."""

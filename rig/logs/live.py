@@ -1,0 +1,65 @@
+"""Live view: the run log's channels served to Foxglove over its WebSocket protocol.
+
+`rig run --live [--live-port PORT]` starts the log writer process (rig.logs.writer) with a
+Foxglove SDK (``foxglove-sdk``) WebSocket server on 127.0.0.1 only. Every channel of the MCAP
+log is advertised with the same topic, JSON schema (units in each field's description and
+``unit``) and message bytes, at the log time of the log (simulated time in lockstep), so the
+live view and the log show the same values, and the layout in ``docs/foxglove_layout.json``
+works on both: ``/rig/sample`` (DAQ: body and wheel acceleration, deflection, post
+displacement, tyre load per corner), ``/rig/command`` (mode, coil current commanded, post
+setpoint), ``/rig/status`` (coil current measured), ``/rig/force`` (wanted force),
+``/rig/event`` (mode changes and trips), ``/rig/counts`` (drops and saturation), the raw
+frames on ``/can/<interface>/<channel>``.
+
+The server runs in the writer process, on its own threads (the SDK's Rust runtime): the loop
+never waits for it. A client that does not keep up loses the oldest messages (the SDK's
+per-client backlog, ``BACKLOG`` messages), the run goes on.
+"""
+from __future__ import annotations
+
+from typing import Any
+
+from rig.errors import RigError
+
+HOST = "127.0.0.1"
+BACKLOG = 16384  # messages queued per client before the oldest are dropped (about 2 s)
+
+
+class LiveServer:
+    """A Foxglove WebSocket server on 127.0.0.1:``port`` (0: a free port)."""
+
+    def __init__(self, port: int = 8765):
+        try:
+            import foxglove
+        except ImportError as exc:  # pragma: no cover - a declared dependency
+            raise RigError(f"--live needs the foxglove-sdk package: {exc}") from None
+        self._foxglove = foxglove
+        self._context = foxglove.Context()
+        try:
+            self._server = foxglove.start_server(name="rig", host=HOST, port=port,
+                                                 context=self._context,
+                                                 message_backlog_size=BACKLOG)
+        except Exception as exc:  # the SDK raises its own error for a port in use
+            raise RigError(f"cannot serve the live view on {HOST}:{port}: "
+                           f"{' '.join(str(exc).split())}") from None
+        self.port = self._server.port
+        if callable(self.port):
+            self.port = self.port()
+        self._channels: dict[int, Any] = {}
+
+    def channel(self, channel_id: int, topic: str, schema_name: str, schema: bytes) -> None:
+        fg = self._foxglove
+        self._channels[channel_id] = fg.Channel(
+            topic, schema=fg.Schema(name=schema_name, encoding="jsonschema", data=schema),
+            message_encoding="json", context=self._context)
+
+    def message(self, channel_id: int, log_time_ns: int, data: bytes) -> None:
+        ch = self._channels.get(channel_id)
+        if ch is not None:
+            ch.base.log(data, log_time_ns)
+
+    def stop(self) -> None:
+        try:
+            self._server.stop()
+        except Exception:
+            pass

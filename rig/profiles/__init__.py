@@ -1,0 +1,1 @@
+"""Drive profiles: generators, limits, CSV and RPC III files, drive-file iteration."""

@@ -70,6 +70,7 @@ def live_run(tmp_path_factory):
     channels: dict[int, dict] = {}
     got: dict[str, list[tuple[int, bytes]]] = defaultdict(list)
     addresses: list[str] = []
+    statuses: list[dict] = []
     try:
         ws = connect_when_up(port, proc)
         addresses = listeners(port)
@@ -81,6 +82,8 @@ def live_run(tmp_path_factory):
                     break
                 if isinstance(m, str):
                     op = json.loads(m)
+                    if op["op"] == "status":
+                        statuses.append(op)
                     if op["op"] == "advertise":
                         new = [c for c in op["channels"] if c["id"] not in channels]
                         for c in new:
@@ -97,7 +100,8 @@ def live_run(tmp_path_factory):
             proc.communicate()
     assert proc.returncode == 0, err
     return {"log": log, "channels": channels, "got": got, "addresses": addresses,
-            "summary": json.loads(out), "stderr": err}
+            "summary": json.loads(out), "stderr": err,
+            "statuses": statuses}
 
 
 def _log_messages(log: Path) -> dict[str, dict[bytes, int]]:
@@ -126,7 +130,7 @@ def test_every_advertised_channel_arrives_with_the_log_values(live_run):
             assert props["BODY_ACCEL_FL"]["unit"] == "m/s^2" and props["TYRE_LOAD_FL"]["unit"] == "N"
     got = live_run["got"]
     for topic in advertised - {"/rig/run"}:  # the config went out before the client came
-        assert got[topic], f"nothing received on {topic}"
+        assert got[topic], f"nothing received on {topic}; server status: {live_run['statuses']}"
         for ns, payload in got[topic]:
             assert payload in logged[topic], topic  # the same record, byte for byte ...
             assert logged[topic][payload] == ns      # ... at the same log time
@@ -134,6 +138,23 @@ def test_every_advertised_channel_arrives_with_the_log_values(live_run):
     assert len(samples) > 100 and all("BODY_ACCEL_FL" in s for s in samples)
     idx = [s["sample"] for s in samples]
     assert idx == sorted(idx)
+
+
+def test_the_first_channel_exists_before_the_server_listens():
+    """rig.logs.live creates the run's raw-frame channel before it listens: a client that
+    connects the moment the port opens gets it in its first advertisement, never while it is
+    being added."""
+    from rig.logs.live import LiveServer
+
+    server = LiveServer(0, (1, "/can/rigvbus/x", "rig.CanFrame", b'{"type": "object"}'))
+    try:
+        with connect(f"ws://127.0.0.1:{server.port}", subprotocols=[SUBPROTOCOL],
+                     open_timeout=5) as ws:
+            ops = [json.loads(ws.recv(timeout=10)) for _ in range(2)]
+    finally:
+        server.stop()
+    assert [op["op"] for op in ops] == ["serverInfo", "advertise"]
+    assert [c["topic"] for c in ops[1]["channels"]] == ["/can/rigvbus/x"]
 
 
 def test_layout_paths_exist_in_the_log(live_run):

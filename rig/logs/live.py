@@ -26,15 +26,26 @@ BACKLOG = 16384  # messages queued per client before the oldest are dropped (abo
 
 
 class LiveServer:
-    """A Foxglove WebSocket server on 127.0.0.1:``port`` (0: a free port)."""
+    """A Foxglove WebSocket server on 127.0.0.1:``port`` (0: a free port).
 
-    def __init__(self, port: int = 8765):
+    ``first_channel`` (id, topic, schema name, JSON schema) is created before the server
+    listens: a client that connects at once (a Foxglove app reconnecting to the rig) is never
+    handshaking while the run's first channel is added. A client whose handshake overlapped the
+    raw-frame channel's creation was once seen (in CI) to get it advertised but none of its
+    messages; channels created later are added when no client is usually connecting.
+    """
+
+    def __init__(self, port: int = 8765,
+                 first_channel: tuple[int, str, str, bytes] | None = None):
         try:
             import foxglove
         except ImportError as exc:  # pragma: no cover - a declared dependency
             raise RigError(f"--live needs the foxglove-sdk package: {exc}") from None
         self._foxglove = foxglove
         self._context = foxglove.Context()
+        self._channels: dict[int, Any] = {}
+        if first_channel is not None:
+            self.channel(*first_channel)
         try:
             self._server = foxglove.start_server(name="rig", host=HOST, port=port,
                                                  context=self._context,
@@ -45,9 +56,10 @@ class LiveServer:
         self.port = self._server.port
         if callable(self.port):
             self.port = self.port()
-        self._channels: dict[int, Any] = {}
 
     def channel(self, channel_id: int, topic: str, schema_name: str, schema: bytes) -> None:
+        if channel_id in self._channels:
+            return
         fg = self._foxglove
         self._channels[channel_id] = fg.Channel(
             topic, schema=fg.Schema(name=schema_name, encoding="jsonschema", data=schema),

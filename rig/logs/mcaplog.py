@@ -195,7 +195,9 @@ class McapLog:
         self.path = None if path is None else Path(path)
         self._backend: Any
         if process or live_port is not None:
-            self._backend = ProcessBackend(path, chunk_size, flush_period, live_port, compression)
+            self._backend = ProcessBackend(path, chunk_size, flush_period, live_port, compression,
+                                           first_channel=(raw_topic(bus_spec), "rig.CanFrame",
+                                                          json.dumps(RAW_SCHEMA).encode()))
         else:
             self._backend = InlineBackend(path, chunk_size, compression)
         self.live_port: int | None = getattr(self._backend, "live_port", None)

@@ -120,12 +120,17 @@ class ProcessBackend:
     """The parent's end of a writer process (see the module doc)."""
 
     def __init__(self, path, chunk_size: int, flush_period: float, live_port: int | None = None,
-                 compression: str = "zstd", ready_timeout: float = 30.0):
+                 compression: str = "zstd", ready_timeout: float = 30.0,
+                 first_channel: tuple[str, str, bytes] | None = None):
         if path is not None:  # refuse a path that cannot be written before anything starts
             open_log_file(path).close()
         cmd = [sys.executable, "-m", "rig.logs.writer", "" if path is None else str(path),
                str(chunk_size), repr(flush_period), compression,
                "" if live_port is None else str(live_port)]
+        if first_channel is not None:  # channel 1, created before the live view listens
+            topic, schema_name, schema = first_channel
+            cmd.append(json.dumps({"topic": topic, "schema_name": schema_name,
+                                   "schema": schema.decode()}))
         self.proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                                      close_fds=True)
         self._fd = self.proc.stdin.fileno()  # type: ignore[union-attr]
@@ -272,7 +277,7 @@ def _say(line: str) -> None:
 
 
 def serve(path: str | None, chunk_size: int, flush_period: float, compression: str,
-          live_port: int | None, fd: int = 0) -> int:
+          live_port: int | None, fd: int = 0, first_channel: dict | None = None) -> int:
     """Read records from ``fd`` until `close` or EOF, write the MCAP; see the module doc."""
     live = None
     try:
@@ -284,7 +289,10 @@ def serve(path: str | None, chunk_size: int, flush_period: float, compression: s
         from rig.logs.live import LiveServer
 
         try:
-            live = LiveServer(live_port)
+            first = None if first_channel is None else (
+                1, first_channel["topic"], first_channel["schema_name"],
+                first_channel["schema"].encode())
+            live = LiveServer(live_port, first)
         except RigError as exc:
             _say(f"error: {exc}")
             return 1
@@ -362,10 +370,11 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
     args = sys.argv[1:] if argv is None else argv
-    path, chunk, period, compression, live = args
+    path, chunk, period, compression, live = args[:5]
+    first = json.loads(args[5]) if len(args) > 5 else None
     try:
         return serve(path or None, int(chunk), float(period), compression,
-                     int(live) if live else None)
+                     int(live) if live else None, first_channel=first)
     except Exception as exc:  # one line for the parent, which raises it as the log's error
         _say(f"error: log writer: {type(exc).__name__}: {' '.join(str(exc).split())}")
         return 1

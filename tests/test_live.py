@@ -6,57 +6,18 @@ from __future__ import annotations
 
 import json
 import socket
-import struct
 import subprocess
 import sys
-import time
 from collections import defaultdict
 from pathlib import Path
 
 import pytest
+from foxglove_client import SUBPROTOCOL, collect, connect_when_up, free_port, listeners, log_messages
 from mcap.reader import make_reader
 from websockets.sync.client import connect
 
 ROOT = Path(__file__).resolve().parent.parent
 RIG = [sys.executable, "-m", "rig.cli"]
-SUBPROTOCOL = "foxglove.sdk.v1"
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def listeners(port: int) -> list[str]:
-    """Local addresses listening on TCP ``port`` (IPv4 and IPv6), from /proc/net/tcp*."""
-    out = []
-    for name in ("tcp", "tcp6"):
-        try:
-            lines = Path(f"/proc/net/{name}").read_text().splitlines()[1:]
-        except OSError:
-            continue
-        for line in lines:
-            local, _remote, state = line.split()[1:4]
-            addr, p = local.split(":")
-            if int(p, 16) == port and state == "0A":
-                if name == "tcp":
-                    out.append(socket.inet_ntop(socket.AF_INET, bytes.fromhex(addr)[::-1]))
-                else:
-                    out.append("ipv6:" + addr)
-    return out
-
-
-def connect_when_up(port: int, proc: subprocess.Popen, timeout: float = 120.0):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        assert proc.poll() is None, proc.stderr.read()
-        try:
-            return connect(f"ws://127.0.0.1:{port}", subprotocols=[SUBPROTOCOL], open_timeout=5,
-                           max_size=None)
-        except OSError:
-            time.sleep(0.02)
-    raise AssertionError("live server did not come up")
 
 
 @pytest.fixture(scope="module")
@@ -67,58 +28,29 @@ def live_run(tmp_path_factory):
     proc = subprocess.Popen([*RIG, "run", "--duration", "3", "--log", str(log), "--live",
                              "--live-port", str(port), "--json"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    channels: dict[int, dict] = {}
-    got: dict[str, list[tuple[int, bytes]]] = defaultdict(list)
     addresses: list[str] = []
-    statuses: list[dict] = []
     try:
         ws = connect_when_up(port, proc)
         addresses = listeners(port)
-        with ws:
-            while True:
-                try:
-                    m = ws.recv(timeout=60)
-                except Exception:  # the server closed at the end of the run
-                    break
-                if isinstance(m, str):
-                    op = json.loads(m)
-                    if op["op"] == "status":
-                        statuses.append(op)
-                    if op["op"] == "advertise":
-                        new = [c for c in op["channels"] if c["id"] not in channels]
-                        for c in new:
-                            channels[c["id"]] = c
-                        ws.send(json.dumps({"op": "subscribe", "subscriptions": [
-                            {"id": c["id"], "channelId": c["id"]} for c in new]}))
-                elif m[0] == 1:  # message data: opcode, subscription id, log time, payload
-                    _op, sub, ns = struct.unpack_from("<BIQ", m)
-                    got[channels[sub]["topic"]].append((ns, bytes(m[13:])))
+        seen = collect(ws)
         out, err = proc.communicate(timeout=300)
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.communicate()
     assert proc.returncode == 0, err
-    return {"log": log, "channels": channels, "got": got, "addresses": addresses,
-            "summary": json.loads(out), "stderr": err,
-            "statuses": statuses}
-
-
-def _log_messages(log: Path) -> dict[str, dict[bytes, int]]:
-    """topic -> payload -> log time [ns]."""
-    by = defaultdict(dict)
-    with open(log, "rb") as f:
-        for _s, ch, m in make_reader(f).iter_messages():
-            by[ch.topic][m.data] = m.log_time
-    return by
+    return {"log": log, "port": port, "channels": seen["channels"], "got": seen["got"], "addresses": addresses,
+            "summary": json.loads(out), "stderr": err, "statuses": seen["statuses"]}
 
 
 def test_listens_on_127_0_0_1_only(live_run):
     assert live_run["addresses"] == ["127.0.0.1"]
+    port = live_run["port"]
+    assert live_run["summary"]["live"] == {"url": f"ws://127.0.0.1:{port}", "port": port}
 
 
 def test_every_advertised_channel_arrives_with_the_log_values(live_run):
-    logged = _log_messages(live_run["log"])
+    logged = log_messages(live_run["log"])
     advertised = {c["topic"] for c in live_run["channels"].values()}
     assert advertised == set(logged)  # every channel of the log, nothing else
     assert {"/rig/sample", "/rig/command", "/rig/status", "/rig/force", "/rig/event",

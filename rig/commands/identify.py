@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from controllers.identification import LAG_DEFINITION
+from rig.logs.live import add_live_options, live_port
 
 BUS_HELP = ("join a bench on this bus INTERFACE:CHANNEL (e.g. socketcan:can0); default: start the "
             "virtual bench (`rig plant --model bench`) on a fresh virtual-bus channel")
@@ -34,6 +35,7 @@ def _common(p: argparse.ArgumentParser, default_log: str) -> None:
     p.add_argument("--log", default=None, metavar="FILE.mcap", help=f"raw MCAP log of the test (default DIR/{default_log})")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
     p.add_argument("--no-plots", action="store_true", help="write no PNG plots (the result file and log only)")
+    add_live_options(p, "the test (its raw frames and /rig/run records, as logged)")
 
 
 def register(subparsers) -> None:
@@ -76,6 +78,7 @@ def check_args(args, log_path: Path | None = None) -> None:
     from rig.logs.logfile import check_log_path
 
     check_number("--rate", args.rate, MIN_RATE_HZ, MAX_RATE_HZ, "Hz")
+    live_port(args)
     if log_path is not None:
         check_log_path(log_path)
 
@@ -142,7 +145,13 @@ class _Bench:
             stack.callback(bus.shutdown)
             config = {k: v for k, v in vars(args).items() if k != "func"}
             # the writer process compresses and writes off this loop's core (rig.logs.writer)
-            self.log = McapLog(self.log_path, bus_spec, {"command": self.kind, **config}, process=True)
+            # it also serves the log's channels to Foxglove with --live (rig.logs.live)
+            self.log = McapLog(self.log_path, bus_spec, {"command": self.kind, **config}, process=True,
+                               live_port=live_port(args))
+            if self.log.live_port is not None:
+                from rig.logs.live import announcement
+
+                print(f"{self.kind}: {announcement(self.log.live_port)}", file=sys.stderr, flush=True)
             self.session = BenchSession(bus, rate=args.rate, log=self.log)
         except BaseException:
             stack.close()

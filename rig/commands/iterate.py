@@ -6,6 +6,7 @@ import sys
 from pathlib import Path
 
 from rig.errors import RigError
+from rig.logs.live import add_live_options, live_port
 from rig.profiles.iteration import (
     GROUPS,
     IterateOptions,
@@ -85,6 +86,8 @@ def register(subparsers) -> None:
     p.add_argument("--plant-config", default=None, metavar="FILE", help="TOML config for the virtual plant")
     p.add_argument("--no-log", action="store_true", help="write no MCAP logs (default: DIR/identification.mcap and DIR/iteration_NN.mcap)")
     p.add_argument("--out", default="out/iterate", metavar="DIR", help="output directory (default out/iterate)")
+    add_live_options(p, "every run (identification and each iteration: its log's channels, one port for "
+                        "all runs; a Foxglove client reconnects between runs)")
     p.add_argument("--json", action="store_true", help="print one JSON object at the end")
     p.set_defaults(func=run)
 
@@ -93,13 +96,15 @@ def run(args) -> int:
     def say(msg: str) -> None:
         print(f"rig iterate: {msg}", file=sys.stderr, flush=True)
 
+    port = live_port(args)  # a bad --live-port: refused (one line) before the target is read
     if args.controller is not None and args.controller != "passive" and args.current is not None:
         raise IterationError("--current applies to the passive dampers only")
     controller = args.controller or "passive"
     current = args.current if args.current is not None else (0.0 if controller == "passive" else None)
     target = load_target(args.target, args.rate, args.channels)
     settings = RigSettings(plant=args.plant, controller=controller, current_a=current, bus=args.bus,
-                           rate=args.rate, clock=args.clock, plant_config=args.plant_config)
+                           rate=args.rate, clock=args.clock, plant_config=args.plant_config,
+                           live_port=port)
     for name, (lo, hi) in (("--band", args.band), ("--error-band", args.error_band)):
         if not (0 < lo < hi <= args.rate / 2):
             raise IterationError(f"{name} must satisfy 0 < LO < HI <= rate/2, got {lo:g} {hi:g}")

@@ -5,6 +5,7 @@ import json
 import sys
 
 from rig.errors import RigError
+from rig.logs.live import add_live_options, live_port
 from rig.loop.run import RunConfig, execute
 from rig.profiles.drive import DRIVE_SEED
 
@@ -58,25 +59,20 @@ def register(subparsers) -> None:
                    help="missed DAQ samples in a row before SAFE (default 10)")
     p.add_argument("--inject", action="append", default=[], metavar="SPEC",
                    help="fault injection on receive: corrupt:N, dropout:K:N, silence:K (testing)")
-    p.add_argument("--live", action="store_true",
-                   help="serve the run to Foxglove (WebSocket on 127.0.0.1, docs/logs.md; layout "
-                        "docs/foxglove_layout.json)")
-    p.add_argument("--live-port", type=int, default=8765, metavar="PORT",
-                   help="port of the live view (default 8765; 0: any free port)")
+    add_live_options(p)
     p.add_argument("--json", action="store_true", help="print one JSON object at the end")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
+    port = live_port(args)  # a bad --live-port: refused (one line) before anything starts
     cfg = RunConfig(controller=args.controller, profile=args.profile, duration=args.duration,
                     plant=args.plant, clock=args.clock, bus=args.bus,
                     log=None if args.no_log else args.log, rate=args.rate, seed=args.seed,
                     damper=args.damper, plant_config=args.plant_config,
                     amplitude_m=args.amplitude, inject=tuple(args.inject),
                     sensor_timeout=args.sensor_timeout, lag_file=args.lag_file, channel=args.channel,
-                    live_port=args.live_port if args.live else None)
-    if args.live and not 0 <= args.live_port <= 65535:
-        raise RigError(f"--live-port must be 0..65535, got {args.live_port}")
+                    live_port=port)
 
     from rig.progress import job
 

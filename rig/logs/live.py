@@ -14,6 +14,11 @@ frames on ``/can/<interface>/<channel>``.
 The server runs in the writer process, on its own threads (the SDK's Rust runtime): the loop
 never waits for it. A client that does not keep up loses the oldest messages (the SDK's
 per-client backlog, ``BACKLOG`` messages), the run goes on.
+
+Every command that touches a bus and logs takes the same two options through
+:func:`add_live_options` and :func:`live_port`: ``rig run``, ``rig identify-lag``, ``rig
+identify-damper`` (their raw-frame log: the frames and the ``/rig/run`` records) and ``rig
+iterate`` (each run's log in turn, on one port: a Foxglove client reconnects between runs).
 """
 from __future__ import annotations
 
@@ -23,6 +28,35 @@ from rig.errors import RigError
 
 HOST = "127.0.0.1"
 BACKLOG = 16384  # messages queued per client before the oldest are dropped (about 2 s)
+DEFAULT_PORT = 8765
+
+
+def add_live_options(parser, what: str = "the run") -> None:
+    """``--live`` and ``--live-port PORT`` on a command's parser (one text for every command)."""
+    parser.add_argument("--live", action="store_true",
+                        help=f"serve {what} to Foxglove while it goes on: a WebSocket on 127.0.0.1 with "
+                             "the channels of its MCAP log (docs/logs.md; layout docs/foxglove_layout.json)")
+    parser.add_argument("--live-port", type=int, default=DEFAULT_PORT, metavar="PORT",
+                        help=f"port of the live view (default {DEFAULT_PORT}; 0: any free port)")
+
+
+def live_port(args) -> int | None:
+    """The port to serve on (None without ``--live``); RigError (one line) for a bad port."""
+    if not getattr(args, "live", False):
+        return None
+    port = args.live_port
+    if not 0 <= port <= 65535:
+        raise RigError(f"--live-port must be 0..65535, got {port}")
+    return int(port)
+
+
+def live_url(port: int) -> str:
+    return f"ws://{HOST}:{port}"
+
+
+def announcement(port: int) -> str:
+    """The stderr line that says where the live view is."""
+    return f"live view on {live_url(port)} (Foxglove: open connection)"
 
 
 class LiveServer:

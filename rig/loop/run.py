@@ -245,7 +245,9 @@ def execute(cfg: RunConfig, progress: Callable[[str], None] | None = None,
                               live_port=cfg.live_port)
                 loop.log = log
                 if log.live_port is not None:
-                    say(f"live view on ws://127.0.0.1:{log.live_port} (Foxglove: open connection)")
+                    from rig.logs.live import announcement
+
+                    say(announcement(log.live_port))
             want_rt = cfg.realtime_setup if cfg.realtime_setup is not None else cfg.clock == "realtime"
             if want_rt:
                 report = rt.setup_realtime(cfg.cpu if cfg.cpu is not None else rt.default_cpu())
@@ -268,6 +270,10 @@ def execute(cfg: RunConfig, progress: Callable[[str], None] | None = None,
                 # before the run ended; never wait for the bus to go quiet
                 loop.drain(0.0, limit=0.2, until=end_bus_time)
             summary = summarise(cfg, result, profile, bus_spec, rt_info)
+            if log is not None and log.live_port is not None:
+                from rig.logs.live import live_url
+
+                summary["live"] = {"url": live_url(log.live_port), "port": log.live_port}
             if running is not None:
                 summary["metrics"] = running.result()
                 summary["run_samples"] = running.n

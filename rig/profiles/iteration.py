@@ -187,6 +187,9 @@ class RigSettings:
     damper: str = "automotive"
     plant_config: str | None = None
     plant_seed: int | None = None
+    live_port: int | None = None
+    """Serve each run's log to Foxglove on this port (rig.logs.live; 0: a free port, found at
+    the first run and kept for the others, so a client reconnects to the same address)."""
 
 
 class RigSession:
@@ -231,10 +234,18 @@ class RigSession:
             law["current_a"] = self.s.current_a
         cfg = RunConfig(controller=self.s.controller, profile=str(drive_file), duration=None, plant=self.s.plant,
                         clock=self.s.clock, bus=self.bus_spec, log=str(log) if log else None, rate=self.s.rate,
-                        damper=self.s.damper, law_options=law)
+                        damper=self.s.damper, law_options=law, live_port=self.s.live_port)
         history: dict = {}
-        summary = execute(cfg, None, on_step, history_out=history)
+        first = not self.runs
+
+        def progress(message: str) -> None:  # of the run's lines, only where its live view is (once)
+            if first and message.startswith("live view"):
+                self.say(message)
+
+        summary = execute(cfg, progress, on_step, history_out=history)
         self.runs.append(summary)
+        if summary.get("live") and self.s.live_port == 0:
+            self.s.live_port = summary["live"]["port"]  # the next runs serve where this one did
         if summary["exit_reason"] != "completed":
             raise RigError(f"run of {drive_file.name} ended {summary['exit_reason']}: {summary['message']}")
         return summary, history

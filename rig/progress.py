@@ -37,8 +37,9 @@ class Progress:
 
     def __init__(self, label: str, total: float | None = None, unit: str = "",
                  what: str = "", quiet: bool = False, stream: IO[str] | None = None,
-                 tty: bool | None = None):
+                 tty: bool | None = None, digits: int = 1):
         self.label = label
+        self.digits = digits  # decimals of the amounts shown (0 for counts: runs, items)
         self.total = total
         self.unit = unit
         self.what = what
@@ -67,7 +68,8 @@ class Progress:
             columns = [SpinnerColumn(), TextColumn("{task.description}"), TimeElapsedColumn()]
         else:
             columns = [TextColumn("{task.description}"), BarColumn(),
-                       TextColumn("{task.completed:.1f}/{task.total:.1f} " + self.unit),
+                       TextColumn(f"{{task.completed:.{self.digits}f}}/{{task.total:.{self.digits}f}} "
+                                  + self.unit),
                        TextColumn("ETA"), TimeRemainingColumn(), TextColumn("elapsed"),
                        TimeElapsedColumn()]
         self._rich = RichProgress(*columns, console=console, refresh_per_second=10, transient=False)
@@ -96,7 +98,8 @@ class Progress:
         if not force and frac - self._last_frac < self.PLAIN_STEP and now - self._last_line < self.PLAIN_EVERY:
             return
         self._last_line, self._last_frac, self._printed = now, frac, True
-        self._line(f"{self.done:.1f} / {self.total:.1f} {self.unit} ({100 * frac:.0f} %), {self._eta()}")
+        d = self.digits
+        self._line(f"{self.done:.{d}f} / {self.total:.{d}f} {self.unit} ({100 * frac:.0f} %), {self._eta()}")
 
     # -- API -------------------------------------------------------------------------------
     def update(self, done: float, what: str | None = None) -> None:
@@ -141,8 +144,8 @@ class Progress:
 
 
 def job(label: str, total: float | None = None, unit: str = "", what: str = "",
-        json_mode: bool = False) -> Progress:
+        json_mode: bool = False, digits: int = 1) -> Progress:
     """The progress of a CLI job: with ``--json`` only on a terminal stderr (stdout stays the
     one JSON object either way)."""
     quiet = json_mode and not sys.stderr.isatty()
-    return Progress(label, total=total, unit=unit, what=what, quiet=quiet)
+    return Progress(label, total=total, unit=unit, what=what, quiet=quiet, digits=digits)

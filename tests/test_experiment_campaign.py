@@ -6,6 +6,9 @@ from __future__ import annotations
 import csv
 import importlib.util
 import json
+import re
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -98,3 +101,41 @@ def test_make_tables_spread_from_records():
     (t,) = make_tables(recs, plants=("quarter",), drives=("random",))
     rows = {r["controller"]: r for r in t["rows"]}
     assert rows["I"]["saturated_frames"] == 4 and rows["passive"]["saturated_frames"] == 0
+    assert rows["I"]["saturated"] == {"TYRE_LOAD_FL": 4} and rows["I"]["saturated_seeds"] == [1, 2]
+    assert rows["passive"]["saturated"] == {} and rows["passive"]["saturated_seeds"] == []
+
+
+
+def test_cli_progress_counts_runs_and_saturation_is_counted_and_warned(tmp_path):
+    """A drive that saturates (ISO grade D: the wheel accelerometer and the tyre load reach the
+    ends of their DBC ranges on the quarter plant) beside one that does not (the road-like
+    grade B drive): per run and per table row the counts per signal, a warning line per
+    saturated signal on stderr and none for the other drive; the progress count on stderr
+    goes up to the number of runs; stdout is one JSON object."""
+    done = subprocess.run([sys.executable, "-m", "rig.cli", "experiment", "--plant", "quarter", "--drives",
+                           "iso-D,random-road", "--controllers", "passive", "--seeds", "1", "--duration", "4",
+                           "--json", "--no-plots", "--out", str(tmp_path)],
+                          capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    data = json.loads(done.stdout)  # one object: json.loads refuses anything after it
+    err = done.stderr.splitlines()
+    counts = [int(m.group(1)) for m in (re.match(r"rig experiment: (\d+) / 2 runs \(\d+ %\)", ln) for ln in err) if m]
+    assert counts == sorted(counts) and counts[-1] == 2, err
+    runs = {r["drive"]: r for r in data["runs"]}
+    hot, calm = runs["iso-D"], runs["random-road"]
+    assert hot["saturated"] and all(v > 0 for v in hot["saturated"].values())
+    assert hot["saturated_frames"] == sum(hot["saturated"].values())
+    assert calm["saturated"] == {} and calm["saturated_frames"] == 0
+    rows = {t["drive"]: t["rows"][0] for t in data["tables"]}
+    assert rows["iso-D"]["saturated"] == hot["saturated"] and rows["iso-D"]["saturated_seeds"] == [hot["seed"]]
+    assert rows["iso-D"]["saturated_frames"] == hot["saturated_frames"]
+    assert rows["random-road"]["saturated"] == {} and rows["random-road"]["saturated_frames"] == 0
+    warnings = [ln for ln in err if ln.startswith("rig experiment: warning: ")]
+    assert len(warnings) == len(hot["saturated"])
+    for sig in hot["saturated"]:
+        assert any(f"quarter plant, iso-D, passive: {sig} sat at an end of its DBC range" in w for w in warnings)
+    assert not any("random-road" in w for w in warnings)
+    with open(tmp_path / "experiment_table.csv") as fh:
+        csv_rows = {r["drive"]: r for r in csv.DictReader(fh)}
+    assert csv_rows["iso-D"]["saturated_signals"] == ";".join(f"{k}:{v}" for k, v in sorted(hot["saturated"].items()))
+    assert csv_rows["random-road"]["saturated_signals"] == "" and csv_rows["random-road"]["saturated_frames"] == "0"

@@ -16,6 +16,7 @@ from rig.experiment.campaign import (
     _jsonable,
     format_tables,
     run_experiment,
+    saturation_warnings,
 )
 from rig.profiles.drive import DRIVE_SEED
 
@@ -69,6 +70,15 @@ def _list(text: str, what: str) -> tuple[str, ...]:
     return items
 
 
+def _bar(n: int):
+    """Progress over the campaign's n runs (rig.progress): on a terminal one redrawn line with
+    the ETA and each run's line above it, else plain lines (each run's, and the count every 10
+    %). On stderr with --json too: a campaign takes minutes, and stdout keeps its one object."""
+    from rig.progress import Progress
+
+    return Progress("rig experiment", total=n, unit="runs", digits=0)
+
+
 def run(args) -> int:
     def say(msg: str) -> None:
         print(f"rig experiment: {msg}", file=sys.stderr, flush=True)
@@ -97,7 +107,7 @@ def run(args) -> int:
     res = run_experiment(plants=plants, drives=drives, controllers=controllers, seeds=seeds,
                          duration=args.duration, clock=args.clock, workers=args.workers,
                          executor=args.executor, scheduler=args.scheduler, out=args.out, logs=args.logs,
-                         plots=not args.no_plots, progress=say)
+                         plots=not args.no_plots, progress=say, progress_bar=_bar)
     if args.json:
         print(json.dumps(res, default=_jsonable))
     else:
@@ -110,6 +120,8 @@ def run(args) -> int:
             print(f"wrote {p}")
         print(f"wall time: {res['wall_time_s']:.1f} s ({res['runs_wall_time_s']:.1f} s for the "
               f"{len(res['runs'])} runs)")
+    for line in saturation_warnings(res["tables"]):  # a clipped figure is a warning, not a silent number
+        say(f"warning: {line}")
     bad_runs = [r for r in res["runs"] if r["exit_reason"] != "completed"]
     for r in bad_runs:
         say(f"error: {r['controller']} on {r['plant']}/{r['drive']} seed {r['seed']} ended with {r['exit_reason']}")

@@ -137,9 +137,14 @@ def run_experiment(plants: Sequence[str] | str = PLANTS, drives: Sequence[str] =
                    executor: str = "process", scheduler: str | None = None,
                    out: str | Path | None = "out/experiment", logs: bool = False, plots: bool = True,
                    run_options: dict | None = None,
-                   progress: Callable[[str], None] | None = None) -> dict:
+                   progress: Callable[[str], None] | None = None,
+                   progress_bar: Callable[[int], Any] | None = None) -> dict:
     """Run the campaign; returns a JSON-able dict: ``runs`` (one record per run), ``tables``
-    (one per plant and drive), ``plots``, ``csv``/``json`` paths, wall times."""
+    (one per plant and drive), ``plots``, ``csv``/``json`` paths, wall times.
+
+    ``progress`` gets the campaign's lines; ``progress_bar(n)`` (optional) makes a
+    rig.progress.Progress over the n runs: each finished run is a note on it (the run's line,
+    instead of a ``progress`` line) and a step of the count, and it is closed at the end."""
     say = progress or (lambda _m: None)
     if isinstance(plants, str):
         plants = (plants,)
@@ -158,6 +163,7 @@ def run_experiment(plants: Sequence[str] | str = PLANTS, drives: Sequence[str] =
         + (f" ({workers} workers)" if executor != "serial" else ""))
     pool = make_executor(executor, workers, scheduler)
     records: list[dict] = []
+    bar = progress_bar(n) if progress_bar is not None else None
     try:
         if pool is None:
             results_iter = (_run_one(dict(t)) for t in tasks)
@@ -168,10 +174,20 @@ def run_experiment(plants: Sequence[str] | str = PLANTS, drives: Sequence[str] =
             records.append(rec)
             s = rec["summary"]
             m = _mean_over_corners(s["metrics"])
-            say(f"[{k}/{n}] {rec['plant']:7} {rec['drive']:11} s{rec['seed']} {rec['controller']:7}: "
-                f"{s['exit_reason']}, body accel RMS {_f(m.get('body_accel_rms'), '.3f')} m/s^2, "
-                f"tyre load RMS {_f(m.get('tyre_load_rms'), '.0f')} N ({rec['wall_s']:.1f} s)")
+            sat = s.get("saturated") or {}
+            line = (f"[{k}/{n}] {rec['plant']:7} {rec['drive']:11} s{rec['seed']} {rec['controller']:7}: "
+                    f"{s['exit_reason']}, body accel RMS {_f(m.get('body_accel_rms'), '.3f')} m/s^2, "
+                    f"tyre load RMS {_f(m.get('tyre_load_rms'), '.0f')} N ({rec['wall_s']:.1f} s)"
+                    + (f"; saturated: {', '.join(f'{sig} {c}' for sig, c in sorted(sat.items()))} frames"
+                       if sat else ""))
+            if bar is not None:
+                bar.note(line)
+                bar.update(k)
+            else:
+                say(line)
     finally:
+        if bar is not None:
+            bar.close()
         if pool is not None:
             pool.shutdown()
     runs_wall = time.perf_counter() - t_start
@@ -218,8 +234,9 @@ def _run_record(r: dict) -> dict:
            "exit_reason": s["exit_reason"], "metrics": s["metrics"],
            "deadline_misses": s["deadline_misses"], "dropped": s["frames"]["dropped"]["total"],
            "wall_time_s": s["wall_time_s"], "worker": r.get("worker")}
-    if "saturated" in s:
+    if "saturated" in s:  # frames per signal at an end of its DBC range, and their sum
         rec["saturated"] = s["saturated"]
+        rec["saturated_frames"] = saturated_count(s)
     return rec
 
 
@@ -272,6 +289,13 @@ def make_tables(records: Sequence[dict], plants=PLANTS, drives=DRIVES, controlle
                 sats = [saturated_count(r["summary"]) for r in rr]
                 counts = [s for s in sats if s is not None]
                 row["saturated_frames"] = None if len(counts) < len(sats) else int(sum(counts))
+                if row["saturated_frames"] is not None:  # per signal over the seeds, and which seeds
+                    per_signal: dict[str, int] = {}
+                    for r in rr:
+                        for sig, c in (r["summary"].get("saturated") or {}).items():
+                            per_signal[sig] = per_signal.get(sig, 0) + int(c)
+                    row["saturated"] = dict(sorted(per_signal.items()))
+                    row["saturated_seeds"] = [r["seed"] for r, c in zip(rr, sats) if c]
                 row["exit_reasons"] = sorted({r["summary"]["exit_reason"] for r in rr})
                 rows.append(row)
             base = next((r for r in rows if r["controller"] == "passive"), None)
@@ -352,6 +376,7 @@ def format_tables(tables: Sequence[dict]) -> str:
                            f" {_f(_k(r.get('tyre_load_peak')), '.2f'):>12} kN"
                            f" {_f(r.get('tyre_load_peak_vs_passive_pct'), '+.1f'):>8}%"
                            f" {_f(r.get('body_accel_rms'), '.3f'):>8} m/s2 {_f(r.get('saturated_frames'), 'd'):>5}")
+            out += _saturation_block(t)
             continue
         head = (f"  {'controller':10} {'body acc RMS [m/s2]':>20} {'vs pass.':>14} {'Table 4.9':>9} |"
                 f" {'tyre load RMS [kN]':>19} {'vs pass.':>9} {'Table 4.9':>9} | {'I vs II':>7} {'sat.':>5}")
@@ -365,11 +390,20 @@ def format_tables(tables: Sequence[dict]) -> str:
                        f" {_f(_k(r.get('tyre_load_rms')), '.3f'):>10} +-{_f(_k(r.get('tyre_load_rms_std')), '.3f'):<5}"
                        f" {_pct(r.get('tyre_load_rms_vs_passive_pct')):>9} {_pct(r.get('chapter_tyre_load_rms_vs_passive_pct')):>9} |"
                        f" {_pct(r.get('body_accel_rms_vs_II_pct')):>7} {_f(r.get('saturated_frames'), 'd'):>5}")
+        out += _saturation_block(t)
     out.append("\n(vs pass.: change of the mean against passive, +- std of the per-seed changes; Table 4.9: the "
                "chapter's experiment column as a change against its passive (0.89 m/s^2, 0.584 kN); "
                "sat.: frames with a signal at an end of its DBC range, summed over signals and runs; - where the "
                "run summaries carry no counts)")
     return "\n".join(out)
+
+
+def _saturation_block(t: dict) -> list[str]:
+    """Under a table: the saturated signals per controller (frames summed over the seeds)."""
+    return [f"  saturated, {r['controller']}: " + ", ".join(f"{k} {v}" for k, v in r["saturated"].items())
+            + f" frames (seed{'s' if len(r.get('saturated_seeds') or []) > 1 else ''} "
+              f"{', '.join(str(x) for x in r.get('saturated_seeds') or [])})"
+            for r in t["rows"] if r.get("saturated")]
 
 
 def _k(v):
@@ -386,7 +420,27 @@ TABLE_COLUMNS = ("plant", "drive", "controller", "n_seeds", "body_accel_rms", "b
                  "tyre_load_rms_vs_passive_pct", "chapter_tyre_load_rms_vs_passive_pct",
                  "body_accel_rms_vs_II_pct", "deflection_rms", "body_accel_peak",
                  "body_accel_peak_vs_passive_pct", "tyre_load_peak", "body_accel_settling_s",
-                 "saturated_frames")
+                 "saturated_frames", "saturated_signals")
+
+
+def saturation_warnings(tables: Sequence[dict]) -> list[str]:
+    """One line per plant, drive, controller and saturated signal (rig.wire.codec's wording:
+    the signal, its DBC range, the frames at its ends), with the seeds it happened on, so a
+    clipped figure in the tables is never silent."""
+    from rig.wire.codec import Codec
+
+    codec = Codec()
+    lines = []
+    for t in tables:
+        for r in t["rows"]:
+            if not r.get("saturated"):
+                continue
+            seeds = r.get("saturated_seeds") or []
+            what = (f"frames over {len(seeds)} of {r['n_seeds']} run(s) (seed{'s' if len(seeds) > 1 else ''} "
+                    f"{', '.join(str(x) for x in seeds)})")
+            for line in codec.saturation_lines(r["saturated"], what):
+                lines.append(f"{t['plant']} plant, {t['drive']}, {r['controller']}: {line}")
+    return lines
 
 
 def write_tables_csv(tables: Sequence[dict], path: Path) -> Path:
@@ -398,6 +452,8 @@ def write_tables_csv(tables: Sequence[dict], path: Path) -> Path:
         for t in tables:
             for r in t["rows"]:
                 row = {**r, "plant": t["plant"], "drive": t["drive"]}
+                if r.get("saturated") is not None:  # SIGNAL:frames;... summed over the seeds
+                    row["saturated_signals"] = ";".join(f"{k}:{v}" for k, v in r["saturated"].items())
                 w.writerow(["" if row.get(k) is None else row.get(k) for k in TABLE_COLUMNS])
     return path
 

@@ -27,7 +27,7 @@ strictness is >> eps*I with eps above the solver tolerance after a diagonal bala
 the state; a SolverError counts as infeasible; and every 'feasible' answer is checked by the
 eigenvalues of the solved numeric matrices.
 
-(c) Design (``lmi_design``), the seed's feasp step: with A1 = B K, P3 = eps P2, X = P2^-1,
+(c) Design (``lmi_design``), the chapter's feasp step: with A1 = B K, P3 = eps P2, X = P2^-1,
 congruence with diag(X, X, X), Xb = X'PX, Sb = X'SX, Rb = X'RX, Y = K X:
 
     [ A X + X'A' + Sb - Rb    Xb - X + eps X'A'        Rb + B Y ]
@@ -257,7 +257,7 @@ def lmi_margin(A0, A1, K=None, h_max: float = 1.0, rel_tol: float = 1e-3) -> flo
 
 def lmi_design(A, B, h: float, eps_grid=(0.001, 0.003, 0.01, 0.03, 0.1, 0.3, 1.0)) -> np.ndarray | None:
     """A gain K (1 x n) with u = K x such that the LMI (c) certifies x' = A x + B K x(t - h)
-    (the seed's feasp step), minimising a bound on |Y| for the first eps of eps_grid that
+    (the chapter's feasp step), minimising a bound on |Y| for the first eps of eps_grid that
     works; None when no eps works. The result is re-checked with lmi_stable."""
     import cvxpy as cp
 

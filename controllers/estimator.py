@@ -24,7 +24,7 @@ velocity error. `damper_force` gives the estimated u_true = u + d.
 
 Measurement model, z = Ha xa + J [u, w] + v (one DAQ sample; DBC resolution in brackets):
   - body acceleration x2'' [m/s^2] (0.02): row 1 of C in eq. 4.34, with D1 = -1/m2 on u + d
-    (the seed prints +1/m2; it must agree with B);
+    (the chapter prints +1/m2; it must agree with B);
   - suspension deflection x2-x1 [m] (0.05 mm): [0, 1, 0, 0, 0];
   - dynamic tyre load Ft = kt (x0 - x1) [N] (1 N), positive when the post compresses the
     tyre more than statically: [-kt, kt, 0, 0, 0] xa + kt w (x1 - x0 = x2 - (x2-x1) - x0).
@@ -191,7 +191,7 @@ class CornerKalman:
     """Generic time-varying Kalman filter (filterpy.kalman.KalmanFilter) for one corner.
 
     model: quarter_car(...) of the corner (default corner_model(): Table 4.5 car with the
-    automotive damper's cs; pass corner_model("seed") for Table 4.5's cs 1317 N s/m); dt [s];
+    automotive damper's cs; pass corner_model("chapter") for Table 4.5's cs 1317 N s/m); dt [s];
     noise: EstimatorNoise; hold "foh" or "zoh"; p0 [m^2]: initial displacement variance
     (velocities 100 p0 [m^2/s^2], force error 1e4 N^2).
     step(...) returns x[k|k] = [x2, x2-x1, x2', x2'-x1'] as a numpy array.

@@ -1,4 +1,4 @@
-"""Damper identification from bench records (seed 4.4.2.1, Table 4.4; Bingham eq. 4.32).
+"""Damper identification from bench records (section 4.4.2.1, Table 4.4; Bingham eq. 4.32).
 
 Pure math on arrays: step-response lag figures and the Bingham least-squares fit. The bench
 session that records the data lives in rig/bench/identify.py.
@@ -16,7 +16,7 @@ least squares, and
   * t10, t63, t90: time from t_cmd until the fitted r reaches 0.10, 0.63, 0.90 [s];
   * response lag (the Table 4.4 figure) = t63.
 Reading the times off the fit instead of off the raw samples keeps sensor noise (1 N on a
-30 N step for the seed damper) from moving the first crossing by whole samples.
+30 N step for the chapter's damper) from moving the first crossing by whole samples.
 """
 from __future__ import annotations
 

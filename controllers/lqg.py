@@ -1,11 +1,11 @@
-"""LQG design of seed section 4.3.5 (eq. 4.22-4.29), with python-control's lqr/lqe.
+"""LQG design of section 4.3.5 (eq. 4.22-4.29), with python-control's lqr/lqe.
 
 Plant:   x' = A x + B u + G w,   y = C x + D u + v,
          E[w w^T] = Q0 (process noise intensity), E[v v^T] = R0 (measurement noise).
 Cost:    L = E int (x^T Q x + u^T R u + 2 x^T Nc u) dt                       (eq. 4.22-4.23)
 Filter:  x^' = A x^ + B u + Ki (y - C x^ - D u),  Ki = P C^T R0^-1          (eq. 4.24-4.25)
          A P + P A^T - P C^T R0^-1 C P + G Q0 G^T = 0                        (eq. 4.26, the
-         filter Riccati equation; the seed prints A^T P + P A, a slip for the filter form)
+         filter Riccati equation; the chapter prints A^T P + P A, a slip for the filter form)
 Control: u = -Kc x^,  Kc = R^-1 (B^T Pc + Nc^T)                              (eq. 4.27-4.28)
          A^T Pc + Pc A - (Pc B + Nc) R^-1 (B^T Pc + Nc^T) + Q = 0           (eq. 4.29)
 

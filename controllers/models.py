@@ -30,7 +30,7 @@ class QuarterCarModel:
     State x = [x2, x2-x1, x2', x2'-x1'] (m, m, m/s, m/s); u = F_MR sgn(v) [N], the damper's
     controllable force acting to extend (positive u pushes body down, wheel up);
     w = x0, the post/road displacement [m]; y = [x2'', x2-x1, x1-x0] (m/s^2, m, m).
-    D1 is -1/m2 (the seed prints +1/m2, a slip: it must agree with B).
+    D1 is -1/m2 (the chapter prints +1/m2, a slip: it must agree with B).
     cs is the damper's viscous coefficient [N s/m], part of A.
     """
 
@@ -84,8 +84,8 @@ def quarter_car(params: QuarterCarParams | None = None, cs: float = 1317.0) -> Q
 #   suspension force on the body at i   F_i = ks_i s_i + cs_i s_i' + f_i       (eq. 4.54-4.56)
 #   wheel i                             m1i x1i'' = kt_i (x0i - x1i) - F_i     (eq. 4.57-4.60)
 # so  M q'' + S' Cs S q' + (S' Ks S + Kt) q = Kt_road x0 - S' f   (eq. 4.3's matrix form; the
-# seed writes [K] X0 on the right, a slip for the tyre matrix [Kt] X0).
-# f_i is the seed's actuator force: it pushes the body up and the wheel down, so for an MR
+# chapter writes [K] X0 on the right, a slip for the tyre matrix [Kt] X0).
+# f_i is the chapter's actuator force: it pushes the body up and the wheel down, so for an MR
 # damper f_i = -u_i in eq. 4.34's convention (u = F_MR sgn(x2i' - x1i')).
 # ---------------------------------------------------------------------------------------------
 
@@ -204,12 +204,12 @@ def half_car(params: HalfCarParams | None = None) -> VehicleModel:
 
 
 FULL_CAR_CORNERS = ("A", "B", "C", "D")
-"""Seed corner names; A, B, C, D = FL, FR, RL, RR."""
+"""The chapter's corner names; A, B, C, D = FL, FR, RL, RR."""
 FULL_CAR_STATES = (
     "x2", "x2_dot", "phi", "phi_dot", "theta", "theta_dot",
     "x1_A_dot", "x1_B_dot", "x1_C_dot", "x1_D_dot", "x1_A", "x1_B", "x1_C", "x1_D",
 )
-"""The seed's state order for eq. 4.61."""
+"""The chapter's state order for eq. 4.61."""
 
 
 def full_car(params: FullCarParams | None = None) -> VehicleModel:
@@ -218,9 +218,9 @@ def full_car(params: FullCarParams | None = None) -> VehicleModel:
     Corner body points: x2A = x2 - a theta + t phi, x2B = x2 - a theta - t phi,
     x2C = x2 + b theta + t phi, x2D = x2 + b theta - t phi (phi > 0: left side, A and C, up;
     theta > 0: nose down), as eq. 4.55-4.56 imply. The printed 4.54 has OCR slips (k_sC on a
-    velocity, a k_sD twice); this is the consistent form. State in the seed's order
+    velocity, a k_sD twice); this is the consistent form. State in the chapter's order
     (FULL_CAR_STATES); inputs f_A..f_D (up on the body, N) and x0_A..x0_D (m); outputs
-    x2'', phi'', theta'' (the seed's z without the f echo), deflections x2i - x1i and tyre
+    x2'', phi'', theta'' (the chapter's z without the f echo), deflections x2i - x1i and tyre
     deflections x1i - x0i.
     """
     p = params or FullCarParams()

@@ -5,6 +5,7 @@ Units are SI throughout: N/m, N s/m, kg, A, s.
 from __future__ import annotations
 
 import math
+import sys
 from dataclasses import dataclass
 
 
@@ -44,7 +45,7 @@ def _check_nonnegative(obj: object, names: tuple[str, ...]) -> None:
 class HalfCarParams:
     """4-DOF half car (pitch plane) of eq. 4.1-4.3, Figure 4.1.
 
-    The seed's half-car section gives no numbers; the defaults are one side (half the body
+    The chapter's half-car section gives no numbers; the defaults are one side (half the body
     mass and pitch inertia, one front and one rear corner) of the Table 4.12 car.
     m2: body mass [kg]; i_pitch: pitch inertia Ic [kg m^2]; a, b: CG to front/rear axle [m];
     m1f, m1r: wheel masses [kg]; ksf, ksr: suspension stiffness [N/m]; csf, csr: viscous
@@ -158,8 +159,8 @@ class BinghamParams:
         return self.a1 * current * current + self.a2 * current + self.a3
 
 
-# Table 4.5. Controllable Coulomb force is only 315..493 N over 0..2 A next to 1317 N s/m viscous.
-SEED_DAMPER = BinghamParams(cs=1317.0, a1=18.98, a2=51.22, a3=314.77)
+# The chapter's damper (Table 4.5). Controllable Coulomb force is only 315..493 N over 0..2 A next to 1317 N s/m viscous.
+CHAPTER_DAMPER = BinghamParams(cs=1317.0, a1=18.98, a2=51.22, a3=314.77)
 
 # A realistic passenger-car MR damper (the default wherever control is demonstrated).
 # Sources: LORD RD-8040-1 MR damper product bulletin (peak force > 2447 N at 1 A and 51 mm/s,
@@ -175,7 +176,7 @@ AUTOMOTIVE_DAMPER = BinghamParams(cs=100.0, a1=300.0, a2=840.0, a3=40.0)
 
 DAMPER_PRESETS: dict[str, BinghamParams] = {
     "automotive": AUTOMOTIVE_DAMPER,
-    "seed": SEED_DAMPER,
+    "chapter": CHAPTER_DAMPER,
 }
 DEFAULT_DAMPER = "automotive"
 
@@ -188,7 +189,7 @@ class LagParams:
     Default: the coil current reaches 63 % of a step after 7+12 = 19 ms rising and
     12+18 = 30 ms falling. Through the automotive damper's quadratic F_MR(I) the force
     (what the bench measures, Table 4.4's figure) then reaches 63 % after 21.2 ms rising
-    and 26.7 ms falling on average over the 0.5-2 A steps, against the seed's 21.25 and
+    and 26.7 ms falling on average over the 0.5-2 A steps, against the chapter's 21.25 and
     26.5 ms (controllers.identification.expected_step_times).
     """
 
@@ -208,9 +209,28 @@ class LagParams:
         return self.dead_time_fall + self.time_constant_fall
 
 
+DEPRECATED_NAMES = {"seed": "chapter"}
+"""Old preset names still accepted for one release (damper presets, SMC gain presets): the
+chapter's Table 4.5 damper and printed SMC gains were once the preset ``seed``."""
+_warned: set[str] = set()
+
+
+def current_name(name: str) -> str:
+    """`name`, or the current name of a deprecated preset name (one line on stderr, once per
+    process and name)."""
+    new = DEPRECATED_NAMES.get(name)
+    if new is None:
+        return name
+    if name not in _warned:
+        _warned.add(name)
+        print(f"warning: preset name {name!r} is deprecated, use {new!r}", file=sys.stderr, flush=True)
+    return new
+
+
 def damper_preset(name: str) -> BinghamParams:
-    """Look up a damper preset by name; ValueError names the known presets."""
+    """Look up a damper preset by name (a deprecated name, see DEPRECATED_NAMES, with a warning);
+    ValueError names the known presets."""
     try:
-        return DAMPER_PRESETS[name]
+        return DAMPER_PRESETS[current_name(name)]
     except KeyError:
         raise ValueError(f"unknown damper preset {name!r}; known: {', '.join(DAMPER_PRESETS)}") from None

@@ -1,11 +1,11 @@
-"""Road inputs of seed section 4.2 and 4.4.3: ISO 8608 / GB 7031 grades, PSD conversions,
+"""Road inputs of section 4.2 and 4.4.3: ISO 8608 / GB 7031 grades, PSD conversions,
 time-domain generators, the bump of eq. 4.44 and band-limited random noise.
 
 Conventions (SI throughout):
 
 - Spatial frequency n [1/m], temporal frequency f [Hz], angular frequency omega [rad/s],
   speed u [m/s], f = u n.
-- Every PSD here is ONE-SIDED, as in ISO 8608 and the seed: the variance is the integral of
+- Every PSD here is ONE-SIDED, as in ISO 8608 and the chapter: the variance is the integral of
   the PSD over positive frequencies only. ``scipy.signal.welch`` returns the same (its default
   ``return_onesided=True, scaling="density"``).
 - Gq(n) [m^3] = m^2 / (1/m); Gq(f) [m^2/Hz]; Gq(omega) of eq. 4.13-4.14 is, numerically, the
@@ -27,9 +27,9 @@ import numpy as np
 N0 = 0.1
 """Reference spatial frequency n0 [1/m] (eq. 4.4)."""
 W_ISO = 2.0
-"""Frequency exponent w (the seed's p) of every ISO/GB grade (Table 4.1)."""
+"""Frequency exponent w (the chapter's p) of every ISO/GB grade (Table 4.1)."""
 N_MIN = 0.011
-"""Lower end of the statistical band of Table 4.1 [1/m]; also the seed's cut-off n00 (eq. 4.17)."""
+"""Lower end of the statistical band of Table 4.1 [1/m]; also the chapter's cut-off n00 (eq. 4.17)."""
 N_MAX = 2.83
 """Upper end of the statistical band of Table 4.1 [1/m]."""
 
@@ -54,7 +54,7 @@ class RoadGrade:
     sigma_table_m: float
 
 
-# Table 4.1 as printed (Gq(n0) in 1e-6 m^3, sigma in 1e-3 m). OCR note: the seed's grade
+# Table 4.1 as printed (Gq(n0) in 1e-6 m^3, sigma in 1e-3 m). OCR note: the chapter's grade
 # letters E and H came through as Cyrillic look-alikes and B as a Cyrillic "В"; the numbers
 # are intact and agree with sqrt(Gq(n0) n0^2 (1/0.011 - 1/2.83)) to the printed digits, except
 # F: 121.80 is 2 x E's rounded 60.90; the closed form gives 121.806 (so 121.81).
@@ -168,7 +168,7 @@ def sigma_band(gq_n0: float, n_lo: float = N_MIN, n_hi: float = N_MAX, w: float 
 
 
 # ---------------------------------------------------------------------------------------
-# Time-domain generators (seed 4.2.2)
+# Time-domain generators (section 4.2.2)
 # ---------------------------------------------------------------------------------------
 
 def _rng(rng: RngLike) -> np.random.Generator:
@@ -302,7 +302,7 @@ def band_limited_noise(
     fs: float, duration: float, f_lo: float, f_hi: float, rng: RngLike = None, shape: str = "displacement",
 ) -> np.ndarray:
     """Unit-variance band-limited random signal, zero phase (brick-wall band by inverse FFT, so no
-    filter phase or transient), for the rig's random drive (seed 4.4.4: 0.1-20 Hz).
+    filter phase or transient), for the rig's random drive (section 4.4.4: 0.1-20 Hz).
 
     shape 'displacement': flat displacement PSD over [f_lo, f_hi];
     shape 'velocity': flat velocity PSD (displacement PSD ~ 1/f^2, road-like, eq. 4.11).

@@ -1,5 +1,5 @@
 """Design of the delay-compensated SMC of eq. 4.35-4.38: the surface G, the gain K and the
-reaching law (alpha, beta, phi), and the seed's printed gains as a preset.
+reaching law (alpha, beta, phi), and the chapter's printed gains as a preset.
 
 Why G hardly matters and K is everything (derivation, used for the design). With the plant
 x' = A x + B u(t - tau) + E w and the surface of eq. 4.35-4.36,
@@ -8,7 +8,7 @@ x' = A x + B u(t - tau) + E w and the surface of eq. 4.35-4.36,
 
 independent of the lag tau. The reaching law 4.37 (s' = -alpha sat(s/phi) - beta s) gives u
 of eq. 4.38, s -> 0, and on s = 0 the law is u(t) = K x(t) - (GB)^-1 GE w(t), so the sliding
-motion is x' = A x + B K x(t - tau) + (E w(t) - B (GB)^-1 GE w(t - tau)) (the seed's 4.39
+motion is x' = A x + B K x(t - tau) + (E w(t) - B (GB)^-1 GE w(t - tau)) (the chapter's 4.39
 writes E (w(t) - w(t - tau)), which holds only when E lies in the range of B; it does not).
 So: the sliding dynamics are set by K (with the lag), not by G; G enters only through the
 scale GB and the road feed-forward GE/GB w. In Laplace terms the linearised loop of
@@ -17,7 +17,7 @@ controller I factors exactly as (lambda + beta_eff)/lambda * (1 - K (lambda I - 
 x' = A x + B K x(t - tau).
 
 The designed surface therefore takes G = (0, 0, -m2, 0): GB = 1 (s in N s) and GE = 0, so
-no road feed-forward (the seed's G gives GE/GB ~ 160 kN per metre of post displacement, which
+no road feed-forward (the chapter's G gives GE/GB ~ 160 kN per metre of post displacement, which
 pushes the body with 9.6 kN on a 6 cm bump). The skyhook-like reference goes into K:
 
 K design ('skyhook-lmi', the default). The sliding motion x' = A x + B K x(t - tau) is made
@@ -33,12 +33,12 @@ II is the same design with tau = 0 (no ring buffer, certified for tau = 0 only).
 ideal actuator but leaves controller II with a wheel-hop crossing at 1-3 ms of lag.)
 Alternatives kept for comparison: ``lqr_reference`` (the LQR of a skyhook-weighted ride cost:
 it cancels most of the suspension spring, which a semi-active damper cannot do, and does
-much worse through an MR damper) and controllers.delay.lmi_design (the seed's feasp step:
+much worse through an MR damper) and controllers.delay.lmi_design (the chapter's feasp step:
 some K certified for tau, with no regard to ride comfort).
 
-Reaching law: the seed's alpha = 0.15 N and phi = 1 N s (inside the boundary layer the
-linear rate is beta + alpha/phi); the designed beta is 1 /s (DESIGN_BETA), the seed's 34 /s
-is kept in the seed preset. beta does not affect controller I's
+Reaching law: the chapter's alpha = 0.15 N and phi = 1 N s (inside the boundary layer the
+linear rate is beta + alpha/phi); the designed beta is 1 /s (DESIGN_BETA), the chapter's 34 /s
+is kept in the chapter preset. beta does not affect controller I's
 loop (its reaching mode is decoupled) but sets controller II's: for the designed K its exact
 margin is 33 ms at beta = 34 /s (46 ms at 20 /s), against 130 ms for controller I.
 """
@@ -54,12 +54,12 @@ import numpy as np
 
 from controllers.discrete import zoh
 from controllers.models import quarter_car
-from controllers.params import BinghamParams, QuarterCarParams
+from controllers.params import BinghamParams, QuarterCarParams, current_name
 
-SEED_G = (14.28, -1.25, 0.0, -35.6)
-SEED_K = (-198.14, 182.06, 19.87, -3.67)
-SEED_ALPHA = 0.15
-SEED_BETA = 34.0
+CHAPTER_G = (14.28, -1.25, 0.0, -35.6)
+CHAPTER_K = (-198.14, 182.06, 19.87, -3.67)
+CHAPTER_ALPHA = 0.15
+CHAPTER_BETA = 34.0
 DEFAULT_TAU = 0.028
 """The MR damper's measured lag bound (Table 4.4: <= 28 ms) [s]."""
 
@@ -67,13 +67,13 @@ DEFAULT_TAU = 0.028
 @dataclass(frozen=True)
 class SMCGains:
     """Gains of eq. 4.35-4.38. G, K: 1x4 (tuples); alpha [N]; beta [1/s]; phi boundary
-    layer (units of s); tau [s] the lag K was designed for; source 'seed' or 'designed';
+    layer (units of s); tau [s] the lag K was designed for; source 'chapter' or 'designed';
     info: design figures (margins, kappa, ...)."""
 
     G: tuple[float, float, float, float]
     K: tuple[float, float, float, float]
-    alpha: float = SEED_ALPHA
-    beta: float = SEED_BETA
+    alpha: float = CHAPTER_ALPHA
+    beta: float = CHAPTER_BETA
     phi: float = 1.0
     tau: float = DEFAULT_TAU
     source: str = "designed"
@@ -130,7 +130,7 @@ def predictor_terms(params: QuarterCarParams | None, cs: float, dt: float, n: in
     {"x": c Phi^n (4 floats), "u": [c Phi^{n-1-j} Gu for j = 0..n-1] (oldest first),
     "w": c sum Phi^j Gw, "wdot": c sum_j Phi^{n-1-j} Gw (j + 1/2) dt, the weight of the post
     velocity when the road is taken as a ramp over the horizon instead of held}. This is the exact form of eq. 4.35's integral term: to first order
-    in tau (e^{A xi} ~ I) c = G gives G x + GB sum u_j dt, the seed's s.
+    in tau (e^{A xi} ~ I) c = G gives G x + GB sum u_j dt, the chapter's s.
     """
     m = quarter_car(params, cs=cs)
     size = m.A.shape[0]
@@ -151,9 +151,9 @@ def predictor_terms(params: QuarterCarParams | None, cs: float, dt: float, n: in
     return out
 
 
-def seed_gains(tau: float = DEFAULT_TAU) -> SMCGains:
-    """The seed's printed gains (4.4.3): G, K, alpha 0.15, beta 34; phi = 1."""
-    return SMCGains(G=SEED_G, K=SEED_K, alpha=SEED_ALPHA, beta=SEED_BETA, phi=1.0, tau=tau, source="seed")
+def chapter_gains(tau: float = DEFAULT_TAU) -> SMCGains:
+    """The chapter's printed gains (4.4.3): G, K, alpha 0.15, beta 34; phi = 1."""
+    return SMCGains(G=CHAPTER_G, K=CHAPTER_K, alpha=CHAPTER_ALPHA, beta=CHAPTER_BETA, phi=1.0, tau=tau, source="chapter")
 
 
 def designed_surface(params: QuarterCarParams | None = None) -> tuple[float, float, float, float]:
@@ -189,7 +189,7 @@ def lqr_reference(
 
 DESIGN_BETA = 1.0
 """Designed reaching rate beta [1/s]. Through the MR damper the clip keeps s off zero most of
-the time; a fast reaching law (the seed's 34 /s) then acts on a lagged s and makes
+the time; a fast reaching law (the chapter's 34 /s) then acts on a lagged s and makes
 controller II ride worse than passive (measured: -6 to -12 % RMS body acceleration on the
 4.4.3.2 road at 28 ms). 1 /s holds s near zero without fighting the lag."""
 
@@ -255,12 +255,12 @@ def design_smc(
 
 def resolve_gains(gains, tau: float, params: QuarterCarParams | None, damper: BinghamParams,
                   zeta: float | None = None) -> SMCGains:
-    """'designed' -> design_smc(...) for tau (and zeta, default 0.6); 'seed' -> seed_gains(tau);
-    SMCGains as is."""
+    """'designed' -> design_smc(...) for tau (and zeta, default 0.6); 'chapter' -> chapter_gains(tau)
+    (the deprecated name 'seed' too, with a warning); SMCGains as is."""
     if isinstance(gains, SMCGains):
         return gains
     if gains == "designed":
         return design_smc(params, damper, tau) if zeta is None else design_smc(params, damper, tau, zeta=zeta)
-    if gains == "seed":
-        return seed_gains(tau)
-    raise ValueError(f"SMC gains must be 'designed', 'seed' or SMCGains, got {gains!r}")
+    if isinstance(gains, str) and current_name(gains) == "chapter":
+        return chapter_gains(tau)
+    raise ValueError(f"SMC gains must be 'designed', 'chapter' or SMCGains, got {gains!r}")

@@ -23,7 +23,7 @@ import numpy as np
 
 from controllers import road as road_model
 from rig import CORNERS
-from rig.profiles.drive import SEED_WHEELBASE_M, DriveProfile, check_limits, make_profile, save_drive_file
+from rig.profiles.drive import CHAPTER_WHEELBASE_M, DriveProfile, check_limits, make_profile, save_drive_file
 from rig.profiles.iteration import RigSession, RigSettings, load_target, responses, save_responses_rsp
 
 CHANNELS = [f"WHEEL_ACCEL_{c}" for c in CORNERS]
@@ -34,7 +34,7 @@ def make_road(grade: str, speed_mps: float, duration: float, rate: float, seed: 
     tracks at 35 % of the run + a 10 mm x 1.5 m pothole under the left track at 65 %."""
     base = make_profile(f"iso-{grade}", duration=duration, rate=rate, seed=seed, speed_mps=speed_mps)
     t = base.t
-    delay = SEED_WHEELBASE_M / speed_mps
+    delay = CHAPTER_WHEELBASE_M / speed_mps
     x = base.x.copy()
     t_bump, t_hole = 0.35 * duration, 0.65 * duration
     bump_f = road_model.bump(t - t_bump, 0.015, 3.0, speed_mps)

@@ -1,13 +1,13 @@
-"""Which way does the GA + LQG study (seed 4.3) push ks and kt, and why?
+"""Which way does the GA + LQG study (section 4.3) push ks and kt, and why?
 
-The seed reports ks raised (14000 -> 15200) and kt lowered (120000 -> 100670). Ours lowers
+The chapter reports ks raised (14000 -> 15200) and kt lowered (120000 -> 100670). Ours lowers
 both at the default cs = 1000 N s/m and rho 1e-7; below cs ~ 230 N s/m with rho <= 1e-7
 ks rises (section 5).
 This script prints the evidence (README "Design studies"):
 
 1. Physics of the quarter car under white road velocity (intensity W):
    - passive travel variance is W (m1 + m2) / (2 cs), the same for every ks and kt, so a
-     stiffer spring does not reduce travel (the seed's stated reason for raising ks);
+     stiffer spring does not reduce travel (the chapter's stated reason for raising ks);
    - the active LQG realises about the same spring, ks + Kc[x2-x1], whatever ks is, so J
      hardly depends on ks.
 2. The optimum over a (ks, kt) grid, m1 = 34 kg, for four readings of eq. 4.21 / 4.3:
@@ -15,10 +15,10 @@ This script prints the evidence (README "Design studies"):
    B  the same LQG realised semi-actively (force only when it dissipates, |U| <= 493 N),
       simulated with common random numbers;
    C  J_i normalised by the passive car of the same individual;
-   D  J_i = the raw variances in SI units (the seed's words "total variance").
+   D  J_i = the raw variances in SI units (the chapter's words "total variance").
 3. The ks optimum of A for other weights and LQG control weights.
-4. The seed's own Table 4.2 structures (before, after) with one LQG design method: the
-   improvement of Table 4.3 they give, against the seed's.
+4. The chapter's own Table 4.2 structures (before, after) with one LQG design method: the
+   improvement of Table 4.3 they give, against the chapter's.
 5. What sets ks's direction: J over each parameter's range (`ga_lqg.sensitivity`) for a
    perfect sensor with free control and for the default LQG, over the unprinted cs. With a
    perfect sensor ks does not matter at all; at rho 1e-7 cs decides its sign (up below ~230 N s/m);
@@ -104,10 +104,10 @@ def weights_sweep() -> None:
             print(f"{weights!s:<28} {rho:>10.0e} {keff:>15.0f} {best[1]:>8.0f} {best[2]:>8.0f}")
 
 
-def seed_structures(setup: ga_lqg.GALQGSetup) -> dict[str, tuple[float, float, float]]:
+def chapter_structures(setup: ga_lqg.GALQGSetup) -> dict[str, tuple[float, float, float]]:
     """Change (after / before - 1) of body acceleration, tyre load and travel RMS at 20 m/s
-    from the seed's Table 4.2 structures with one LQG design method: ideal force
-    (`rms_lqg`), semi-active (`simulate_lqg`, 100 s), and the seed's Table 4.3."""
+    from the chapter's Table 4.2 structures with one LQG design method: ideal force
+    (`rms_lqg`), semi-active (`simulate_lqg`, 100 s), and the chapter's Table 4.3."""
     before = ga_lqg.Structure()
     after = ga_lqg.Structure(ks=15200.0, kt=100670.0, m1=32.0)
     keys = ("body_accel", "tyre_load", "travel")
@@ -119,20 +119,20 @@ def seed_structures(setup: ga_lqg.GALQGSetup) -> dict[str, tuple[float, float, f
     semi = ga_lqg.simulate_lqg([before, after], setup, semi_active=True, duration=100.0)
     return {"ideal force": change(*([r[k] for k in keys] for r in ideal)),
             "semi-active": change(*([r[k] for k in keys] for r in semi)),
-            "seed Table 4.3": change(*(_accel_tyre_travel(ga_lqg.SEED_TABLE_4_3[20.0][m]) for m in ("method2", "method1")))}
+            "chapter's Table 4.3": change(*(_accel_tyre_travel(ga_lqg.CHAPTER_TABLE_4_3[20.0][m]) for m in ("method2", "method1")))}
 
 
 def _accel_tyre_travel(row: tuple[float, float, float]) -> tuple[float, float, float]:
-    """A row of the seed's Table 4.3 (tyre load, body acceleration, travel) in this script's
+    """A row of the chapter's Table 4.3 (tyre load, body acceleration, travel) in this script's
     order (body acceleration, tyre load, travel)."""
     tyre, accel, travel = row
     return accel, tyre, travel
 
 
-def seed_structure_table(setup: ga_lqg.GALQGSetup) -> None:
-    print("4. The seed's structures (14000, 120000, 34) -> (15200, 100670, 32), one LQG design method, 20 m/s")
+def chapter_structure_table(setup: ga_lqg.GALQGSetup) -> None:
+    print("4. The chapter's structures (14000, 120000, 34) -> (15200, 100670, 32), one LQG design method, 20 m/s")
     print(f"{'':<16} {'body accel':>11} {'tyre load':>10} {'travel':>8}")
-    for name, ch in seed_structures(setup).items():
+    for name, ch in chapter_structures(setup).items():
         print(f"{name:<16} " + " ".join(f"{100 * c:>+{w}.0f}%" for c, w in zip(ch, (10, 9, 7))))
     print()
 
@@ -169,7 +169,7 @@ def ks_direction_table() -> None:
                   f"{_direction(ch['ks'])}")
     print("   perfect sensor: accel_noise 1e-8 (m/s^2)^2 s, rho 1e-9; default: 1e-4, 1e-7 (`rig design ga-lqg`);")
     print("   costlier control: 1e-4, 1e-5 (LQG force RMS ~80 N against ~180-200 N).")
-    print("   `rig design ga-lqg --cs 100 --seed 0` ends at ks 17355, kt 80000, m1 30 (the seed's directions).")
+    print("   `rig design ga-lqg --cs 100 --seed 0` ends at ks 17355, kt 80000, m1 30 (the chapter's directions).")
     print()
 
 
@@ -178,7 +178,7 @@ def main() -> None:
     physics(setup)
     formulations(setup)
     weights_sweep()
-    seed_structure_table(setup)
+    chapter_structure_table(setup)
     ks_direction_table()
 
 

@@ -28,7 +28,7 @@ frac_st = st.floats(min_value=0.0, max_value=1.0)
 
 
 def test_force_matches_eq_4_32_by_hand():
-    p = DAMPER_PRESETS["seed"]
+    p = DAMPER_PRESETS["chapter"]
     # 1 A at 0.1 m/s: 1317*0.1 + 18.98 + 51.22 + 314.77
     assert force(1.0, 0.1, p) == pytest.approx(131.7 + 384.97)
     assert force(1.0, -0.1, p) == pytest.approx(-131.7 - 384.97)
@@ -120,7 +120,7 @@ def test_bad_parameters_refused_at_construction(kwargs):
 
 def test_bad_dead_band_refused():
     with pytest.raises(ValueError):
-        BinghamInverse(DAMPER_PRESETS["seed"], dead_band=-1.0)
+        BinghamInverse(DAMPER_PRESETS["chapter"], dead_band=-1.0)
 
 
 @settings(max_examples=200, deadline=None)

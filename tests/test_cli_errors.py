@@ -68,7 +68,7 @@ def test_one_drive_seed_default_across_commands():
 def test_damper_defaults_that_differ_say_why():
     run_help = " ".join(rig("run", "--help").stdout.split())
     assert "default automotive" in run_help and "Table 4.5" in run_help
-    for study in ("delay-margin", "seed-tables"):
+    for study in ("delay-margin", "chapter-tables"):
         text = " ".join(rig("design", study, "--help").stdout.split())
         assert "reproduces the chapter" in text and "rig run` defaults to automotive" in text
 

@@ -1,4 +1,4 @@
-"""`rig design delay-margin` and `rig design seed-tables` (short): JSON contract, LMI <= exact,
+"""`rig design delay-margin` and `rig design chapter-tables` (short): JSON contract, LMI <= exact,
 and the Tables 4.7/4.8 shape."""
 import json
 
@@ -13,10 +13,10 @@ def _json(capsys, argv):
 
 
 @pytest.mark.parametrize("controller", ["I", "II"])
-@pytest.mark.parametrize("gains", ["designed", "seed"])
+@pytest.mark.parametrize("gains", ["designed", "chapter"])
 def test_delay_margin_json(capsys, controller, gains):
     d = _json(capsys, ["design", "delay-margin", "--controller", controller, "--gains", gains, "--json"])
-    assert {"exact_margin_s", "lmi_margin_s", "seed_critical_lag_s"} <= set(d)
+    assert {"exact_margin_s", "lmi_margin_s", "chapter_critical_lag_s"} <= set(d)
     if d["exact_margin_s"] is not None and d["lmi_margin_s"] is not None:
         assert 0 < d["lmi_margin_s"] <= d["exact_margin_s"]
     if controller == "II":
@@ -32,18 +32,33 @@ def test_delay_margin_integral_form_of_controller_i(capsys):
     assert 0 < d["lmi_margin_s"] <= d["exact_margin_s"]
 
 
+def test_delay_margin_old_preset_name_seed_is_the_chapter_with_a_warning(capsys, monkeypatch):
+    from controllers import params
+
+    monkeypatch.setattr(params, "_warned", set())
+    assert main(["design", "delay-margin", "--gains", "seed", "--damper", "seed", "--json"]) == 0
+    out, err = capsys.readouterr()
+    assert "warning: preset name 'seed' is deprecated, use 'chapter'\n" in err
+    d = json.loads(out)
+    new = _json(capsys, ["design", "delay-margin", "--gains", "chapter", "--damper", "chapter", "--json"])
+    assert d == new and (d["gains"], d["damper"], d["cs_ns_per_m"]) == ("chapter", "chapter", 1317.0)
+
+
 def test_delay_margin_bad_input_is_one_line(capsys):
     assert main(["design", "delay-margin", "--tau", "-0.5"]) == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert err[-1].startswith("rig design: error:") and "Traceback" not in "".join(err)
 
 
-def test_seed_tables_shape(capsys):
-    t = _json(capsys, ["design", "seed-tables", "--damper", "automotive", "--duration", "6", "--json"])
+def test_chapter_tables_shape(capsys):
+    t = _json(capsys, ["design", "chapter-tables", "--damper", "automotive", "--duration", "6", "--json"])
     m = t["margins"]
     assert m["I"]["exact_margin_s"] is None or m["II"]["exact_margin_s"] < m["I"]["exact_margin_s"]
     rows_i = {r["lag_ms"]: r for r in t["table_4_7"]["ideal"]}
     rows_ii = {r["lag_ms"]: r for r in t["table_4_8"]["ideal"]}
+    # the chapter's printed rows beside ours (Tables 4.7 and 4.8 at 0 ms)
+    assert rows_i[0.0]["chapter"]["body_accel_mps2"] == 0.374 and rows_ii[0.0]["chapter"]["body_accel_mps2"] == 0.353
+    assert t["chapter_critical_lag_s"] == 0.032
     # controller II degrades faster than controller I over 0-30 ms ...
     grow_i = rows_i[30.0]["body_accel_mps2"] / rows_i[0.0]["body_accel_mps2"]
     grow_ii = rows_ii[30.0]["body_accel_mps2"] / rows_ii[0.0]["body_accel_mps2"]

@@ -7,7 +7,7 @@ import pytest
 
 from controllers import delay
 from controllers.models import quarter_car
-from controllers.smc_design import design_smc, seed_gains
+from controllers.smc_design import chapter_gains, design_smc
 
 
 @pytest.mark.parametrize("a", [0.5, 1.0, 4.0])
@@ -52,7 +52,7 @@ def test_lmi_rejects_beyond_exact_margin():
 
 def test_exact_margin_verified_by_simulation():
     """The smallest-margin loop here: controller II of the designed SMC (state [x, s])."""
-    g = design_smc(tau=0.0, beta=34.0)  # the seed's fast reaching rate: a margin of ~33 ms
+    g = design_smc(tau=0.0, beta=34.0)  # the chapter's fast reaching rate: a margin of ~33 ms
     A0, b, k = delay.smc_loop(g, cs=400.0, controller="II")
     m = delay.exact_margin(A0, b, k)
     assert 0.02 < m.tau < 0.05
@@ -68,7 +68,7 @@ def test_exact_margin_verified_by_simulation():
 def test_controller_i_loop_factorises():
     """Controller I's characteristic function with the ring buffer, the Gamma compensator and
     the reaching law equals (lambda + beta)/lambda (1 - K (lambda I - A)^-1 B e^{-lambda tau})."""
-    g = seed_gains()
+    g = chapter_gains()
     m = quarter_car(cs=1317.0)
     A, B = m.A, m.B[:, 0]
     G, K = np.array(g.G), np.array(g.K)
@@ -94,11 +94,11 @@ def test_lmi_design_certifies_and_exact_margin_agrees():
     assert delay.exact_margin(m.A, m.B[:, 0], K).tau >= 0.05
 
 
-def test_seed_gains_margins_vs_seed_32ms():
-    """The seed reports a critical lag of 32 ms for its gains; in the faithful model the seed's
+def test_chapter_gains_margins_vs_chapter_32ms():
+    """The chapter reports a critical lag of 32 ms for its gains; in the faithful model the chapter's
     K is almost no feedback (controller I: stable for every lag), and the loop that loses
     stability is controller II's through the reaching law."""
-    g = seed_gains()
+    g = chapter_gains()
     A0, b, k = delay.smc_loop(g, cs=1317.0, controller="I")
     assert math.isinf(delay.exact_margin(A0, b, k).tau)
     A0, b, k = delay.smc_loop(g, cs=1317.0, controller="II")
@@ -109,9 +109,9 @@ def test_predictor_mismatch_margin_verified_by_simulation():
     """Controller I (exact predictor) with its window fixed at 28 ms: stable at 0.9x the
     computed largest plant lag, unstable at 1.1x (ideal actuator, random road)."""
     from controllers import sim
+    from controllers.chapter_tables import _stable
     from controllers.laws import make_law
     from controllers.params import AUTOMOTIVE_DAMPER
-    from controllers.seed_tables import _stable
 
     g = design_smc(damper=AUTOMOTIVE_DAMPER, tau=0.028)
     mm = delay.predictor_mismatch_margin(g, 0.028, cs=AUTOMOTIVE_DAMPER.cs)

@@ -22,7 +22,7 @@ def test_ga_lqg_json_small(capsys, tmp_path):
     data = json.loads(out)
     t43 = data["table_4_3"]
     assert set(t43) == {"20", "30"}
-    assert t43["20"]["seed_method1"]["tyre_load"] == pytest.approx(168.1779)
+    assert t43["20"]["chapter_method1"]["tyre_load"] == pytest.approx(168.1779)
     assert data["table_4_2"]["ours"]["before"]["kt"] == 120000.0
     assert (tmp_path / "ga_lqg_convergence.png").stat().st_size > 1000
     assert "ga-lqg:" in err                    # progress on stderr

@@ -1,4 +1,4 @@
-"""Full-car H-inf output feedback (seed 4.6.2) and its order reduction (4.6.3)."""
+"""Full-car H-inf output feedback (section 4.6.2) and its order reduction (4.6.3)."""
 from __future__ import annotations
 
 import control
@@ -60,7 +60,7 @@ def test_reduction_table_obeys_error_bounds(design):
         assert t["rows"]["bt"][k]["beta"] <= 2 * sigma[k:].sum() * (1 + 1e-6)
         assert t["rows"]["ohnr"][k]["lambda"] <= t["rows"]["bt"][k]["lambda"] * (1 + 1e-9)
         assert t["rows"]["ohnr"][k]["order"] == k
-    # the seed's conclusion at order 8: OHNR has the smallest errors, MT the largest
+    # the chapter's conclusion at order 8: OHNR has the smallest errors, MT the largest
     r8 = {m: t["rows"][m][8] for m in ("ohnr", "bt", "mt")}
     assert r8["ohnr"]["beta"] < r8["bt"]["beta"] < r8["mt"]["beta"]
     assert np.isfinite(r8["ohnr"]["gamma"])      # the 8th-order OHNR loop is stable

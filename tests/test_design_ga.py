@@ -1,4 +1,4 @@
-"""GA operators of seed 4.3.4 and the GA + LQG study of 4.3 (small populations here)."""
+"""GA operators of section 4.3.4 and the GA + LQG study of 4.3 (small populations here)."""
 from __future__ import annotations
 
 import importlib.util
@@ -189,7 +189,7 @@ def test_ga_lqg_small_run_lowers_kt_and_improves_j():
     cfg = ga.GAConfig(population=24, max_generations=12)
     result, setup = ga_lqg.run_ga_lqg(config=cfg, rng=3)
     ks, kt, _ = result.best_x
-    assert kt < SETUP.base.kt                     # the seed's direction: softer tyre
+    assert kt < SETUP.base.kt                     # the chapter's direction: softer tyre
     t = ga_lqg.tables(result, setup)
     assert t["J_after"] < t["J_before"]
     assert t["table_4_3"]["20"]["method1"]["tyre_load"] < t["table_4_3"]["20"]["method2"]["tyre_load"]
@@ -267,7 +267,7 @@ def test_semi_active_force_only_dissipates_and_the_softer_spring_wins():
 
 def test_own_passive_normalisation_raises_ks_only_by_rewarding_a_worse_passive_car():
     """Reading C of the directions study: J_i / RMS_i of the *same* structure's passive car
-    prefers ks 18000 over 14000 (the seed's direction), yet the LQG car it picks has higher
+    prefers ks 18000 over 14000 (the chapter's direction), yet the LQG car it picks has higher
     body acceleration and a higher J by the initial-car normalisation: the ratio improves
     because the stiffer passive reference gets worse, not because the design does."""
     W = SETUP.road_intensity()
@@ -283,19 +283,19 @@ def test_own_passive_normalisation_raises_ks_only_by_rewarding_a_worse_passive_c
     assert ga_lqg.index_j(r_stiff, SETUP) > ga_lqg.index_j(r_mid, SETUP)
 
 
-def test_seed_structure_change_gives_far_less_than_table_4_3():
-    """The seed's own Table 4.2 structures (before 14000/120000/34, after 15200/100670/32)
+def test_chapter_structure_change_gives_far_less_than_table_4_3():
+    """The chapter's own Table 4.2 structures (before 14000/120000/34, after 15200/100670/32)
     with one LQG design method, ideal force, 20 m/s: softer tyres lower the tyre load and
-    the body acceleration by some 10-20 %, travel hardly moves. The seed's Table 4.3 claims
+    the body acceleration by some 10-20 %, travel hardly moves. The chapter's Table 4.3 claims
     -47 % and -51 %: more than twice what the structure change can give (README)."""
     before = ga_lqg.rms_lqg(ga_lqg.Structure(), SETUP)
     after = ga_lqg.rms_lqg(ga_lqg.Structure(ks=15200.0, kt=100670.0, m1=32.0), SETUP)
     change = {k: after[k] / before[k] - 1.0 for k in ("body_accel", "tyre_load", "travel")}
     assert -0.25 < change["body_accel"] < 0.0 and -0.25 < change["tyre_load"] < 0.0
     assert abs(change["travel"]) < 0.05
-    seed = {"body_accel": 0.8987 / 1.7045 - 1.0, "tyre_load": 168.1779 / 344.0955 - 1.0}
-    for k, v in seed.items():
-        assert v < 2.0 * change[k], k  # the seed's gain is more than twice ours
+    printed = {"body_accel": 0.8987 / 1.7045 - 1.0, "tyre_load": 168.1779 / 344.0955 - 1.0}
+    for k, v in printed.items():
+        assert v < 2.0 * change[k], k  # the chapter's gain is more than twice ours
 
 
 # ---- what sets ks's direction (study section 5) ----------------------------------------------
@@ -317,7 +317,7 @@ def test_ks_is_redundant_with_a_perfect_sensor_and_free_control(cs):
 def test_the_unprinted_cs_sets_the_sign_of_ks():
     """Default LQG (noise 1e-4, rho 1e-7): with cs = 100 N s/m J falls with ks (measured
     -1.0 % over the range), with cs = 1000 it rises (+0.09 %). The GA follows: six seeds at
-    cs 100 all end above the initial ks 14000 with kt near its lower bound (the seed's
+    cs 100 all end above the initial ks 14000 with kt near its lower bound (the chapter's
     directions), while at cs 1000 most end below it."""
     def change(cs):
         setup = ga_lqg.GALQGSetup(base=ga_lqg.Structure(cs=cs)).with_reference()
@@ -345,12 +345,12 @@ def test_costlier_control_makes_the_softer_spring_win_at_any_cs(cs):
     assert k_hi - k_lo > 0.4 * (18000.0 - 8000.0)
 
 
-def test_settings_near_the_seeds_method_2_make_ks_fall_hardest():
+def test_settings_near_the_chapters_method_2_make_ks_fall_hardest():
     """Light damping and weak control (cs 80, rho 1e-3) bring the LQG car on the initial
-    structure near the seed's method 2 in acceleration and travel (measured 1.78 m/s^2 and
+    structure near the chapter's method 2 in acceleration and travel (measured 1.78 m/s^2 and
     0.038 m against 1.70 and 0.046; its tyre load, 1613 N against 344, is not), and there the
     softer spring wins by far (measured +59 % J over ks's range). So no single setting gives
-    both the seed's Table 4.3 magnitudes and its ks direction."""
+    both the chapter's Table 4.3 magnitudes and its ks direction."""
     setup = ga_lqg.GALQGSetup(base=ga_lqg.Structure(cs=80.0), rho=1e-3).with_reference()
     r = ga_lqg.rms_lqg(setup.base, setup)
     assert r["body_accel"] == pytest.approx(1.7045, rel=0.1)

@@ -1,4 +1,4 @@
-"""Half-car mixed H2/H-inf by LMI (seed 4.5). The full 21-state study runs in the CLI
+"""Half-car mixed H2/H-inf by LMI (section 4.5). The full 21-state study runs in the CLI
 (`rig design h2hinf`, minutes); here the LMI machinery is checked on a small plant, and the
 12-state model against the 4-DOF half car of controllers.models."""
 from __future__ import annotations
@@ -251,7 +251,7 @@ def test_weight_readings_scale_the_passive_norm():
     assert squares["Tzw_2_by_input"]["tp"] < 0.1 < squares["Tzw_2_by_input"]["x0f_dot"]
 
 
-def test_scheme2_relaxation_says_whether_the_seed_bounds_are_still_met():
+def test_scheme2_relaxation_says_whether_the_chapter_bounds_are_still_met():
     """Scheme II with n1 far below any controller's ||Tzw||_2 is infeasible; the study then
     solves without n1 and says that the achieved norm misses n1. When the LMIs fail but the
     controller found without n1 is inside both bounds (conservative certificates), it says so."""

@@ -1,4 +1,4 @@
-"""Order reduction (seed 4.6.3): error bounds of BT and Glover's OHNR, modal truncation."""
+"""Order reduction (section 4.6.3): error bounds of BT and Glover's OHNR, modal truncation."""
 from __future__ import annotations
 
 import control

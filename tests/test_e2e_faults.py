@@ -165,7 +165,7 @@ def test_sigterm_ramps_down_and_closes_the_log(tmp_path):
 
 
 def test_over_limit_profile_refused_with_one_line(tmp_path):
-    proc = subprocess.run([*RIG, "run", "--profile", "seed-bump", "--log", str(tmp_path / "x.mcap")],
+    proc = subprocess.run([*RIG, "run", "--profile", "chapter-bump", "--log", str(tmp_path / "x.mcap")],
                           capture_output=True, text=True, timeout=GUARD_S)
     assert proc.returncode == 1
     lines = proc.stderr.strip().splitlines()

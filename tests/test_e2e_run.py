@@ -95,7 +95,7 @@ def test_sensor_dropout_longer_than_the_timeout_goes_safe(tmp_path):
 
 def test_over_limit_profile_is_refused_before_the_run_starts():
     with pytest.raises(ProfileError, match="velocity"):
-        execute(RunConfig(controller="I", profile="seed-bump", log=None))
+        execute(RunConfig(controller="I", profile="chapter-bump", log=None))
 
 
 def test_joins_an_existing_bus_and_plant_with_bus_option():

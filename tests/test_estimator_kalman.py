@@ -291,5 +291,5 @@ def test_default_model_uses_the_default_damper():
     from controllers.estimator import corner_model
 
     assert SteadyStateEstimator().corner.F == pytest.approx(discretise(corner_model("automotive")).F)
-    assert corner_model("seed").cs == DAMPER_PRESETS["seed"].cs
+    assert corner_model("chapter").cs == DAMPER_PRESETS["chapter"].cs
     assert corner_model().cs == DAMPER_PRESETS["automotive"].cs

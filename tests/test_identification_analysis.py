@@ -11,7 +11,7 @@ from controllers.identification import (
     lag_model_from_steps,
     summarise_lags,
 )
-from controllers.params import AUTOMOTIVE_DAMPER, SEED_DAMPER, LagParams
+from controllers.params import AUTOMOTIVE_DAMPER, CHAPTER_DAMPER, LagParams
 
 
 def synthetic_step(lag, damper, i0, i1, rate=500.0, phase=0.0, noise=0.5, seed=0, hold=0.4):
@@ -29,7 +29,7 @@ def synthetic_step(lag, damper, i0, i1, rate=500.0, phase=0.0, noise=0.5, seed=0
     return t, force
 
 
-@pytest.mark.parametrize("damper", [AUTOMOTIVE_DAMPER, SEED_DAMPER], ids=["automotive", "seed"])
+@pytest.mark.parametrize("damper", [AUTOMOTIVE_DAMPER, CHAPTER_DAMPER], ids=["automotive", "chapter"])
 @pytest.mark.parametrize(
     "lag",
     [LagParams(), LagParams(0.004, 0.010, 0.012, 0.020), LagParams(0.015, 0.006, 0.002, 0.030)],
@@ -39,7 +39,7 @@ def synthetic_step(lag, damper, i0, i1, rate=500.0, phase=0.0, noise=0.5, seed=0
 def test_response_times_within_half_ms(damper, lag, i0, i1):
     """Mean over 5 repeats at random sample phases, as `rig identify-lag` reports it.
 
-    The seed damper's 0-0.5 A step changes the force by only 30 N, so a single step with
+    The chapter's damper's 0-0.5 A step changes the force by only 30 N, so a single step with
     1 N resolution is good to about 1 ms; the mean of 5 is within 0.5 ms.
     """
     expected = expected_step_times(lag, damper, i0, i1)

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from controllers.identification import expected_step_times
-from controllers.params import AUTOMOTIVE_DAMPER, SEED_DAMPER, BinghamParams, LagParams
+from controllers.params import AUTOMOTIVE_DAMPER, CHAPTER_DAMPER, BinghamParams, LagParams
 
 
 def rig(*args: str, timeout: float = 240.0) -> subprocess.CompletedProcess:
@@ -34,7 +34,7 @@ def write_config(path: Path, lag: LagParams, damper: BinghamParams) -> Path:
 CASES = {
     "default": (LagParams(), AUTOMOTIVE_DAMPER),
     "asymmetric": (LagParams(0.004, 0.010, 0.015, 0.025), AUTOMOTIVE_DAMPER),
-    "seed-damper": (LagParams(0.012, 0.008, 0.006, 0.022), SEED_DAMPER),
+    "chapter-damper": (LagParams(0.012, 0.008, 0.006, 0.022), CHAPTER_DAMPER),
 }
 
 
@@ -42,7 +42,7 @@ CASES = {
 def test_identified_lag_matches_configured_response(case, tmp_path):
     lag, damper = CASES[case]
     config = write_config(tmp_path / "bench.toml", lag, damper)
-    repeats = 3 if case == "seed-damper" else 1  # the seed damper's 30 N steps need averaging
+    repeats = 3 if case == "chapter-damper" else 1  # the chapter's damper's 30 N steps need averaging
     out = tmp_path / "out"
     proc = rig("identify-lag", "--config", str(config), "--repeats", str(repeats), "--json", "--out", str(out))
     assert proc.returncode == 0, proc.stderr

@@ -8,7 +8,7 @@ import pytest
 from controllers.laws import LAWS, Measurement, make_law
 from controllers.models import quarter_car
 from controllers.params import AUTOMOTIVE_DAMPER, damper_preset
-from controllers.smc_design import SEED_G, design_smc, seed_gains, surface_terms
+from controllers.smc_design import CHAPTER_G, chapter_gains, design_smc, surface_terms
 
 X = (0.001, 0.01, 0.05, 0.2)
 M = Measurement(0.3, 0.01, 0.002, 50.0)
@@ -129,17 +129,34 @@ def test_controller_ii_has_no_ring_and_same_designed_k():
     assert i.gains.K == ii.gains.K  # the skyhook reference is LMI-certified at 1.25 * 28 ms
 
 
-def test_seed_preset_and_designed_surface():
-    seed = seed_gains()
-    assert seed.G == SEED_G and seed.beta == 34.0 and seed.alpha == 0.15
-    t = surface_terms(seed, None, 1317.0)
+def test_chapter_preset_and_designed_surface():
+    printed = chapter_gains()
+    assert printed.G == CHAPTER_G and printed.beta == 34.0 and printed.alpha == 0.15
+    t = surface_terms(printed, None, 1317.0)
     assert t["GB"] == pytest.approx(1.0, abs=0.01)
     assert t["GE"] / t["GB"] == pytest.approx(160e3, rel=0.01)
     g = design_smc(tau=0.028)
     t = surface_terms(g, None, 400.0)
     assert t["GB"] == pytest.approx(1.0) and t["GE"] == 0.0
-    law = make_law("controller_i", gains="seed", damper="seed")
+    law = make_law("controller_i", gains="chapter", damper="chapter")
     assert law.describe()["GE"] / law.describe()["GB"] == pytest.approx(160e3, rel=0.02)
+
+
+def test_deprecated_preset_name_seed_still_works_with_one_warning(capsys, monkeypatch):
+    """The chapter's presets were once named 'seed' (a name now kept for the RNG seed): for
+    one release the old name still gives the chapter's damper and gains, with one line on
+    stderr per process."""
+    from controllers import params
+
+    monkeypatch.setattr(params, "_warned", set())
+    old = make_law("controller_i", gains="seed", damper="seed")
+    new = make_law("controller_i", gains="chapter", damper="chapter")
+    assert old.describe() == new.describe()
+    assert params.damper_preset("seed") == params.CHAPTER_DAMPER
+    err = capsys.readouterr().err.splitlines()
+    assert err == ["warning: preset name 'seed' is deprecated, use 'chapter'"]
+    with pytest.raises(ValueError, match="'designed', 'chapter' or SMCGains"):
+        make_law("controller_i", gains="seeds")
 
 
 def test_smc_ideal_actuator_keeps_s_at_zero_on_the_lagged_plant():

@@ -24,7 +24,7 @@ def test_natural_frequencies_body_and_wheel_hop():
     assert freqs[-1] == pytest.approx(11.1, abs=0.3)
 
 
-def test_seed_surface_gives_gb_near_one_and_large_ge():
+def test_chapter_surface_gives_gb_near_one_and_large_ge():
     m = quarter_car()
     G = np.array([14.28, -1.25, 0.0, -35.6])
     assert (G @ m.B).item() == pytest.approx(1.0, abs=0.01)

@@ -100,7 +100,7 @@ def test_full_car_natural_frequencies_bounce_pitch_roll_wheel_hop():
     assert f[2] == pytest.approx(pitch, rel=0.01)  # ~1.89 Hz
     np.testing.assert_allclose(f[3:5], hop_front, rtol=0.01)  # ~9.8 Hz
     np.testing.assert_allclose(f[5:], hop_rear, rtol=0.01)  # ~9.9 Hz
-    # the seed's ranges: body 1-2 Hz, tyres 8-12 Hz (4.6.4)
+    # the chapter's ranges: body 1-2 Hz, tyres 8-12 Hz (4.6.4)
     assert 1.0 < f[0] and f[2] < 2.0 and 8.0 < f[3] and f[-1] < 12.0
     # damped modes of A agree with the undamped ones at these light damping ratios
     wn = np.sort(np.abs(np.linalg.eigvals(full_car(FullCarParams(cs_front=0.0, cs_rear=0.0)).A))) / (2 * math.pi)

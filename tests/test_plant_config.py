@@ -20,7 +20,7 @@ def test_defaults():
 
 def test_bench_file_sets_lag_and_bingham(tmp_path):
     f = tmp_path / "bench.toml"
-    f.write_text('[plant]\nmodel = "bench"\n[damper]\npreset = "seed"\na2 = 60.0\n'
+    f.write_text('[plant]\nmodel = "bench"\n[damper]\npreset = "chapter"\na2 = 60.0\n'
                  "[lag]\ndead_time_rise = 0.005\ntime_constant_rise = 0.011\n"
                  "dead_time_fall = 0.012\ntime_constant_fall = 0.02\n")
     s = load_settings(f)
@@ -30,6 +30,18 @@ def test_bench_file_sets_lag_and_bingham(tmp_path):
         0.005, 0.011, 0.012, 0.02)
     assert load_settings(f, model="quarter", rate=1000, seed=3).model == "quarter"
 
+
+def test_deprecated_preset_seed_is_the_chapter_damper_with_a_warning(tmp_path, capsys, monkeypatch):
+    from controllers import params
+
+    monkeypatch.setattr(params, "_warned", set())
+    f = tmp_path / "old.toml"
+    f.write_text('[damper]\npreset = "seed"\n')
+    assert load_settings(f).damper == params.CHAPTER_DAMPER
+    assert capsys.readouterr().err == "warning: preset name 'seed' is deprecated, use 'chapter'\n"
+    f.write_text('[damper]\npreset = "seeds"\n')
+    with pytest.raises(ConfigError, match=r"config damper\.preset: expected one of 'automotive', 'chapter'"):
+        load_settings(f)
 
 @pytest.mark.parametrize("text,key,expected", [
     ('[damper]\ncs = "abc"\n', "config damper.cs:", "expected a number >= 0, got 'abc'"),

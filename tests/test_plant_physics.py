@@ -158,7 +158,7 @@ def test_post_tracks_setpoint_with_second_order_and_limits():
 
 
 def _full_reference(sp4, p: FullCarParams, cs):
-    """Eq. 4.54-4.60 written out from the seed (f = 0, passive cs), corners A..D = FL, FR, RL, RR,
+    """Eq. 4.54-4.60 written out from the chapter (f = 0, passive cs), corners A..D = FL, FR, RL, RR,
     z_A = x2 - a theta + t phi, z_B = x2 - a theta - t phi, z_C = x2 + b theta + t phi, z_D = ...
     Posts follow their setpoints through the servo model. Linear: solve_ivp RK45."""
     wn, zeta = 2 * math.pi * 40, 0.7
@@ -191,7 +191,7 @@ def _full_reference(sp4, p: FullCarParams, cs):
     return sol.y
 
 
-def test_full_car_matches_seed_equations():
+def test_full_car_matches_chapter_equations():
     """One corner (FL) driven: heave, pitch and roll of the plant equal an independent
     integration of eq. 4.54-4.60 (passive, F_MR = 0), within 0.5 %."""
     s = build_settings({"plant": {"model": "full"}, "full": {"tyre_liftoff": False}})

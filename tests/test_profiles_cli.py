@@ -41,15 +41,15 @@ def test_profile_json_and_check_only_writes_nothing(tmp_path, capsys, monkeypatc
     assert list(tmp_path.iterdir()) == []
 
 
-def test_seed_bump_refused_on_the_cli(capsys):
-    rc, out, err = _run(capsys, "profile", "seed-bump", "--check-only")
+def test_chapter_bump_refused_on_the_cli(capsys):
+    rc, out, err = _run(capsys, "profile", "chapter-bump", "--check-only")
     assert rc == 1 and out == ""
     assert err.count("\n") == 1
     assert err.startswith("rig profile: error: profile breaks the post velocity limit 1.5 m/s at t=")
 
 
 def test_over_limit_written_only_with_no_check(tmp_path, capsys):
-    rc, out, _ = _run(capsys, "profile", "seed-bump", "--no-check", "--out", str(tmp_path / "s.csv"))
+    rc, out, _ = _run(capsys, "profile", "chapter-bump", "--no-check", "--out", str(tmp_path / "s.csv"))
     assert rc == 0 and "REFUSED: profile breaks the post velocity limit" in out
     assert (tmp_path / "s.csv").exists()
     # ... and the written file is refused when loaded for a run

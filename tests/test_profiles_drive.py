@@ -10,8 +10,8 @@ from controllers import road
 from rig import CORNERS
 from rig.errors import ConfigError, ProfileError
 from rig.profiles.drive import (
+    CHAPTER_WHEELBASE_M,
     DEFAULT_BUMP,
-    SEED_WHEELBASE_M,
     DriveProfile,
     PostLimits,
     check_limits,
@@ -104,9 +104,9 @@ def test_nan_or_inf_refused(bad):
 
 # ---- bumps -------------------------------------------------------------------------------
 
-def test_seed_bump_is_refused_naming_the_velocity_limit():
+def test_chapter_bump_is_refused_naming_the_velocity_limit():
     with pytest.raises(ProfileError) as e:
-        make_profile("seed-bump", rate=RATE)
+        make_profile("chapter-bump", rate=RATE)
     msg = str(e.value)
     assert msg.startswith("profile breaks the post velocity limit 1.5 m/s at t=")
     assert "on FL" in msg
@@ -114,7 +114,7 @@ def test_seed_bump_is_refused_naming_the_velocity_limit():
     assert 14.0 < peak < 16.0  # sampled; analytic pi h u / l = 15.7 m/s
     # also at 1 kHz and with a 1.0 m/s post
     with pytest.raises(ProfileError, match="velocity limit 1 m/s"):
-        make_profile("seed-bump", rate=1000.0, limits=PostLimits(velocity_mps=1.0))
+        make_profile("chapter-bump", rate=1000.0, limits=PostLimits(velocity_mps=1.0))
 
 
 def test_default_bump_is_accepted_and_as_documented():
@@ -136,7 +136,7 @@ def test_default_bump_is_accepted_and_as_documented():
 def test_bump_wheelbase_delay(speed_kmh, rate):
     u = speed_kmh / 3.6
     p = make_profile("bump", rate=rate, speed_mps=u)
-    delay = SEED_WHEELBASE_M / u
+    delay = CHAPTER_WHEELBASE_M / u
     assert p.metadata["wheelbase_delay_s"] == pytest.approx(delay)
     t = p.t
     # the rear equals the analytic front bump delayed by wheelbase/speed, at every sample
@@ -223,7 +223,7 @@ def test_iso_fractional_delay():
     p = make_profile("iso-A", duration=20.0, rate=RATE, seed=4, speed_mps=u)
     t = p.t
     mid = (t > 1.5) & (t < 18.5)
-    shifted = np.interp(t[mid] - SEED_WHEELBASE_M / u, t, p.corner("FL"))
+    shifted = np.interp(t[mid] - CHAPTER_WHEELBASE_M / u, t, p.corner("FL"))
     err = np.abs(shifted - p.corner("RL")[mid]).max()
     assert err < 0.01 * np.abs(p.corner("FL")).max()  # linear interpolation error only
 
@@ -336,7 +336,7 @@ def test_resample_keeps_span_and_shape(tmp_path):
 
 
 def test_names_and_sample_accessor():
-    assert {"bump", "seed-bump", "random", "random-road", "sweep", *(f"iso-{g}" for g in "ABCDEFGH")} == set(profile_names())
+    assert {"bump", "chapter-bump", "random", "random-road", "sweep", *(f"iso-{g}" for g in "ABCDEFGH")} == set(profile_names())
     p = make_profile("bump")
     assert np.array_equal(p.sample(-1), np.zeros(4)) and np.array_equal(p.sample(p.n), np.zeros(4))
     k = int(round((p.metadata["t_front_s"] + 0.5 * 0.5 / (5 / 3.6)) * p.rate_hz))

@@ -10,7 +10,7 @@ import pytest
 from scipy import signal
 
 from controllers import road
-from rig.profiles.drive import SEED_WHEELBASE_M, make_profile
+from rig.profiles.drive import CHAPTER_WHEELBASE_M, make_profile
 
 RATE = 500.0
 
@@ -55,7 +55,7 @@ def test_road_random_rear_follows_front_by_the_wheelbase_and_sides_are_independe
     p = make_profile("random-road", duration=120.0, seed=2)
     t = p.t
     mid = (t > 1.5) & (t < 118.5)
-    shifted = np.interp(t[mid] - SEED_WHEELBASE_M / 20.0, t, p.corner("FL"))
+    shifted = np.interp(t[mid] - CHAPTER_WHEELBASE_M / 20.0, t, p.corner("FL"))
     assert np.abs(shifted - p.corner("RL")[mid]).max() < 0.01 * np.abs(p.corner("FL")).max()
     assert abs(np.corrcoef(p.corner("FL")[mid], p.corner("FR")[mid])[0, 1]) < 0.3
     assert not np.allclose(make_profile("random-road", seed=4).x, make_profile("random-road", seed=5).x)

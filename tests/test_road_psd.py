@@ -1,4 +1,4 @@
-"""Road inputs (seed 4.2): Table 4.1 RMS, PSD conversions, generators against their targets."""
+"""Road inputs (section 4.2): Table 4.1 RMS, PSD conversions, generators against their targets."""
 from __future__ import annotations
 
 import itertools
@@ -173,7 +173,7 @@ def test_bump_eq_4_44_and_its_peaks():
     p = road.bump_peaks(h, length, u)
     v = np.gradient(x, t)
     assert np.abs(v).max() == pytest.approx(p["velocity_mps"], rel=1e-3)
-    assert p["velocity_mps"] == pytest.approx(15.708, rel=1e-4)  # the seed's bump: pi h u / l
+    assert p["velocity_mps"] == pytest.approx(15.708, rel=1e-4)  # the chapter's bump: pi h u / l
     a = np.gradient(v, t)
     assert np.abs(a).max() == pytest.approx(p["acceleration_mps2"], rel=1e-2)
 

@@ -12,7 +12,7 @@ from controllers.laws import make_law
 from controllers.laws.base import ControlLaw
 from controllers.lqg import quarter_car_lqg_plant
 from controllers.models import quarter_car
-from controllers.params import SEED_DAMPER
+from controllers.params import CHAPTER_DAMPER
 from controllers.smc_design import design_smc
 
 
@@ -42,11 +42,11 @@ def test_linear_passive_rms_matches_lyapunov():
     deflection against the stationary covariance of eq. 4.34 + the road filter eq. 4.17."""
     # Table 4.5's cs: well damped, so 60 s give a converged RMS (the automotive preset's
     # 100 N s/m leaves a body mode at zeta 0.02 whose RMS needs far longer records)
-    p = quarter_car_lqg_plant(cs=SEED_DAMPER.cs)
+    p = quarter_car_lqg_plant(cs=CHAPTER_DAMPER.cs)
     X = scipy.linalg.solve_continuous_lyapunov(p["A"], -0.5 * p["G"] @ p["G"].T)  # S_w one-sided 1
     acc = math.sqrt(p["C"][0] @ X @ p["C"][0])
-    r = sim.simulate(_Const(lambda k: 0.0, actuator="ideal", damper=SEED_DAMPER),
-                     sim.random_input(60.0, seed=4, skip=1.0), damper=SEED_DAMPER,
+    r = sim.simulate(_Const(lambda k: 0.0, actuator="ideal", damper=CHAPTER_DAMPER),
+                     sim.random_input(60.0, seed=4, skip=1.0), damper=CHAPTER_DAMPER,
                      lag=0.0, actuator="ideal").rms()
     assert r["body_accel"] == pytest.approx(acc, rel=0.08)
     assert r["deflection"] == pytest.approx(math.sqrt(X[1, 1]), rel=0.12)
@@ -60,7 +60,7 @@ def test_dead_time_delays_the_applied_force_exactly():
 
 
 def test_mr_damper_only_dissipates(road10):
-    law = make_law("controller_i", gains="seed")  # the worst-behaved gains: still passive
+    law = make_law("controller_i", gains="chapter")  # the worst-behaved gains: still passive
     r = sim.simulate(law, road10, lag=0.028)
     v = np.gradient(r.deflection, r.t)
     mask = np.abs(v) > 0.02
@@ -80,7 +80,7 @@ def test_estimator_in_the_loop_tracks_full_state(road10):
 
 
 def _rms(name, road, actuator, lag=0.028, damper="automotive"):
-    from controllers.seed_tables import _run
+    from controllers.chapter_tables import _run
 
     return _run(name, actuator, damper, lag, road, "designed").rms()["body_accel"]
 
@@ -108,7 +108,7 @@ def test_bump_settling_orders_i_ii_passive_with_mr_damper():
     """The realistic damper at 28 ms (issue criterion). With an ideal force actuator the
     skyhook reference (zeta 0.6) settles slower than the friction-damped passive car, so the
     order is only claimed through the MR damper."""
-    from controllers.seed_tables import _run
+    from controllers.chapter_tables import _run
 
     bump = sim.bump_input(3.0)
     res = {n: _run(n, "mr", "automotive", 0.028, bump, "designed") for n in ("passive", "controller_i", "controller_ii")}

@@ -1,21 +1,21 @@
-"""Full-car H-infinity output feedback and controller order reduction (seed 4.6,
+"""Full-car H-infinity output feedback and controller order reduction (section 4.6,
 eq. 4.61-4.63, Tables 4.10-4.11, Figures 4.40-4.44).
 
 Plant G0 (eq. 4.61): the 7-DOF car of ``controllers.models.full_car`` (Table 4.12), state
-in the seed's order, w = road displacements x0A..x0D [m], u = actuator forces fA..fD [N],
+in the chapter's order, w = road displacements x0A..x0D [m], u = actuator forces fA..fD [N],
 z = [x2'', phi'', theta'', x2i - x1i (4), fi (4)] (11 outputs), y = [x2'', phi', theta'].
 
 Weighted generalised plant (Figure 4.39): z_bar = Sz Wperf z, w = Sw w_bar with
 W1 = (s^2 + 314.2 s + 987)/(s^2 + 43.98 s + 987) on x2'', W2 = (s^2 + 50.27 s + 25.72)/
 (s^2 + 7.037 s + 25.72) on phi'' and theta'', Sw = 1e-4 I4 and
-Sz = diag(6, 5, 5, 25, 25, 25, 25, 0.022 x 4). The seed's Sz prints ten entries for eleven
+Sz = diag(6, 5, 5, 25, 25, 25, 25, 0.022 x 4). The chapter's Sz prints ten entries for eleven
 outputs (OCR dropped one 25: all four deflections get 25 here), and its Wperf prints nine.
 
-Choice the seed leaves open: the standard H-inf problem needs D21 of full row rank, and
+Choice the chapter leaves open: the standard H-inf problem needs D21 of full row rank, and
 y has no direct feedthrough from the road, so white sensor noise n (3 channels, weights
 `noise` in m/s^2, rad/s, rad/s per unit w_bar) is added to y. It also makes the design
 honest about the sensors. Default NOISE = (0.01 m/s^2, 0.001 rad/s, 0.001 rad/s) per unit
-w_bar (one unit of w_bar is 0.1 mm of road). Order: 14 (car) + 6 (three second-order weights) = 20, the seed's
+w_bar (one unit of w_bar is 0.1 mm of road). Order: 14 (car) + 6 (three second-order weights) = 20, the chapter's
 controller order.
 """
 from __future__ import annotations
@@ -31,8 +31,8 @@ from controllers.models import full_car
 from controllers.params import FullCarParams
 
 __all__ = [
-    "SEED_TABLE_4_10",
-    "SEED_TABLE_4_11",
+    "CHAPTER_TABLE_4_10",
+    "CHAPTER_TABLE_4_11",
     "FullCarHinf",
     "closed_loop",
     "design_fullcar_hinf",
@@ -51,7 +51,7 @@ Y_NAMES = ("x2_acc", "phi_dot", "theta_dot")
 
 # Table 4.10 (OHNR of the 20th-order controller): order -> (lambda, lambda/||K||_H, beta,
 # beta/||K||_inf, gamma_i, (gamma_i - gamma_20)/gamma_20, eta_i, (eta_i - eta_20)/eta_20)
-SEED_TABLE_4_10 = {
+CHAPTER_TABLE_4_10 = {
     10: (360.4, 0.048, 438.1, 0.031, 0.8503, 0.031, 83796, 0.346),
     9: (817.6, 0.108, 1019.9, 0.073, 0.8434, 0.023, 56810, -0.087),
     8: (1267.5, 0.168, 2257.5, 0.161, 0.8629, 0.046, 100640, 0.617),
@@ -60,7 +60,7 @@ SEED_TABLE_4_10 = {
     5: (1700.8, 0.225, 2095.7, 0.149, 0.8470, 0.027, 89639, 0.440),
 }
 # Table 4.11 (order 8): method -> (||E8||_H, ||E8||_inf, ||T_8 zbar wbar||_inf)
-SEED_TABLE_4_11 = {"mt": (7570.7, 14072.0, 0.9677), "bt": (2292.3, 3652.3, 0.8386),
+CHAPTER_TABLE_4_11 = {"mt": (7570.7, 14072.0, 0.9677), "bt": (2292.3, 3652.3, 0.8386),
                    "ohnr": (1267.5, 2257.5, 0.8633)}
 
 
@@ -197,7 +197,7 @@ def loop_norms(design: FullCarHinf, Ki: control.StateSpace) -> tuple[float, floa
     """(gamma_i, eta_i): ||T zbar wbar||_inf with the generalised plant (road inputs only),
     ||T zw||_inf with the original plant G0 (eq. 4.63); inf when the loop is unstable."""
     CLg = closed_loop(design.P, Ki)
-    CLg = CLg[:, :4]           # road inputs only (the seed's w_bar), without sensor noise
+    CLg = CLg[:, :4]           # road inputs only (the chapter's w_bar), without sensor noise
     CL0 = closed_loop(design.G0, Ki)
     g = red.hinf_norm(CLg) if _stable(CLg) else float("inf")
     e = red.hinf_norm(CL0) if _stable(CL0) else float("inf")

@@ -1,7 +1,7 @@
-"""Generic binary genetic algorithm of seed 4.3.4 (steps 1-7).
+"""Generic binary genetic algorithm of section 4.3.4 (steps 1-7).
 
 - coding: each parameter x_i in [lo, hi] is a k_i-bit unsigned integer M_i,
-  x_i = lo + M_i (hi - lo) / (2^k_i - 1) (the seed's formula with a = hi, b = lo), and the
+  x_i = lo + M_i (hi - lo) / (2^k_i - 1) (the chapter's formula with a = hi, b = lo), and the
   parameters are cascaded into one chromosome;
 - selection: roulette, P_i = f_i / sum f (step 3);
 - crossover: pairs matched at random, each pair crossed with probability Pc = 0.6 at 3
@@ -12,7 +12,7 @@
   10 %; if it still does not change for 5 more generations the GA stops (step 6);
 - convergence: stop when delta f = f_max - f_min < 0.05 over the population (step 7).
 
-Choices the seed leaves open (documented in README "Design studies"): one elite individual
+Choices the chapter leaves open (documented in README "Design studies"): one elite individual
 is carried over unchanged (without it "the best fitness does not change" is ill-defined
 under roulette sampling), and a generation cap stops runs that meet neither rule.
 
@@ -62,7 +62,7 @@ class Gene:
 
 @dataclass(frozen=True)
 class BinaryCoding:
-    """Cascaded binary chromosome of seed 4.3.4 step 1."""
+    """Cascaded binary chromosome of section 4.3.4 step 1."""
 
     genes: tuple[Gene, ...]
 
@@ -177,7 +177,7 @@ class StagnationRule:
 
 @dataclass(frozen=True)
 class GAConfig:
-    """Seed 4.3.4 settings by default."""
+    """Section 4.3.4 settings by default."""
 
     population: int = 100
     pc: float = 0.6

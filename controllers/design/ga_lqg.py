@@ -1,4 +1,4 @@
-"""Integrated structure + control optimisation of seed 4.3 (GA over ks, kt, m1 with an LQG
+"""Integrated structure + control optimisation of section 4.3 (GA over ks, kt, m1 with an LQG
 controller designed for each individual; Tables 4.2 and 4.3, Figure 4.7).
 
 Model: the quarter car of eq. 4.18-4.20, state X = [x1-x0, x2-x1, x1', x2'], input the
@@ -13,7 +13,7 @@ Index (eq. 4.21): J = sqrt((w1 J1^2 + w2 J2^2 + w3 J3^2) / (w1 + w2 + w3)) with
 J1, J2, J3 the RMS body acceleration, dynamic tyre load kt (x1-x0) and suspension travel
 x2-x1, each divided by its value for the passive suspension of the initial structure
 (Table 4.2 "before"), so J = 1 for that passive car and the fitness f = 1/J is O(1), which is
-what makes the seed's stop rule delta f < 0.05 meaningful. w = (0.65, 0.25, 0.1).
+what makes the chapter's stop rule delta f < 0.05 meaningful. w = (0.65, 0.25, 0.1).
 
 LQG (eq. 4.22-4.29, ``controllers.lqg.design_lqg``): the cost is the same normalised output
 cost, E[sum_i w_i (z_i / z_i,passive)^2 + rho u^2], so Q = C_z' W C_z, Nc = C_z' W D_z,
@@ -24,7 +24,7 @@ The GA treats U as an ideal force. `simulate_lqg` also gives the *semi-active* r
 of the same LQG (4.3.1: "the semi-active suspension system is achieved by controlling the
 damping force of a shock absorber"): U is applied only when it dissipates, U (x2'-x1') <= 0
 (U acts +U on m2, -U on m1, eq. 4.18), otherwise 0, and |U| <= the controllable force of the
-seed's MR damper (Table 4.5, F_MR(2 A) = 493 N). It is a time-domain simulation with common
+chapter's MR damper (Table 4.5, F_MR(2 A) = 493 N). It is a time-domain simulation with common
 random numbers, used for Table 4.3's semi-active rows and the directions study.
 
 What decides ks (README "Design studies", scripts/study_ga_lqg_directions.py):
@@ -33,10 +33,10 @@ What decides ks (README "Design studies", scripts/study_ga_lqg_directions.py):
   is the same for every ks in [8000, 18000] to 1e-5, while kt (the tyre, outside the path of
   the suspension force) moves J by ~65 % and m1 by ~6 % over their ranges (`sensitivity`);
 - how much ks matters then depends on what cancelling the spring costs (rho, the sensor
-  noise, cs; none printed in the seed). At rho <= 1e-7 and noise 1e-4 it is <= ~1.4 % of J
+  noise, cs; none printed in the chapter). At rho <= 1e-7 and noise 1e-4 it is <= ~1.4 % of J
   and cs sets the sign: with cs = 1000 (the default) ks goes down (+0.09 % J at 18000), below
   cs ~ 230 N s/m it goes up (cs 100: -1.0 %, the GA ends at ks ~17400 with kt at 80000, the
-  seed's directions). At rho 1e-5 the softer spring wins at every cs (+7 % at cs 1000, +23 %
+  chapter's directions). At rho 1e-5 the softer spring wins at every cs (+7 % at cs 1000, +23 %
   at 100);
 - passive car, white road velocity: travel variance = W (m1 + m2) / (2 cs), independent of
   ks and kt, while body acceleration grows with ks;
@@ -58,8 +58,8 @@ from controllers.discrete import zoh
 from controllers.lqg import design_lqg
 
 __all__ = [
-    "SEED_TABLE_4_2",
-    "SEED_TABLE_4_3",
+    "CHAPTER_TABLE_4_2",
+    "CHAPTER_TABLE_4_3",
     "GALQGSetup",
     "Structure",
     "effective_stiffness",
@@ -72,19 +72,19 @@ __all__ = [
     "simulate_lqg",
 ]
 
-# Largest controllable force of the seed's MR damper (Table 4.5, eq. 4.32 at 2 A) [N]: the
+# Largest controllable force of the chapter's MR damper (Table 4.5, eq. 4.32 at 2 A) [N]: the
 # bound of the semi-active realisation.
 SEMI_ACTIVE_UMAX = 18.98 * 2.0**2 + 51.22 * 2.0 + 314.77
 
 OUTPUTS = ("body_accel", "tyre_load", "travel")
 
-# Seed Table 4.2 (m2, m1, ks, kt) and Table 4.3 (sigma_Fd [N], sigma_x2'' [m/s^2],
+# The chapter's Table 4.2 (m2, m1, ks, kt) and Table 4.3 (sigma_Fd [N], sigma_x2'' [m/s^2],
 # sigma_(x2-x1) [m]; method 1 = integrated, method 2 = LQG on the initial structure).
-SEED_TABLE_4_2 = {
+CHAPTER_TABLE_4_2 = {
     "before": {"m2": 300.0, "m1": 34.0, "ks": 14000.0, "kt": 120000.0},
     "after": {"m2": 300.0, "m1": 32.0, "ks": 15200.0, "kt": 100670.0},
 }
-SEED_TABLE_4_3 = {
+CHAPTER_TABLE_4_3 = {
     20.0: {"method1": (168.1779, 0.8987, 0.0411), "method2": (344.0955, 1.7045, 0.0459)},
     30.0: {"method1": (170.5303, 0.9077, 0.0634), "method2": (349.2768, 1.7282, 0.0741)},
 }
@@ -105,7 +105,7 @@ class Structure:
 class GALQGSetup:
     """Everything an evaluation needs (picklable; sent to the workers).
 
-    gq_n0 [m^3]: the seed's 256e-6 (it calls it "level B" but that is Table 4.1's grade C);
+    gq_n0 [m^3]: the chapter's 256e-6 (it calls it "level B" but that is Table 4.1's grade C);
     speed [m/s]; weights: (w1, w2, w3) of eq. 4.21; rho [1/N^2]: control weight in the LQG
     cost; accel_noise: sensor noise intensity on y = x2'' [(m/s^2)^2 s];
     reference: passive RMS (accel, tyre load, travel) of the initial structure, the
@@ -290,7 +290,7 @@ def sensitivity(s: Structure, setup: GALQGSetup) -> dict[str, dict[str, float]]:
 
 
 def coding_for(setup: GALQGSetup, bits: tuple[int, int, int] = (12, 14, 8)) -> BinaryCoding:
-    """Binary coding of (ks, kt, m1) over the seed's bounds (resolution ~2.4 N/m, ~6 N/m,
+    """Binary coding of (ks, kt, m1) over the chapter's bounds (resolution ~2.4 N/m, ~6 N/m,
     0.04 kg with the default bit lengths)."""
     b = setup.bounds
     return BinaryCoding((Gene("ks", *b["ks"], bits[0]), Gene("kt", *b["kt"], bits[1]),
@@ -315,7 +315,7 @@ def _direction(before: float, after: float) -> str:
 
 def tables(result: GAResult, setup: GALQGSetup, speeds: tuple[float, ...] = (20.0, 30.0), *,
            semi_active: bool = True, semi_seed: int = 1) -> dict[str, Any]:
-    """Our Tables 4.2 and 4.3 next to the seed's, plus J and passive references. With
+    """Our Tables 4.2 and 4.3 next to the chapter's, plus J and passive references. With
     semi_active, Table 4.3 also gets the semi-active realisation of both LQGs
     (`simulate_lqg`, 100 s, road samples from semi_seed)."""
     ks, kt, m1 = result.best_x
@@ -325,7 +325,7 @@ def tables(result: GAResult, setup: GALQGSetup, speeds: tuple[float, ...] = (20.
             "before": {"m2": setup.base.m2, "m1": setup.base.m1, "ks": setup.base.ks, "kt": setup.base.kt},
             "after": {"m2": after.m2, "m1": after.m1, "ks": after.ks, "kt": after.kt},
         },
-        "seed": SEED_TABLE_4_2,
+        "chapter": CHAPTER_TABLE_4_2,
     }
     t43: dict[str, Any] = {}
     keys = ("tyre_load", "body_accel", "travel", "force")
@@ -333,7 +333,7 @@ def tables(result: GAResult, setup: GALQGSetup, speeds: tuple[float, ...] = (20.
         m1r = rms_lqg(after, setup, v)
         m2r = rms_lqg(setup.base, setup, v)
         pas = rms_passive(setup.base, setup.road_intensity(v))
-        seed = SEED_TABLE_4_3.get(float(v))
+        printed = CHAPTER_TABLE_4_3.get(float(v))
         semi = simulate_lqg([after, setup.base], setup, v, semi_active=True, seed=semi_seed) if semi_active else None
         t43[f"{v:g}"] = {
             "method1": {k: m1r[k] for k in keys},
@@ -341,8 +341,8 @@ def tables(result: GAResult, setup: GALQGSetup, speeds: tuple[float, ...] = (20.
             "method1_semi_active": {k: semi[0][k] for k in keys} if semi else None,
             "method2_semi_active": {k: semi[1][k] for k in keys} if semi else None,
             "passive": dict(zip(OUTPUTS, map(float, pas))),
-            "seed_method1": dict(zip(("tyre_load", "body_accel", "travel"), seed["method1"])) if seed else None,
-            "seed_method2": dict(zip(("tyre_load", "body_accel", "travel"), seed["method2"])) if seed else None,
+            "chapter_method1": dict(zip(("tyre_load", "body_accel", "travel"), printed["method1"])) if printed else None,
+            "chapter_method2": dict(zip(("tyre_load", "body_accel", "travel"), printed["method2"])) if printed else None,
         }
     return {
         "table_4_2": t42,
@@ -351,7 +351,7 @@ def tables(result: GAResult, setup: GALQGSetup, speeds: tuple[float, ...] = (20.
         "J_before": index_j(rms_lqg(setup.base, setup), setup),
         "sensitivity": sensitivity(after, setup),
         "directions": {k: {"ours": _direction(getattr(setup.base, k), getattr(after, k)),
-                           "seed": _direction(SEED_TABLE_4_2["before"][k], SEED_TABLE_4_2["after"][k])}
+                           "chapter": _direction(CHAPTER_TABLE_4_2["before"][k], CHAPTER_TABLE_4_2["after"][k])}
                        for k in ("ks", "kt", "m1")},
         "generations": result.generations,
         "stop_reason": result.stop_reason,

@@ -1,5 +1,5 @@
 """Half-car active suspension, multi-objective mixed H2/H-inf output feedback by LMI
-(seed 4.5, eq. 4.45-4.53).
+(section 4.5, eq. 4.45-4.53).
 
 Model (eq. 4.45-4.48), 12 states
     x = [x2', theta', x2f-x1f, x2r-x1r, x1f', x1r', x1f-x0f, x1r-x0r, q1, q2, v1, v2]
@@ -8,17 +8,17 @@ the full car), theta > 0 nose down as in ``controllers.models.half_car``; u = [i
 servo-valve currents [A]; w = [x0f', x0r', tp] road velocities [m/s] and a pitch
 ("handling") torque [N m].
 
-Servo-valve + actuator (the seed does not print them; our choice): each corner's actuator
+Servo-valve + actuator (the chapter does not print them; our choice): each corner's actuator
 force v_i [N] follows the current through a second-order servo-valve response,
     v_i'' + 2 zeta w_v v_i' + w_v^2 v_i = w_v^2 k_a i_i,   q_i = v_i',
 with w_v = 2 pi 15 Hz, zeta = 0.7, k_a = 1000 N/A. 15 Hz is a typical bandwidth for a
 valve-controlled suspension actuator, above the 4-12.5 Hz comfort band, and it sits where the
-seed's uncertainty weight (4.49) crosses 1 (~12 Hz): the unmodelled higher-order valve
+chapter's uncertainty weight (4.49) crosses 1 (~12 Hz): the unmodelled higher-order valve
 dynamics are what Delta covers. So q, v are the "velocity" and "volume" states of 4.46 up to
 a scale: v is expressed as the force it produces.
 
 Generalised plant (Figures 4.22-4.24, eq. 4.50-4.51): input multiplicative uncertainty
-G = G0 (I + Delta), Delta = diag(a1, a2) Ws, |ai| <= 1 (a1 = a2 = 1 in the seed), gives the
+G = G0 (I + Delta), Delta = diag(a1, a2) Ws, |ai| <= 1 (a1 = a2 = 1 in the chapter), gives the
 channel p -> q with q = Ws u, plant input u + p. z = [x2'', theta'', x2f-x1f, x2r-x1r,
 x1f-x0f, x1r-x0r], z_bar = Sz W1 z, W1 = diag(W11, W12, 1, 1, 1, 1); w = Sw w_bar;
 y = [x2', theta', x2f-x1f, x2r-x1r].
@@ -28,10 +28,10 @@ z_bar directly and ||T_zw||_2 would be infinite. The torque therefore enters thr
 first-order shaping filter, tp = Sw3 w_t / (tau s + 1), tau = 1/(2 pi 2 Hz) (manoeuvres are
 slow), one extra state. The plant has 12 + 1 + 4 (Ws) + 4 (W11, W12) = 21 states.
 
-Controller synthesis (full-order output feedback from y, as the seed's K, L, M, N): the change
+Controller synthesis (full-order output feedback from y, as the chapter's K, L, M, N): the change
 of variables of Scherer, Gahinet and Chilali (IEEE TAC 42(7), 1997), solved with cvxpy +
 Clarabel, in two formulations:
-- `synthesize`: one Lyapunov pair (X, Y) shared by both channels (the seed's "common X, Y"
+- `synthesize`: one Lyapunov pair (X, Y) shared by both channels (the chapter's "common X, Y"
   formulation, conservative for the mixed schemes);
 - `synthesize_dilated`: the dilated (extended, slack-variable) LMIs of Apkarian, Tuan &
   Bernussou (2001) / Ebihara & Hagiwara (2004) for continuous time, with a scalar eps: each
@@ -56,7 +56,7 @@ import scipy.linalg as sla
 from controllers.params import HalfCarParams
 
 __all__ = [
-    "SEED_NORMS",
+    "CHAPTER_NORMS",
     "ServoValve",
     "SynthesisResult",
     "generalized_plant",
@@ -75,7 +75,7 @@ SW = (0.05, 0.05, 1.5e4)
 WEIGHT_READINGS = ("printed", "squares")
 """How Sz and Sw enter: "printed" as eq. 4.50 multiplies by them (z_bar = Sz W1 z, w = Sw w_bar,
 the default); "squares" as weights on squared signals (z_bar = sqrt(Sz) W1 z, w = sqrt(Sw) w_bar),
-a reading that brings the norms near the seed's (README, "Design studies")."""
+a reading that brings the norms near the chapter's (README, "Design studies")."""
 
 
 def weights(reading: str = "printed") -> tuple[tuple[float, ...], tuple[float, ...]]:
@@ -86,7 +86,7 @@ def weights(reading: str = "printed") -> tuple[tuple[float, ...], tuple[float, .
         return tuple(math.sqrt(v) for v in SZ), tuple(math.sqrt(v) for v in SW)
     raise ValueError(f"weight reading must be one of {', '.join(WEIGHT_READINGS)}, not {reading!r}")
 
-SEED_NORMS = {"scheme1": {"Tqp_inf": 0.7, "Tzw_2": 0.952}, "scheme2": {"Tqp_inf": 0.657, "Tzw_2": 0.483}}
+CHAPTER_NORMS = {"scheme1": {"Tqp_inf": 0.7, "Tzw_2": 0.952}, "scheme2": {"Tqp_inf": 0.657, "Tzw_2": 0.483}}
 
 STATES = ("x2_dot", "theta_dot", "defl_f", "defl_r", "x1f_dot", "x1r_dot", "tyre_f", "tyre_r",
           "q1", "q2", "v1", "v2")
@@ -391,7 +391,7 @@ def synthesize(plant: Plant, scheme: str, *, gamma0: float = 0.7, m1: float = 1.
                backoff: float | None = None) -> SynthesisResult:
     """Solve one scheme by LMI (cvxpy + Clarabel) and verify it.
 
-    scheme: 'hinf'   min gamma, ||T_[q;z_bar][p;w_bar]||_inf < gamma        (the seed's ass1)
+    scheme: 'hinf'   min gamma, ||T_[q;z_bar][p;w_bar]||_inf < gamma        (the chapter's ass1)
             'h2'     min ||T_[z_bar; rho_u u] w_bar||_2 (u penalised: the z_bar channel alone
                      leaves the currents free and the optimum at infinite gain)     (ass2)
             'scheme1' ||T_qp||_inf < gamma0 (0.7), min ||T_zbar w_bar||_2        (ass3)
@@ -835,17 +835,17 @@ def passive_norms(plant: Plant) -> dict[str, Any]:
     return {"Tzw_2": h2_norm(zbar), "Tzw_2_by_input": by_input}
 
 
-def _row(r: SynthesisResult, relaxed, seed_key: str) -> dict[str, Any]:
+def _row(r: SynthesisResult, relaxed, chapter_key: str) -> dict[str, Any]:
     return {"Tqp_inf": r.Tqp_inf, "Tzw_2": r.Tzw_2, "Tall_inf": r.Tall_inf,
             "bound_hinf": r.bound_hinf, "bound_h2": r.bound_h2, "lmi_margin_min": min(r.lmi_margins.values()),
             "closed_loop_margin_min": min(r.closed_loop_margins.values()), "status": r.status,
             "controller_order": r.K.nstates, "relaxed": relaxed,
             "formulation": r.extra.get("formulation", "common"), "eps": r.extra.get("eps"),
-            "seed": SEED_NORMS.get(seed_key)}
+            "chapter": CHAPTER_NORMS.get(chapter_key)}
 
 
 def _solve_relaxing_n1(solve, scheme: str, kw: dict, label: str, progress):
-    """``solve(**kw)``; for scheme II, whose seed bound n1 = 1 may be infeasible, say so and
+    """``solve(**kw)``; for scheme II, whose chapter bound n1 = 1 may be infeasible, say so and
     solve again without n1. The note also says whether the controller so found still meets
     m1 and n1 by its achieved norms (the LMI bounds are only certificates, looser than them).
     Returns (result, the relaxation note or None)."""
@@ -873,7 +873,7 @@ def _solve_relaxing_n1(solve, scheme: str, kw: dict, label: str, progress):
 def study(params: HalfCarParams | None = None, servo: ServoValve = ServoValve(),
           schemes=("hinf", "h2", "scheme1", "scheme2"), progress=None, dilated_eps: float | None = None,
           reading: str = "printed", **kw) -> dict[str, Any]:
-    """All four designs and the table of norms next to the seed's.
+    """All four designs and the table of norms next to the chapter's.
 
     dilated_eps: also solve the mixed schemes I and II by the multi-Lyapunov (dilated) LMIs at
     this eps (rows 'scheme1_dil', 'scheme2_dil'; several minutes each on the 21-state plant).

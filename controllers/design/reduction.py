@@ -1,4 +1,4 @@
-"""Controller order reduction (seed 4.6.3): balanced truncation (BT), modal truncation (MT)
+"""Controller order reduction (section 4.6.3): balanced truncation (BT), modal truncation (MT)
 and optimal Hankel-norm reduction (OHNR, Glover 1984).
 
 slycot 0.7.1 does not wrap AB09CD, so OHNR is implemented here from a balanced realisation
@@ -297,12 +297,12 @@ def balanced_truncation(sys: control.StateSpace, order: int) -> control.StateSpa
 
 
 def modal_truncation(sys: control.StateSpace, order: int) -> control.StateSpace:
-    """Modal truncation keeping the slowest `order` modes (the seed's MT, 4.6.3.2)."""
+    """Modal truncation keeping the slowest `order` modes (the chapter's MT, 4.6.3.2)."""
     return reduce(sys, order, "mt")
 
 
 def hankel_norm_approximation(sys: control.StateSpace, order: int) -> control.StateSpace:
-    """Optimal Hankel-norm approximation (Glover) to `order` states (the seed's OHNR)."""
+    """Optimal Hankel-norm approximation (Glover) to `order` states (the chapter's OHNR)."""
     return reduce(sys, order, "ohnr")
 
 

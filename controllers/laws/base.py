@@ -14,7 +14,7 @@ Actuator assumption (``actuator``):
   deliver at the present relative velocity v: sign(u) = sign(v) and
   F_MR(i_min) <= |u| <= F_MR(i_max); a wanted force against the motion, or any wanted force
   inside the inverse's velocity dead band, gets F_MR(i_min) sgn(v) (the minimum current).
-- ``"ideal"``: an ideal force actuator; u is passed on unclipped (what the seed's figures
+- ``"ideal"``: an ideal force actuator; u is passed on unclipped (what the chapter's figures
   appear to assume). ``current()`` still maps it through the Bingham inverse.
 ``update`` returns the clipped (commanded) force; ``last_wanted`` holds the unclipped one.
 """

@@ -1,4 +1,4 @@
-"""LQG law (seed 4.3.5, eq. 4.22-4.29) on the quarter car of eq. 4.34 with the road filter
+"""LQG law (section 4.3.5, eq. 4.22-4.29) on the quarter car of eq. 4.34 with the road filter
 of eq. 4.17: u = -Kc [x^, x0] (eq. 4.27), x^ from the per-corner estimator, x0 the measured
 post displacement. Kc from controllers.lqg.design_lqg (the regulator half; the filter half
 is the estimator, controllers.estimator, which runs outside the law).

@@ -9,7 +9,7 @@ Per sample k (sample time dt, N = round(tau/dt) past outputs in a ring buffer):
     Gamma_{k+1} = Gamma_k - dt G (A + B K) x_k                              (eq. 4.36, Euler)
 
 x = the estimate x^ = [x2, x2-x1, x2', x2'-x1'], w = the measured post displacement x0,
-sat(.) the unit saturation with boundary layer phi (the seed's f_sat; inside the layer the
+sat(.) the unit saturation with boundary layer phi (the chapter's f_sat; inside the layer the
 reaching law is linear, s' = -(beta + alpha/phi) s).
 
 What goes in the ring buffer: the force actually commanded, i.e. u after the semi-active
@@ -43,14 +43,14 @@ bump and made the body-acceleration peak worse than passive.
     Gamma_{k+1} = Gamma_k - dt G (A + B K) z_k
 
 so that on the nominal model the sliding motion is the delay-free x' = (A + B K) x.
-``predictor='integral'`` keeps the seed's literal eq. 4.35 (above); with tau = 0 both are
+``predictor='integral'`` keeps the chapter's literal eq. 4.35 (above); with tau = 0 both are
 the same law (controller II). ``predictor='external'``: the caller predicts and passes the
 predicted state z as the estimate (the full car, controllers.vehicle: one coupled predictor
 with all four dampers' command histories); the law then runs the lines above on z with no
 ring buffer of its own, its gains still designed for tau.
 
 Gains come from controllers.smc_design (``gains='designed'``, the default: designed from the
-model for the given tau) or the seed's printed preset (``gains='seed'``).
+model for the given tau) or the chapter's printed preset (``gains='chapter'``).
 """
 from __future__ import annotations
 
@@ -66,7 +66,7 @@ class SMCLaw(ControlLaw):
     """SMC of eq. 4.35-4.38.
 
     Options: tau [s] (the lag designed for, also the ring-buffer window; default 0.028),
-    gains ('designed' or 'seed', or an SMCGains), and overrides G, K (4 floats each),
+    gains ('designed' or 'chapter', or an SMCGains), and overrides G, K (4 floats each),
     alpha [N], beta [1/s], phi (boundary layer, units of s), zeta (body damping ratio of the
     designed skyhook reference, default 0.6), plus the ControlLaw options.
     """

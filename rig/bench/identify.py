@@ -1,4 +1,4 @@
-"""Bench identification of the MR damper over the bus (seed 4.4.2.1, Table 4.4; eq. 4.32).
+"""Bench identification of the MR damper over the bus (section 4.4.2.1, Table 4.4; eq. 4.32).
 
 A BenchSession plays a rig.bench.schedule schedule against the single-damper bench
 (`rig plant --model bench` or a real tester on SocketCAN): per BENCH_FORCE sample it
@@ -42,8 +42,8 @@ from rig.inputs import load_lag_result  # noqa: F401 (its home is light, for rig
 from rig.logs.mcaplog import McapLog
 from rig.wire.codec import Codec
 
-# Table 4.4 of the seed: response lag [ms] per transition.
-SEED_TABLE_4_4_MS = {
+# Table 4.4 of the chapter: response lag [ms] per transition.
+CHAPTER_TABLE_4_4_MS = {
     "0-0.5A": 20.7, "0-1.0A": 22.4, "0-1.5A": 20.3, "0-2.0A": 21.6,
     "0.5-0A": 26.4, "1.0-0A": 25.6, "1.5-0A": 27.7, "2.0-0A": 26.3,
 }
@@ -562,15 +562,15 @@ def lag_result(steps: list[StepLag], rate: float, repeats: int) -> dict:
 
 
 def lag_table(summary: dict) -> str:
-    """Table 4.4-like text: per transition mean +- std [ms] of each figure, seed's t63 beside."""
-    head = f"{'transition':>10} " + " ".join(f"{f:>15}" for f in LAG_FIGURES) + f" {'seed τ':>7}"
+    """Table 4.4-like text: per transition mean +- std [ms] of each figure, the chapter's t63 beside."""
+    head = f"{'transition':>10} " + " ".join(f"{f:>15}" for f in LAG_FIGURES) + f" {'chapter τ':>10}"
     lines = [head, "-" * len(head)]
     order = sorted(summary, key=lambda lab: (not lab.startswith("0-"), lab))
     for label in order:
         row = summary[label]
         cells = " ".join(f"{row[f]['mean'] * 1e3:7.2f}±{row[f]['std'] * 1e3:5.2f}ms"[:15].rjust(15) for f in LAG_FIGURES)
-        seed = SEED_TABLE_4_4_MS.get(label)
-        lines.append(f"{label:>10} {cells} {seed if seed is not None else '':>7}")
+        printed = CHAPTER_TABLE_4_4_MS.get(label)
+        lines.append(f"{label:>10} {cells} {printed if printed is not None else '':>10}")
     return "\n".join(lines)
 
 

@@ -1,4 +1,4 @@
-"""Test schedules for the single-damper bench (seed 4.4.2.1): rod motion and coil current
+"""Test schedules for the single-damper bench (section 4.4.2.1): rod motion and coil current
 per sample, and where each current step sits. Pure functions of time; the bench session plays
 them sample by sample.
 """
@@ -62,7 +62,7 @@ def lag_test_schedule(
     """Constant-velocity rod motion with current steps 0 -> I -> 0 for each I in currents.
 
     triangle: rod velocity +-velocity [m/s] over +-amplitude [m]; period 4A/v (25 s by
-    default). sine: 0.04 Hz at amplitude (the seed's alternative), steps around the
+    default). sine: 0.04 Hz at amplitude (the chapter's alternative), steps around the
     velocity peaks where the speed is near constant. Each stroke carries one full set of
     transitions (0-0.5, 0.5-0, 0-1.0, ...), centred in the stroke, each held for hold [s].
     repeats full periods are played.

@@ -7,7 +7,7 @@ import pkgutil
 
 
 def register(subparsers) -> None:
-    parser = subparsers.add_parser("design", help="offline design studies (delay margin, seed tables, road, GA+LQG, H2/Hinf, reduction)")
+    parser = subparsers.add_parser("design", help="offline design studies (delay margin, chapter tables, road, GA+LQG, H2/Hinf, reduction)")
     sub = parser.add_subparsers(dest="study", metavar="STUDY")
     sub.required = True
     import rig.commands.design as pkg

@@ -41,7 +41,7 @@ def _common(p: argparse.ArgumentParser, default_log: str) -> None:
 def register(subparsers) -> None:
     p = subparsers.add_parser(
         "identify-lag",
-        help="measure the MR damper's current-to-force time lag on the bench (seed 4.4.2.1, Table 4.4)",
+        help="measure the MR damper's current-to-force time lag on the bench (section 4.4.2.1, Table 4.4)",
         description="Rod at constant velocity (triangle, default 4 mm/s over +-25 mm, or a 0.04 Hz sine); the coil "
                     "current steps 0-0.5-0-1.0-0-1.5-0-2.0-0 A in each stroke. Lag figures: " + LAG_DEFINITION + ".",
     )

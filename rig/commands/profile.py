@@ -29,7 +29,7 @@ def register(subparsers) -> None:
         description="Build a drive profile (or load FILE.csv), check it against the post stroke, velocity "
                     "and acceleration limits, write CSV + PNG and print peak disp/vel/acc per corner. "
                     f"Names: {', '.join(PROFILES)}. "
-                    "The seed's rig drive \"random 0.1-20 Hz\" (4.4.4) gives no spectrum; it is read two ways: "
+                    "The chapter's rig drive \"random 0.1-20 Hz\" (4.4.4) gives no spectrum; it is read two ways: "
                     "'random' = flat displacement PSD over 0.1-20 Hz, four independent posts, scaled to "
                     "10 mm peak (mostly wheel-hop excitation); 'random-road' = a road's displacement PSD "
                     "(ISO 8608 grade B, Gq ~ n^-2, at 72 km/h; --speed changes it) band-limited to the same "
@@ -44,7 +44,7 @@ def register(subparsers) -> None:
     p.add_argument("--speed", type=float, default=None, metavar="KMH",
                    help="vehicle speed [km/h] for bump (default 5) and iso-* (default 72)")
     p.add_argument("--length", type=float, default=None, metavar="M", help="bump length [m] (default 0.5)")
-    p.add_argument("--wheelbase", type=float, default=None, metavar="M", help="wheelbase [m] (default 3.1, seed Table 4.12)")
+    p.add_argument("--wheelbase", type=float, default=None, metavar="M", help="wheelbase [m] (default 3.1, the chapter's Table 4.12)")
     p.add_argument("--coherence", type=float, default=None, help="iso-*: left/right correlation 0..1 (default 0)")
     p.add_argument("--ramp", type=float, default=None, metavar="S", help="raised-cosine ramp in/out [s] (default 1)")
     p.add_argument("--seed", type=int, default=DRIVE_SEED,
@@ -71,26 +71,26 @@ def _options(args) -> dict:
         if kind not in allowed:
             raise ConfigError(f"{flag} does not apply to profile {name}")
     if args.amplitude is not None:
-        need("--amplitude", ("random", "sweep", "bump", "seed"))
-        opts["height_m" if kind in ("bump", "seed") else "amplitude_m"] = args.amplitude
+        need("--amplitude", ("random", "sweep", "bump", "chapter"))
+        opts["height_m" if kind in ("bump", "chapter") else "amplitude_m"] = args.amplitude
     if args.speed is not None:
-        need("--speed", ("bump", "seed", "iso"))
+        need("--speed", ("bump", "chapter", "iso"))
         if not (math.isfinite(args.speed) and args.speed > 0):
             raise ConfigError(f"--speed must be a positive number of km/h, got {args.speed}")
         opts["speed_mps"] = args.speed / 3.6
     elif kind == "iso":
         opts["speed_mps"] = 20.0
     if args.length is not None:
-        need("--length", ("bump", "seed"))
+        need("--length", ("bump", "chapter"))
         opts["length_m"] = args.length
     if args.wheelbase is not None:
-        need("--wheelbase", ("bump", "seed", "iso"))
+        need("--wheelbase", ("bump", "chapter", "iso"))
         opts["wheelbase_m"] = args.wheelbase
     if args.coherence is not None:
         need("--coherence", ("iso",))
         opts["coherence"] = args.coherence
     if args.ramp is not None:
-        need("--ramp", ("bump", "seed", "random", "sweep", "iso"))
+        need("--ramp", ("bump", "chapter", "random", "sweep", "iso"))
         opts["ramp_s"] = args.ramp
     return opts
 

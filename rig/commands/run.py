@@ -24,7 +24,7 @@ def register(subparsers) -> None:
                    help="control law (default I; smc is the registry's SMC law, the same design as I at its "
                         "default 28 ms lag; with --lag-file both take tau from the file)")
     p.add_argument("--profile", default="random",
-                   help="bump, seed-bump, random, iso-A..iso-H, sweep, or a drive FILE.csv / FILE.rsp (RPC III) (default random)")
+                   help="bump, chapter-bump, random, iso-A..iso-H, sweep, or a drive FILE.csv / FILE.rsp (RPC III) (default random)")
     p.add_argument("--duration", type=float, default=None,
                    help="profile duration [s] (default: the profile's own: random and iso 20 s, bump long "
                         "enough for both axles plus 3 s, sweep 30 s, a CSV file its length)")
@@ -49,7 +49,7 @@ def register(subparsers) -> None:
                    help="random/sweep drive amplitude [m] (profile default: 10 mm)")
     p.add_argument("--damper", default="automotive",
                    help="damper the controller assumes: a preset (default automotive, the realistic damper the "
-                        "virtual plant has; the design studies `delay-margin` and `seed-tables` default to seed, "
+                        "virtual plant has; the design studies `delay-margin` and `chapter-tables` default to chapter, "
                         "the chapter's Table 4.5 damper, because they reproduce the chapter's figures), or a `rig identify-damper` result file (damper.json)")
     p.add_argument("--lag-file", default=None, metavar="FILE",
                    help="result of `rig identify-lag` (lag.json): controller I's tau and the loop's coil-lag "

@@ -1,5 +1,5 @@
 """Coil-current response of the damper driver: a pure delay, then a first-order lag, with
-separate values for rising and falling current (seed 4.4.2.1, Table 4.4).
+separate values for rising and falling current (section 4.4.2.1, Table 4.4).
 
 Model (exact, not discretised): the commanded current c(t) is piecewise constant. Each
 change k (time t_k, value c_k) reaches the coil's target after its own dead time:

@@ -17,6 +17,7 @@ from controllers.params import (
     FullCarParams,
     LagParams,
     QuarterCarParams,
+    current_name,
 )
 from rig.config import Field, boolean, choice, integer, load_toml, number, schema_doc, text, validate
 from rig.errors import ConfigError
@@ -25,6 +26,12 @@ MODELS = ("quarter", "full", "bench")
 _LAG = LagParams()
 _Q = QuarterCarParams()
 _F = FullCarParams()
+_PRESET = choice(tuple(DAMPER_PRESETS))
+
+
+def _damper_preset(value: Any) -> str:
+    """A damper preset name; the deprecated 'seed' is taken as 'chapter' (a warning on stderr)."""
+    return _PRESET(current_name(value) if isinstance(value, str) else value)
 
 SCHEMA: dict[str, Any] = {
     "plant": {
@@ -40,7 +47,7 @@ SCHEMA: dict[str, Any] = {
                                  "realtime: busy-poll this long before each tick for low jitter [s]"),
     },
     "damper": {
-        "preset": Field(choice(tuple(DAMPER_PRESETS)), DEFAULT_DAMPER, "Bingham preset (controllers.params.DAMPER_PRESETS)"),
+        "preset": Field(_damper_preset, DEFAULT_DAMPER, "Bingham preset (controllers.params.DAMPER_PRESETS)"),
         "file": Field(text(), None, "a `rig identify-damper` result (damper.json, relative to this config): its "
                                     "cs, a1, a2, a3 and current range replace the preset's"),
         "cs": Field(number(ge=0), None, "viscous coefficient [N s/m] (overrides the preset)"),

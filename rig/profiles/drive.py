@@ -4,8 +4,8 @@ Entry point for ``rig run`` and ``rig profile``::
 
     make_profile(name_or_path, duration=None, rate=500.0, seed=None, **options) -> DriveProfile
 
-names: ``bump`` (the rig's default bump), ``seed-bump`` (the seed's 0.06 m x 0.1 m at 30 km/h,
-which no post can play), ``random`` (band-limited 0.1-20 Hz, seed 4.4.4, flat displacement
+names: ``bump`` (the rig's default bump), ``chapter-bump`` (the chapter's 0.06 m x 0.1 m at 30 km/h,
+which no post can play), ``random`` (band-limited 0.1-20 Hz, section 4.4.4, flat displacement
 PSD, 10 mm peak), ``random-road`` (the same band with a road's spectrum: ISO 8608 grade B,
 n^-2, at 72 km/h), ``iso-A`` ..
 ``iso-H`` (ISO 8608 grades, Table 4.1), ``sweep`` (log sine sweep), or a path to a drive file
@@ -34,15 +34,15 @@ from rig.errors import ConfigError, ProfileError
 DEFAULT_RATE_HZ = 500.0
 """Default profile sample rate = the default loop rate of the DBC (2 ms)."""
 DEFAULT_RAMP_S = 1.0
-SEED_WHEELBASE_M = 1.4 + 1.7
-"""Wheelbase a + b of the seed's Table 4.12 [m] (CG to front axle 1.4 m, to rear axle 1.7 m)."""
+CHAPTER_WHEELBASE_M = 1.4 + 1.7
+"""Wheelbase a + b of the chapter's Table 4.12 [m] (CG to front axle 1.4 m, to rear axle 1.7 m)."""
 
 # The rig's default bump (eq. 4.44): a 50 mm x 0.5 m hump driven over at 5 km/h. Its 0.36 s
 # raised-cosine pulse has its energy at 0-5 Hz, around the body mode (about 1.2 Hz for
 # Table 4.5), and asks a post for 0.44 m/s and 7.6 m/s^2 (3.4x and 20x below the limits).
 DEFAULT_BUMP = {"height_m": 0.05, "length_m": 0.5, "speed_mps": 5.0 / 3.6}
-SEED_BUMP = {"height_m": 0.06, "length_m": 0.1, "speed_mps": 30.0 / 3.6}
-"""The seed's simulated bump (4.4.3.1): peak post velocity pi h u / l = 15.7 m/s."""
+CHAPTER_BUMP = {"height_m": 0.06, "length_m": 0.1, "speed_mps": 30.0 / 3.6}
+"""The chapter's simulated bump (4.4.3.1): peak post velocity pi h u / l = 15.7 m/s."""
 
 
 @lru_cache(maxsize=1)
@@ -68,7 +68,7 @@ class PostLimits:
     flow limit; road simulators are typically built for 1-2 m/s), acceleration 150 m/s^2
     (about 15 g: with ~100 kg of platen and wheel per post, ~15 kN of inertia force, inside a
     25 kN actuator). They are assumptions, not a datasheet: set your rig's figures. With them
-    the seed's random drive (10 mm peak, 0.1-20 Hz flat) asks for <= 1.0 m/s and <= 100 m/s^2
+    the chapter's random drive (10 mm peak, 0.1-20 Hz flat) asks for <= 1.0 m/s and <= 100 m/s^2
     (40 seeds, 20 and 60 s), i.e. 1.5x margin.
     """
 
@@ -271,7 +271,7 @@ def _positive(name: str, v: Any) -> float:
 
 def bump_profile(duration: float | None, rate: float, rng: np.random.Generator, *,
                  height_m: float = DEFAULT_BUMP["height_m"], length_m: float = DEFAULT_BUMP["length_m"],
-                 speed_mps: float = DEFAULT_BUMP["speed_mps"], wheelbase_m: float = SEED_WHEELBASE_M,
+                 speed_mps: float = DEFAULT_BUMP["speed_mps"], wheelbase_m: float = CHAPTER_WHEELBASE_M,
                  ramp_s: float | None = None, lead_s: float = 0.5, settle_s: float = 3.0,
                  name: str = "bump") -> DriveProfile:
     """Bump of eq. 4.44 under both axles: the front posts (FL = FR) see it at t_f = ramp + lead,
@@ -299,18 +299,18 @@ def bump_profile(duration: float | None, rate: float, rng: np.random.Generator, 
     return DriveProfile(rate, x, _meta(name, duration, rate, ramp_s, meta))
 
 
-def seed_bump_profile(duration: float | None, rate: float, rng: np.random.Generator, **options) -> DriveProfile:
-    """The seed's simulated bump (4.4.3.1: 0.06 m high, 0.1 m long, 30 km/h); refused by the limits."""
-    opts = dict(SEED_BUMP)
+def chapter_bump_profile(duration: float | None, rate: float, rng: np.random.Generator, **options) -> DriveProfile:
+    """The chapter's simulated bump (4.4.3.1: 0.06 m high, 0.1 m long, 30 km/h); refused by the limits."""
+    opts = dict(CHAPTER_BUMP)
     opts.update(options)
-    return bump_profile(duration, rate, rng, name="seed-bump", **opts)
+    return bump_profile(duration, rate, rng, name="chapter-bump", **opts)
 
 
 def random_profile(duration: float | None, rate: float, rng: np.random.Generator, *,
                    amplitude_m: float = 0.010, amplitude_kind: str = "peak", f_lo_hz: float = 0.1,
                    f_hi_hz: float = 20.0, shape: str = "displacement", ramp_s: float | None = None,
                    name: str = "random") -> DriveProfile:
-    """Band-limited random drive (seed 4.4.4: 10 mm, 0.1-20 Hz): four independent posts, each
+    """Band-limited random drive (section 4.4.4: 10 mm, 0.1-20 Hz): four independent posts, each
     zero-phase band-limited by inverse FFT (brick wall, flat displacement PSD by default; shape
     'velocity' gives a road-like 1/f^2 displacement PSD), ramped, then scaled so that its
     peak |x| (amplitude_kind 'peak', default) or its RMS ('rms') equals amplitude_m exactly."""
@@ -338,7 +338,7 @@ def random_profile(duration: float | None, rate: float, rng: np.random.Generator
 
 
 def iso_profile(duration: float | None, rate: float, rng: np.random.Generator, *, grade: str = "B",
-                speed_mps: float = 20.0, wheelbase_m: float = SEED_WHEELBASE_M, coherence: float = 0.0,
+                speed_mps: float = 20.0, wheelbase_m: float = CHAPTER_WHEELBASE_M, coherence: float = 0.0,
                 n_band: tuple[float, float] = (road.N_MIN, road.N_MAX), f_band_hz: tuple[float, float] = (0.1, 20.0),
                 ramp_s: float | None = None, name: str | None = None) -> DriveProfile:
     """ISO 8608 road of Table 4.1 at a speed (eq. 4.4, 4.9-4.10, inverse FFT): Gq(f) = Gq(n0) n0^2 u / f^2
@@ -386,7 +386,7 @@ at 72 km/h, displacement PSD Gq(f) = Gq(n0) n0^2 u / f^2 over the whole rig band
 def road_random_profile(duration: float | None, rate: float, rng: np.random.Generator, *,
                         grade: str = ROAD_RANDOM["grade"], speed_mps: float = ROAD_RANDOM["speed_mps"],
                         f_band_hz: tuple[float, float] = ROAD_RANDOM["f_band_hz"], **options) -> DriveProfile:
-    """The road-like reading of the seed's "random 0.1-20 Hz" rig drive (4.4.4): the ISO 8608
+    """The road-like reading of the chapter's "random 0.1-20 Hz" rig drive (4.4.4): the ISO 8608
     n^-2 displacement spectrum of a grade-B road at 72 km/h, band-limited (brick wall) to the
     rig band 0.1-20 Hz, i.e. the spatial band is f_band / speed (0.005-1 1/m at 20 m/s) instead
     of Table 4.1's 0.011-2.83 1/m. Left and right tracks independent, rear posts a wheelbase
@@ -446,7 +446,7 @@ def _meta(name: str, duration: float, rate: float, ramp_s: float, extra: dict) -
 Builder = Callable[..., DriveProfile]
 PROFILES: dict[str, Builder] = {
     "bump": bump_profile,
-    "seed-bump": seed_bump_profile,
+    "chapter-bump": chapter_bump_profile,
     "random": random_profile,
     "random-road": road_random_profile,
     "sweep": sweep_profile,
@@ -466,7 +466,7 @@ def make_profile(name_or_path: str | Path, duration: float | None = None, rate: 
                  **options: Any) -> DriveProfile:
     """Build (or load) a drive profile and check it against the post limits.
 
-    name_or_path: a name of :data:`PROFILES` (``bump``, ``seed-bump``, ``random``, ``iso-A`` ..
+    name_or_path: a name of :data:`PROFILES` (``bump``, ``chapter-bump``, ``random``, ``iso-A`` ..
         ``iso-H``, ``sweep``) or the path of a CSV drive file (see :func:`load_csv`).
     duration: [s]; None = the profile's default (bump: long enough for the rear axle plus 3 s
         of settling; random/iso: 20 s; sweep: 30 s). For a file: None keeps its length, a

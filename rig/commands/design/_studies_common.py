@@ -109,7 +109,8 @@ def dump_json(obj: Any) -> str:
     return json.dumps(jsonable(obj))
 
 
-def pct(ours: float, seed: float | None) -> str:
-    if seed in (None, 0) or ours is None or not math.isfinite(ours):
+def pct(ours: float, chapter: float | None) -> str:
+    """Our figure against the chapter's, in per cent ('-' when there is none to compare)."""
+    if chapter in (None, 0) or ours is None or not math.isfinite(ours):
         return "-"
-    return f"{100.0 * (ours / seed - 1.0):+.0f}%"
+    return f"{100.0 * (ours / chapter - 1.0):+.0f}%"

@@ -1,5 +1,5 @@
 """`rig design delay-margin`: exact and LMI delay margins of the SMC loops (eq. 4.35-4.43)
-for the quarter car of Table 4.5, compared with the seed's critical lag of 32 ms."""
+for the quarter car of Table 4.5, compared with the chapter's critical lag of 32 ms."""
 from __future__ import annotations
 
 import argparse
@@ -7,9 +7,10 @@ import json
 import math
 import sys
 
+from controllers.params import current_name
 from rig.errors import ConfigError
 
-SEED_CRITICAL_LAG_S = 0.032
+CHAPTER_CRITICAL_LAG_S = 0.032
 LMI_CAP_S = 10.0
 
 HELP = """\
@@ -48,11 +49,12 @@ def register(subparsers) -> None:
     p.add_argument("--tau", type=float, default=0.028,
                    help="lag [s] controller I is designed for (ring-buffer window, LMI certification); "
                         "for II only the lag at which stability is reported (II is designed with tau = 0). Default 0.028")
-    p.add_argument("--gains", choices=("designed", "seed"), default="designed", help="designed gains or the seed's printed ones; default designed")
+    p.add_argument("--gains", type=current_name, choices=("designed", "chapter"), default="designed",
+                   help="designed gains or the chapter's printed ones (`chapter`); default designed")
     p.add_argument("--predictor", choices=("exact", "integral"), default="exact",
                    help="controller I's lag compensation: exact state predictor (the law's default) or "
                         "eq. 4.35's first-order integral; default exact")
-    p.add_argument("--damper", default="seed", help="damper preset for cs in A: seed (Table 4.5, default: this study reproduces the chapter, whose damper it is; `rig run` defaults to automotive, the virtual plant's) or automotive")
+    p.add_argument("--damper", type=current_name, default="chapter", help="damper preset for cs in A: chapter (Table 4.5, default: this study reproduces the chapter, whose damper it is; `rig run` defaults to automotive, the virtual plant's) or automotive")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=run)
 
@@ -67,7 +69,7 @@ def compute(controller: str, tau: float, gains: str, damper: str, predictor: str
 
     from controllers import delay
     from controllers.params import damper_preset
-    from controllers.smc_design import design_smc, seed_gains
+    from controllers.smc_design import chapter_gains, design_smc
 
     if not (math.isfinite(tau) and 0.0 <= tau <= 1.0):
         raise ConfigError(f"--tau must be between 0 and 1 s, got {tau}")
@@ -77,7 +79,7 @@ def compute(controller: str, tau: float, gains: str, damper: str, predictor: str
         raise ConfigError(str(exc)) from None
     design_tau = tau if controller == "I" else 0.0
     try:
-        g = design_smc(damper=d, tau=design_tau) if gains == "designed" else seed_gains(design_tau)
+        g = design_smc(damper=d, tau=design_tau) if gains == "designed" else chapter_gains(design_tau)
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
     A0, b, k = delay.smc_loop(g, cs=d.cs, controller=controller, predictor=predictor)
@@ -100,7 +102,7 @@ def compute(controller: str, tau: float, gains: str, damper: str, predictor: str
         "lmi_margin_s": None if (lmi is None or lmi_capped) else float(lmi),
         "lmi_note": (f"certified up to the {LMI_CAP_S:g} s cap: treated as infinite" if lmi_capped
                      else ("infeasible at zero lag" if lmi is None else "Fridman descriptor + Jensen LMI, bisection")),
-        "seed_critical_lag_s": SEED_CRITICAL_LAG_S,
+        "chapter_critical_lag_s": CHAPTER_CRITICAL_LAG_S,
         "stable_at_tau": bool(ex.stable_at_zero and tau < ex.tau),
         "tau_s": tau,
         "G": list(g.G), "K": list(g.K), "alpha": g.alpha, "beta": g.beta, "phi": g.phi, "beta_eff": beta_eff,
@@ -134,6 +136,6 @@ def run(args) -> int:
     if out["mismatch_margin_s"] is not None:
         print(f"  window fixed at {1000 * out['tau_s']:.1f} ms: stable for plant lags "
               f"{1000 * out['mismatch_lower_s']:.1f} to {_fmt(out['mismatch_margin_s'])}")
-    print(f"  seed critical lag  : {1000 * SEED_CRITICAL_LAG_S:.0f} ms")
+    print(f"  chapter crit. lag  : {1000 * CHAPTER_CRITICAL_LAG_S:.0f} ms")
     print(f"  stable at {1000 * out['tau_s']:.1f} ms: {'yes' if out['stable_at_tau'] else 'no'}")
     return 0

@@ -1,5 +1,5 @@
-"""`rig design ga-lqg`: integrated structure + LQG optimisation of seed 4.3 by a genetic
-algorithm; prints our Tables 4.2 and 4.3 next to the seed's and writes the convergence plot
+"""`rig design ga-lqg`: integrated structure + LQG optimisation of section 4.3 by a genetic
+algorithm; prints our Tables 4.2 and 4.3 next to the chapter's and writes the convergence plot
 (Figure 4.7) as PNG."""
 from __future__ import annotations
 
@@ -12,19 +12,19 @@ from rig.errors import ConfigError
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
-        "ga-lqg", help="GA + LQG integrated optimisation of ks, kt, m1 (seed 4.3, Tables 4.2-4.3)",
+        "ga-lqg", help="GA + LQG integrated optimisation of ks, kt, m1 (section 4.3, Tables 4.2-4.3)",
         description="Genetic algorithm over ks in [8000, 18000] N/m, kt in [80000, 180000] N/m, "
                     "m1 in [30, 40] kg with an LQG controller designed per individual; index J of "
                     "eq. 4.21 (weights 0.65/0.25/0.1, each RMS normalised by the initial passive car). "
                     "RMS values from the closed-loop covariance (Lyapunov); Table 4.3 adds the semi-active "
                     "realisation of the same LQGs (dissipative force only, simulated).")
     p.add_argument("--seed", type=int, default=0, help="RNG seed (default 0)")
-    p.add_argument("--population", type=int, default=100, help="population size (seed: 100)")
+    p.add_argument("--population", type=int, default=100, help="population size (chapter: 100)")
     p.add_argument("--generations", type=int, default=200, help="generation cap (default 200)")
-    p.add_argument("--speed", type=float, default=20.0, help="design speed [m/s] (seed: 20)")
-    p.add_argument("--gq", type=float, default=256e-6, help="road Gq(n0) [m^3] (seed: 256e-6)")
-    p.add_argument("--cs", type=float, default=1000.0, help="passive damping cs [N s/m] (not in the seed; default 1000). With the default "
-                        "--rho, cs below ~230 makes the GA raise ks, as the seed does (README)")
+    p.add_argument("--speed", type=float, default=20.0, help="design speed [m/s] (chapter: 20)")
+    p.add_argument("--gq", type=float, default=256e-6, help="road Gq(n0) [m^3] (chapter: 256e-6)")
+    p.add_argument("--cs", type=float, default=1000.0, help="passive damping cs [N s/m] (not in the chapter; default 1000). With the default "
+                        "--rho, cs below ~230 makes the GA raise ks, as the chapter does (README)")
     p.add_argument("--rho", type=float, default=1e-7, help="LQG control weight [1/N^2] (default 1e-7)")
     p.add_argument("--executor", choices=("process", "thread", "serial", "dask"), default="process",
                    help="how individuals are evaluated (default: process pool; dask needs 'distributed')")
@@ -83,11 +83,11 @@ def run(args) -> int:
 
 
 def format_tables(t: dict) -> str:
-    ours, seed = t["table_4_2"]["ours"], t["table_4_2"]["seed"]
-    lines = ["Table 4.2  structure before / after integrated optimisation (ours | seed)",
+    ours, printed = t["table_4_2"]["ours"], t["table_4_2"]["chapter"]
+    lines = ["Table 4.2  structure before / after integrated optimisation (ours | chapter)",
              f"{'':<8} {'m2 kg':>14} {'m1 kg':>14} {'ks N/m':>18} {'kt N/m':>20}"]
     for row in ("before", "after"):
-        o, s = ours[row], seed[row]
+        o, s = ours[row], printed[row]
         lines.append(f"{row:<8} {o['m2']:>6.0f} | {s['m2']:<5.0f} {o['m1']:>6.2f} | {s['m1']:<5.0f} "
                      f"{o['ks']:>8.0f} | {s['ks']:<7.0f} {o['kt']:>9.0f} | {s['kt']:<8.0f}")
     lines.append(f"J (eq. 4.21, passive initial car = 1): before {t['J_before']:.4f}, after {t['J_after']:.4f}; "
@@ -100,16 +100,16 @@ def format_tables(t: dict) -> str:
         f"{k} {100 * v['change']:+.2f} %" for k, v in sens.items()))
     remark = ("  (ks barely moves J here: its direction is set by cs, rho and the sensor noise; README)"
               if abs(sens["ks"]["change"]) < 0.01 else "")
-    lines.append("direction (ours | seed): " + ", ".join(
-        f"{k} {d['ours']} | {d['seed']}" for k, d in dirs.items()) + remark)
+    lines.append("direction (ours | chapter): " + ", ".join(
+        f"{k} {d['ours']} | {d['chapter']}" for k, d in dirs.items()) + remark)
     lines.append("")
-    lines.append("Table 4.3  RMS, method 1 = integrated, method 2 = LQG on the initial structure (ours | seed, diff)")
+    lines.append("Table 4.3  RMS, method 1 = integrated, method 2 = LQG on the initial structure (ours | chapter, diff)")
     lines.append("  (m1/m2 semi: the same LQG realised semi-actively, force only when it dissipates, "
                  "|U| <= 493 N; 100 s simulation)")
     lines.append(f"{'v m/s':<6} {'method':<8} {'sigma Fd N':>26} {'sigma x2dd m/s^2':>26} {'sigma x2-x1 m':>28}")
     for v, row in t["table_4_3"].items():
         for mth in ("method1", "method2"):
-            o, s = row[mth], row[f"seed_{mth}"] or {}
+            o, s = row[mth], row[f"chapter_{mth}"] or {}
             cells = []
             for k, fmt in (("tyre_load", "{:.1f}"), ("body_accel", "{:.4f}"), ("travel", "{:.4f}")):
                 sv = s.get(k)
@@ -139,7 +139,7 @@ def plot_convergence(history: list[dict], path) -> None:
     ax.plot(g, [1.0 / h["f_mean"] if h["f_mean"] > 0 else float("nan") for h in history], "--", label="1 / mean f")
     ax.set_xlabel("generation")
     ax.set_ylabel("J (eq. 4.21)")
-    ax.set_title("GA + LQG convergence (cf. seed Figure 4.7)")
+    ax.set_title("GA + LQG convergence (cf. the chapter's Figure 4.7)")
     ax.grid(True, alpha=0.3)
     ax.legend()
     fig.tight_layout()

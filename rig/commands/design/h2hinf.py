@@ -1,5 +1,5 @@
 """`rig design h2hinf`: half-car active suspension, H-inf, H2 and the mixed H2/H-inf schemes I
-and II by LMI (seed 4.5); prints the table of norms next to the seed's and writes the
+and II by LMI (section 4.5); prints the table of norms next to the chapter's and writes the
 amplitude-frequency plots (cf. Figures 4.31-4.34) as PNG."""
 from __future__ import annotations
 
@@ -18,7 +18,7 @@ SCHEMES = ("hinf", "h2", "scheme1", "scheme2")
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
-        "h2hinf", help="half-car mixed H2/H-inf active suspension by LMI (seed 4.5)",
+        "h2hinf", help="half-car mixed H2/H-inf active suspension by LMI (section 4.5)",
         description="12-state half car with servo valves (eq. 4.45-4.48), uncertainty weight Ws (4.49), "
                     "W11, W12, Sz, Sw; H-inf alone, H2 alone and the mixed schemes I and II solved as LMIs "
                     "(cvxpy + Clarabel), each checked by eigenvalues and by the closed-loop norms. "
@@ -27,7 +27,7 @@ def register(subparsers) -> None:
                    help="accepted for a uniform interface; the study is deterministic (default 0)")
     p.add_argument("--schemes", default="hinf,h2,scheme1,scheme2",
                    help="comma list of hinf, h2, scheme1, scheme2 (default all)")
-    p.add_argument("--gamma0", type=float, default=0.7, help="scheme I bound on ||Tqp||_inf (seed 0.7)")
+    p.add_argument("--gamma0", type=float, default=0.7, help="scheme I bound on ||Tqp||_inf (the chapter's 0.7)")
     p.add_argument("--servo-hz", type=float, default=15.0, help="servo-valve natural frequency [Hz] (our choice, 15)")
     p.add_argument("--dilated-eps", type=float, default=None, metavar="EPS",
                    help="also solve schemes I and II by the multi-Lyapunov dilated LMIs (one Lyapunov matrix "
@@ -35,7 +35,7 @@ def register(subparsers) -> None:
     p.add_argument("--weights", choices=("printed", "squares"), default="printed",
                    help="how Sz and Sw enter: printed (default) multiplies by them as eq. 4.50 prints; squares "
                         "takes them as weights on squared signals (sqrt(Sz), sqrt(Sw)), which brings the norms "
-                        "near the seed's")
+                        "near the chapter's")
     p.add_argument("--json", action="store_true", help="print the table as one JSON object")
     p.add_argument("--out", metavar="DIR", default=None, help="write h2hinf_*.png and h2hinf.json into DIR")
     p.set_defaults(func=run)
@@ -87,8 +87,8 @@ def format_table(r: dict) -> str:
              (f"{'design':<18} {'||Tqp||_inf':>22} {'||Tzw||_2':>22} {'joint ||.||_inf':>16} "
               f"{'LMI bounds inf/2':>18} {'LMI margin':>11} {'CL margin':>10}")]
     for s, row in r["rows"].items():
-        seed = row.get("seed") or {}
-        sq, sz = seed.get("Tqp_inf"), seed.get("Tzw_2")
+        printed = row.get("chapter") or {}
+        sq, sz = printed.get("Tqp_inf"), printed.get("Tzw_2")
         bh = "-" if row["bound_hinf"] is None else f"{row['bound_hinf']:.3f}"
         b2 = "-" if row["bound_h2"] is None else f"{row['bound_h2']:.3f}"
         lines.append(
@@ -100,7 +100,7 @@ def format_table(r: dict) -> str:
     for s, row in r["rows"].items():
         if row.get("relaxed"):
             lines.append(f"{NAMES[s]}: {row['relaxed']}")
-    lines.append("(ours | seed, diff). ||Tqp||, ||Tzw||: achieved by the recovered controller; LMI bounds: the "
+    lines.append("(ours | chapter, diff). ||Tqp||, ||Tzw||: achieved by the recovered controller; LMI bounds: the "
                  "certified ones. LMI margin: min eigenvalue margin of the solved LMIs (> 0: satisfied); CL margin: "
                  "the plain inequalities rebuilt in closed-loop coordinates (each channel's own Lyapunov "
                  "matrix for the dilated rows), relative. Common rows: one shared Lyapunov pair.")

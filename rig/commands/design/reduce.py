@@ -1,4 +1,4 @@
-"""`rig design reduce`: full-car H-inf output feedback (seed 4.6, eq. 4.61-4.63) and the
+"""`rig design reduce`: full-car H-inf output feedback (section 4.6, eq. 4.61-4.63) and the
 reduction of its 20th-order controller to orders 5-10 by optimal Hankel-norm approximation,
 balanced truncation and modal truncation (Tables 4.10, 4.11; Figures 4.40-4.44 as PNG)."""
 from __future__ import annotations
@@ -15,10 +15,10 @@ METHOD_NAMES = {"ohnr": "OHNR", "bt": "BT", "mt": "MT"}
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
-        "reduce", help="full-car H-inf controller and its order reduction (seed 4.6, Tables 4.10-4.11)",
+        "reduce", help="full-car H-inf controller and its order reduction (section 4.6, Tables 4.10-4.11)",
         description="Design the H-inf output-feedback controller of the 7-DOF car (Table 4.12, weights "
                     "W1, W2, Sz, Sw of 4.6.2), reduce it to orders 5-10 by OHNR (Glover), BT and MT, "
-                    "and print Tables 4.10 and 4.11 next to the seed's.")
+                    "and print Tables 4.10 and 4.11 next to the chapter's.")
     p.add_argument("--seed", type=int, default=0,
                    help="accepted for a uniform interface; the study is deterministic (default 0)")
     p.add_argument("--orders", default="5-10", help="reduced orders, e.g. 5-10 or 6,8 (default 5-10)")
@@ -86,18 +86,18 @@ def summarize(t: dict, orders: list[int]) -> dict:
     if 8 in orders:
         t411 = {m: {"E8_hankel": rows[m][8]["lambda"], "E8_hinf": rows[m][8]["beta"],
                     "T8_hinf": rows[m][8]["gamma"],
-                    "seed": dict(zip(("E8_hankel", "E8_hinf", "T8_hinf"), fh.SEED_TABLE_4_11[m]))}
+                    "chapter": dict(zip(("E8_hankel", "E8_hinf", "T8_hinf"), fh.CHAPTER_TABLE_4_11[m]))}
                 for m in rows}
     return {
         "full_order": {"order": t["K_order"], "K_hankel": t["K_hankel"], "K_hinf": t["K_hinf"],
                        "gamma_20": t["gamma_20"], "eta_20": t["eta_20"], "K_stable": t["K_stable"],
                        "hinfsyn_check": t["hinfsyn_check"],
-                       "seed": {"K_hankel": 360.4 / 0.048, "K_hinf": 438.1 / 0.031,
+                       "chapter": {"K_hankel": 360.4 / 0.048, "K_hinf": 438.1 / 0.031,
                                 "gamma_20": 0.8503 / 1.031, "eta_20": 83796 / 1.346}},
         "hankel_singular_values": t["hsv"],
         "table_4_10": table_4_10,
-        "seed_table_4_10": {k: dict(zip(("lambda", "lambda_rel", "beta", "beta_rel", "gamma", "gamma_rel",
-                                         "eta", "eta_rel"), v)) for k, v in fh.SEED_TABLE_4_10.items()},
+        "chapter_table_4_10": {k: dict(zip(("lambda", "lambda_rel", "beta", "beta_rel", "gamma", "gamma_rel",
+                                         "eta", "eta_rel"), v)) for k, v in fh.CHAPTER_TABLE_4_10.items()},
         "table_4_11": t411,
         "ranking": ranking,
         "ohnr_best_at_8": bool(8 in orders and ranking[8]["by_hankel_error"][0] == "ohnr"
@@ -107,23 +107,23 @@ def summarize(t: dict, orders: list[int]) -> dict:
 
 def format_tables(r: dict) -> str:
     f = r["full_order"]
-    s = f["seed"]
-    lines = [f"Full-order H-inf controller: order {f['order']} (seed 20), stable {f['K_stable']}",
-             (f"  ||K||_H {f['K_hankel']:.1f} (seed ~{s['K_hankel']:.0f})  ||K||_inf {f['K_hinf']:.1f} "
-              f"(seed ~{s['K_hinf']:.0f})  gamma_20 = ||T zbar wbar||_inf {f['gamma_20']:.4f} (seed ~{s['gamma_20']:.4f})"
-              f"  eta_20 = ||T zw||_inf {f['eta_20']:.0f} (seed ~{s['eta_20']:.0f})"),
+    s = f["chapter"]
+    lines = [f"Full-order H-inf controller: order {f['order']} (chapter 20), stable {f['K_stable']}",
+             (f"  ||K||_H {f['K_hankel']:.1f} (chapter ~{s['K_hankel']:.0f})  ||K||_inf {f['K_hinf']:.1f} "
+              f"(chapter ~{s['K_hinf']:.0f})  gamma_20 = ||T zbar wbar||_inf {f['gamma_20']:.4f} (chapter ~{s['gamma_20']:.4f})"
+              f"  eta_20 = ||T zw||_inf {f['eta_20']:.0f} (chapter ~{s['eta_20']:.0f})"),
              f"  python-control hinfsyn on the same plant: {_hinfsyn_line(f['hinfsyn_check'])}",
              "  Hankel singular values: " + " ".join(f"{v:.4g}" for v in r["hankel_singular_values"]),
              "",
-             ("Table 4.10  reduced controllers (ours | seed OHNR). lambda = ||E_i||_H, beta = ||E_i||_inf, "
+             ("Table 4.10  reduced controllers (ours | chapter's OHNR). lambda = ||E_i||_H, beta = ||E_i||_inf, "
               "gamma_i weighted loop, eta_i unweighted loop")]
-    seed = r["seed_table_4_10"]
+    printed = r["chapter_table_4_10"]
     for m, rows in r["table_4_10"].items():
         lines.append(f"  {METHOD_NAMES[m]}")
         lines.append(f"  {'i':>3} {'lambda':>17} {'lam/||K||H':>13} {'beta':>17} {'beta/||K||inf':>14} "
                      f"{'gamma_i':>17} {'(g-g20)/g20':>14} {'eta_i':>17} {'(e-e20)/e20':>14}")
         for k, row in rows.items():
-            sd = seed.get(k) if m == "ohnr" else None
+            sd = printed.get(k) if m == "ohnr" else None
 
             def cell(key, fmt, rel=False, row=row, sd=sd):
                 o = row[key]
@@ -136,16 +136,16 @@ def format_tables(r: dict) -> str:
                          f"{cell('beta', '{:.1f}')} {cell('beta_rel', '', True):>14} {cell('gamma', '{:.4f}')} "
                          f"{cell('gamma_rel', '', True):>14} {cell('eta', '{:.0f}')} {cell('eta_rel', '', True):>14}")
     if r["table_4_11"]:
-        lines += ["", "Table 4.11  order 8 by method (ours | seed, diff)",
+        lines += ["", "Table 4.11  order 8 by method (ours | chapter, diff)",
                   f"  {'method':<6} {'||E8||_H':>26} {'||E8||_inf':>26} {'||T8 zbar wbar||_inf':>26}"]
         for m, row in r["table_4_11"].items():
-            sd = row["seed"]
+            sd = row["chapter"]
             lines.append(f"  {METHOD_NAMES[m]:<6} " + " ".join(
                 f"{row[k]:>9.4g} | {sd[k]:<8.5g} {pct(row[k], sd[k]):>5}" for k in ("E8_hankel", "E8_hinf", "T8_hinf")))
         rk = r["ranking"][8]
         lines.append(f"  ranking at order 8 by ||E8||_H: {' < '.join(METHOD_NAMES[m] for m in rk['by_hankel_error'])}; "
                      f"by ||E8||_inf: {' < '.join(METHOD_NAMES[m] for m in rk['by_hinf_error'])} "
-                     f"(seed: OHNR < BT < MT on both)")
+                     f"(chapter: OHNR < BT < MT on both)")
     lines += mt_note(r)
     return "\n".join(lines)
 

@@ -1,5 +1,5 @@
 """`rig design road`: the ISO/GB road grades of Table 4.1 and the three time-domain generators of
-seed 4.2.2 (filtered white noise eq. 4.17, harmonic superposition, inverse FFT), each checked
+section 4.2.2 (filtered white noise eq. 4.17, harmonic superposition, inverse FFT), each checked
 against its target PSD over 0.011-2.83 1/m (Welch, 1/3-octave band powers)."""
 from __future__ import annotations
 
@@ -16,9 +16,9 @@ def register(subparsers) -> None:
     p = subparsers.add_parser(
         "road", help="road grades (Table 4.1) and generators checked against their PSD",
         description="Generate an ISO 8608 / GB 7031 road of one grade at one speed with each "
-                    "generator of seed 4.2.2 and print its RMS and PSD fit error next to Table 4.1.")
+                    "generator of section 4.2.2 and print its RMS and PSD fit error next to Table 4.1.")
     p.add_argument("--grade", default="B", help="road grade A-H (default B)")
-    p.add_argument("--speed", type=float, default=20.0, help="vehicle speed [m/s] (default 20, as the seed)")
+    p.add_argument("--speed", type=float, default=20.0, help="vehicle speed [m/s] (default 20, as the chapter)")
     p.add_argument("--seed", type=int, default=0, help="RNG seed (default 0)")
     p.add_argument("--duration", type=float, default=None,
                    help="signal length [s] (default: enough for a bandwidth-time product of 40 in the lowest 1/3 octave)")
@@ -64,12 +64,12 @@ def run(args) -> int:
 def format_report(r: dict) -> str:
     """Table 4.1 side by side with our closed-form RMS, then the generators' fit."""
     from controllers import road  # heavy: imported on use, keeps `rig` start-up fast
-    lines = ["Table 4.1 (seed) vs ours: RMS over 0.011 < n < 2.83 1/m, w = 2",
-             f"{'grade':>5} {'Gq(n0) 1e-6 m^3':>16} {'bounds':>15} {'sigma seed mm':>14} {'sigma ours mm':>14} {'diff %':>7}"]
+    lines = ["Table 4.1 (the chapter's) vs ours: RMS over 0.011 < n < 2.83 1/m, w = 2",
+             f"{'grade':>5} {'Gq(n0) 1e-6 m^3':>16} {'bounds':>15} {'sigma chapter mm':>16} {'sigma ours mm':>14} {'diff %':>7}"]
     for g in road.GRADES.values():
         s = road.sigma_band(g.gq_n0_m3)
         lines.append(f"{g.name:>5} {g.gq_n0_m3 * 1e6:>16g} {g.lower_m3 * 1e6:>7g}-{g.upper_m3 * 1e6:<7g} "
-                     f"{g.sigma_table_m * 1e3:>14.2f} {s * 1e3:>14.3f} {100 * (s / g.sigma_table_m - 1):>7.3f}")
+                     f"{g.sigma_table_m * 1e3:>16.2f} {s * 1e3:>14.3f} {100 * (s / g.sigma_table_m - 1):>7.3f}")
     lines.append("")
     lines.append(f"grade {r['grade']} at {r['speed_mps']:g} m/s: band {r['band_hz'][0]:.3g}-{r['band_hz'][1]:.3g} Hz, "
                  f"velocity PSD {r['velocity_psd_m2_per_s2_hz']:.3g} m^2/s^2/Hz (eq. 4.11), "

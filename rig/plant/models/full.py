@@ -5,7 +5,7 @@ z_i = x2 + alpha_i theta + beta_i phi with alpha = -a (front, A/B = FL/FR), +b (
 RL/RR) and beta = +t (left, FL/RL), -t (right). This is the sign convention of eq. 4.55-4.56:
 pitch moment b (F_C + F_D) - a (F_A + F_B), roll moment t (F_A - F_B) + t (F_C - F_D).
 
-The seed's f_A..f_D are active forces. Here each corner has an MR damper instead: viscous cs
+The chapter's f_A..f_D are active forces. Here each corner has an MR damper instead: viscous cs
 from the damper settings plus the Bingham Coulomb force (eq. 4.32). Table 4.12's passive
 dampers are replaced by the MR dampers; `[full] passive_cs_front/rear` adds a parallel
 viscous part (default 0). Static tyre loads split the sprung weight by the axle distances.

@@ -1,5 +1,5 @@
-"""Our versions of the seed's Tables 4.6-4.8 (4.4.3) from the in-process simulation
-(controllers.sim), beside the seed's printed numbers.
+"""Our versions of the chapter's Tables 4.6-4.8 (section 4.4.3) from the in-process
+simulation (controllers.sim), beside the chapter's printed numbers.
 
 - Table 4.6: bump of eq. 4.44 (30 km/h, 0.1 m, 0.06 m), lag 28 ms: peak responses and
   settling times of passive (constant minimum current), controller I and controller II,
@@ -21,15 +21,15 @@ import numpy as np
 from controllers import delay, sim
 from controllers.laws import make_law
 from controllers.params import damper_preset
-from controllers.smc_design import design_smc, seed_gains
+from controllers.smc_design import chapter_gains, design_smc
 
-SEED_TABLE_4_6 = {
+CHAPTER_TABLE_4_6 = {
     # response: {law: (peak, settling time s)}; acceleration m/s^2, displacements cm
     "body_accel_mps2": {"passive": (10.43, 1.52), "controller_i": (5.02, 0.37), "controller_ii": (8.57, 0.68)},
     "deflection_cm": {"passive": (10.23, 1.78), "controller_i": (6.27, 1.15), "controller_ii": (8.18, 1.43)},
     "tyre_defl_cm": {"passive": (1.97, 1.68), "controller_i": (1.44, 0.45), "controller_ii": (1.51, 0.72)},
 }
-SEED_TABLE_4_7 = {  # lag ms: (body accel m/s^2, deflection cm, tyre defl cm), controller I
+CHAPTER_TABLE_4_7 = {  # lag ms: (body accel m/s^2, deflection cm, tyre defl cm), controller I
     0: (0.374, 0.656, 0.192), 5: (0.403, 0.685, 0.198), 10: (0.421, 0.711, 0.204),
     15: (0.458, 0.741, 0.207), 20: (0.492, 0.780, 0.213), 25: (0.507, 0.787, 0.219),
     30: (0.514, 0.225, 0.225), 35: (0.856, 1.007, 0.349), 40: (1.545, 1.137, 0.408),
@@ -37,13 +37,13 @@ SEED_TABLE_4_7 = {  # lag ms: (body accel m/s^2, deflection cm, tyre defl cm), c
 }
 """Table 4.7 as printed. Known slip (DESIGN.md): the 30 ms deflection 0.225 is out of line
 (it repeats the tyre column; the neighbours suggest ~0.79-0.9)."""
-SEED_TABLE_4_8 = {  # controller II
+CHAPTER_TABLE_4_8 = {  # controller II
     0: (0.353, 0.637, 0.178), 5: (0.423, 0.721, 0.204), 10: (0.472, 0.777, 0.216),
     15: (0.591, 0.803, 0.217), 20: (0.714, 0.821, 0.224), 25: (0.911, 0.935, 0.315),
     30: (1.209, 0.910, 0.331), 35: (1.515, 1.118, 0.352), 40: (1.883, 1.469, 0.497),
     45: (3.661, 1.988, 0.612),
 }
-SEED_CRITICAL_LAG_S = 0.032
+CHAPTER_CRITICAL_LAG_S = 0.032
 LAGS_MS = (0, 5, 10, 15, 20, 25, 30, 35, 40, 45)
 NOMINAL_LAG = 0.028
 ACTUATORS = ("ideal", "mr")
@@ -58,9 +58,9 @@ def _law(name: str, actuator: str, damper: str, lag: float, gains: str):
     if name == "passive":
         return make_law("passive", damper=damper)
     if name == "controller_i":
-        g = design_smc(damper=damper_preset(damper), tau=NOMINAL_LAG) if gains == "designed" else seed_gains(NOMINAL_LAG)
+        g = design_smc(damper=damper_preset(damper), tau=NOMINAL_LAG) if gains == "designed" else chapter_gains(NOMINAL_LAG)
         return make_law("smc", damper=damper, actuator=actuator, tau=lag, gains=g)
-    g = design_smc(damper=damper_preset(damper), tau=0.0) if gains == "designed" else seed_gains(0.0)
+    g = design_smc(damper=damper_preset(damper), tau=0.0) if gains == "designed" else chapter_gains(0.0)
     return make_law("smc", damper=damper, actuator=actuator, tau=0.0, gains=g)
 
 
@@ -73,12 +73,12 @@ LMI_CAP_S = 0.5
 """Largest lag the tables' LMI bisection tries [s]; a bound at the cap means 'every lag'."""
 
 
-def margins(damper: str = "seed", gains: str = "designed") -> dict[str, dict]:
+def margins(damper: str = "chapter", gains: str = "designed") -> dict[str, dict]:
     """Exact and LMI delay margins [s] of controllers I and II as the tables use them."""
     out = {}
     cs = damper_preset(damper).cs
     for ctl, tau in (("I", NOMINAL_LAG), ("II", 0.0)):
-        g = design_smc(damper=cs, tau=tau) if gains == "designed" else seed_gains(tau)
+        g = design_smc(damper=cs, tau=tau) if gains == "designed" else chapter_gains(tau)
         A0, b, k = delay.smc_loop(g, cs=cs, controller=ctl)
         ex = delay.exact_margin(A0, b, k)
         lm = delay.lmi_margin(A0, np.asarray(b).reshape(-1, 1), k, h_max=LMI_CAP_S)
@@ -101,13 +101,13 @@ def _stable(res: sim.SimResult) -> bool:
     return q4 < 2.0 * q2
 
 
-def bump_runs(damper: str = "seed", gains: str = "designed", actuator: str = "ideal") -> dict[str, sim.SimResult]:
+def bump_runs(damper: str = "chapter", gains: str = "designed", actuator: str = "ideal") -> dict[str, sim.SimResult]:
     """The three bump simulations of Table 4.6 (for plots)."""
     bump = sim.bump_input(3.0)
     return {name: _run(name, actuator, damper, NOMINAL_LAG, bump, gains) for name in LAWS}
 
 
-def table_4_6(damper: str = "seed", gains: str = "designed", progress: Callable[[str], None] | None = None) -> dict:
+def table_4_6(damper: str = "chapter", gains: str = "designed", progress: Callable[[str], None] | None = None) -> dict:
     """Bump peaks and settling times, both actuators (module docstring)."""
     bump = sim.bump_input(3.0)
     out: dict = {}
@@ -125,8 +125,8 @@ def table_4_6(damper: str = "seed", gains: str = "designed", progress: Callable[
                 name: {
                     "peak": _num(r.peaks()[attr] * scale),
                     "settling_s": _num(r.settling_time(attr, band)),
-                    "seed_peak": SEED_TABLE_4_6[key][name][0],
-                    "seed_settling_s": SEED_TABLE_4_6[key][name][1],
+                    "chapter_peak": CHAPTER_TABLE_4_6[key][name][0],
+                    "chapter_settling_s": CHAPTER_TABLE_4_6[key][name][1],
                 }
                 for name, r in res.items()
             }
@@ -138,10 +138,10 @@ def table_4_6(damper: str = "seed", gains: str = "designed", progress: Callable[
     return out
 
 
-def table_rms(controller: str, damper: str = "seed", gains: str = "designed", duration: float = 20.0,
+def table_rms(controller: str, damper: str = "chapter", gains: str = "designed", duration: float = 20.0,
               extra_lags_s: tuple[float, ...] = (), progress: Callable[[str], None] | None = None) -> dict:
     """Table 4.7 (controller 'I') or 4.8 ('II'): RMS over lags, both actuators."""
-    seed = SEED_TABLE_4_7 if controller == "I" else SEED_TABLE_4_8
+    printed = CHAPTER_TABLE_4_7 if controller == "I" else CHAPTER_TABLE_4_8
     name = "controller_i" if controller == "I" else "controller_ii"
     road_input = sim.random_input(duration)
     lags = [ms / 1000.0 for ms in LAGS_MS] + [t for t in extra_lags_s if t is not None and math.isfinite(t)]
@@ -154,20 +154,20 @@ def table_rms(controller: str, damper: str = "seed", gains: str = "designed", du
             r = _run(name, act, damper, lag, road_input, gains)
             rms = r.rms()
             ms = round(lag * 1000, 1)
-            s = seed.get(int(ms)) if float(ms).is_integer() else None
+            s = printed.get(int(ms)) if float(ms).is_integer() else None
             rows.append({
                 "lag_ms": ms,
                 "body_accel_mps2": _num(rms["body_accel"]),
                 "deflection_cm": _num(rms["deflection"] * 100),
                 "tyre_defl_cm": _num(rms["tyre_defl"] * 100),
                 "stable": _stable(r),
-                "seed": None if s is None else {"body_accel_mps2": s[0], "deflection_cm": s[1], "tyre_defl_cm": s[2]},
+                "chapter": None if s is None else {"body_accel_mps2": s[0], "deflection_cm": s[1], "tyre_defl_cm": s[2]},
             })
         out[act] = rows
     return out
 
 
-def passive_rms(damper: str = "seed", duration: float = 20.0) -> dict:
+def passive_rms(damper: str = "chapter", duration: float = 20.0) -> dict:
     """RMS of the passive car (constant minimum current) on the same random road."""
     r = sim.simulate(make_law("passive", damper=damper), sim.random_input(duration), lag=NOMINAL_LAG)
     rms = r.rms()
@@ -175,8 +175,8 @@ def passive_rms(damper: str = "seed", duration: float = 20.0) -> dict:
             "tyre_defl_cm": rms["tyre_defl"] * 100}
 
 
-def seed_tables(damper: str = "seed", gains: str = "designed", duration: float = 20.0,
-                progress: Callable[[str], None] | None = None) -> dict:
+def chapter_tables(damper: str = "chapter", gains: str = "designed", duration: float = 20.0,
+                   progress: Callable[[str], None] | None = None) -> dict:
     """Everything: margins, Table 4.6, 4.7, 4.8 (with rows at 0.9x and 1.1x each margin)."""
     m = margins(damper, gains)
     ext = {c: tuple(f * m[c]["exact_margin_s"] for f in (0.9, 1.1)) if m[c]["exact_margin_s"] else () for c in m}
@@ -185,7 +185,7 @@ def seed_tables(damper: str = "seed", gains: str = "designed", duration: float =
         "gains": gains,
         "lag_model": "pure dead time (eq. 4.34)",
         "margins": m,
-        "seed_critical_lag_s": SEED_CRITICAL_LAG_S,
+        "chapter_critical_lag_s": CHAPTER_CRITICAL_LAG_S,
         "passive_random_rms": passive_rms(damper, duration),
         "table_4_6": table_4_6(damper, gains, progress),
         "table_4_7": table_rms("I", damper, gains, duration, ext["I"], progress),

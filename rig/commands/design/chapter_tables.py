@@ -1,5 +1,5 @@
-"""`rig design seed-tables`: our Tables 4.6, 4.7, 4.8 (seed 4.4.3) from the in-process
-closed-loop simulation, beside the seed's printed numbers (controllers.seed_tables)."""
+"""`rig design chapter-tables`: our Tables 4.6, 4.7, 4.8 (section 4.4.3) from the in-process
+closed-loop simulation, beside the chapter's printed numbers (controllers.chapter_tables)."""
 from __future__ import annotations
 
 import argparse
@@ -7,6 +7,7 @@ import json
 import math
 import sys
 
+from controllers.params import current_name
 from rig.errors import ConfigError
 
 DESCRIPTION = """\
@@ -18,15 +19,16 @@ quarter car of eq. 4.34 with the damper lag as the pure dead time of eq. 4.34:
   Table 4.8  controller II, same road.
 Each under both actuator assumptions: an ideal force actuator and the MR damper. Extra rows at
 0.9x and 1.1x each controller's exact delay margin show where it loses stability.
-The seed's numbers are printed beside ours (Table 4.7's 30 ms deflection 0.225 is a known slip).
+The chapter's numbers are printed beside ours (Table 4.7's 30 ms deflection 0.225 is a known slip).
 """
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser("seed-tables", help="our Tables 4.6-4.8 beside the seed's",
+    p = subparsers.add_parser("chapter-tables", help="our Tables 4.6-4.8 beside the chapter's",
                               description=DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--damper", default="seed", help="damper preset: seed (Table 4.5, default: this study reproduces the chapter, whose damper it is; `rig run` defaults to automotive, the virtual plant's) or automotive")
-    p.add_argument("--gains", choices=("designed", "seed"), default="designed", help="SMC gains; default designed")
+    p.add_argument("--damper", type=current_name, default="chapter", help="damper preset: chapter (Table 4.5, default: this study reproduces the chapter, whose damper it is; `rig run` defaults to automotive, the virtual plant's) or automotive")
+    p.add_argument("--gains", type=current_name, choices=("designed", "chapter"), default="designed",
+                   help="SMC gains: designed or the chapter's printed ones (`chapter`); default designed")
     p.add_argument("--duration", type=float, default=20.0, help="random-road length [s] (first 2 s skipped); default 20")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of tables")
     p.add_argument("--out", default=None, help="directory for PNG plots (bump histories, RMS over lag); none by default")
@@ -50,35 +52,35 @@ def _f(x, nd=3) -> str:
 
 
 def format_tables(t: dict) -> str:
-    """Plain-text rendering of controllers.seed_tables.seed_tables()."""
+    """Plain-text rendering of controllers.chapter_tables.chapter_tables()."""
     lines = [f"damper {t['damper']}, {t['gains']} gains, lag model: {t['lag_model']}"]
     m = t["margins"]
     lines.append("delay margins: " + ", ".join(
         f"controller {c}: exact {_ms(v['exact_margin_s'])}, LMI {_ms(v['lmi_margin_s'])}" for c, v in m.items())
-        + f"  (seed: {1000 * t['seed_critical_lag_s']:.0f} ms)")
+        + f"  (chapter: {1000 * t['chapter_critical_lag_s']:.0f} ms)")
     p = t["passive_random_rms"]
     lines.append(f"passive random-road RMS: accel {p['body_accel_mps2']:.3f} m/s^2, deflection "
                  f"{p['deflection_cm']:.3f} cm, tyre {p['tyre_defl_cm']:.3f} cm")
     for act, rows in t["table_4_6"].items():
-        lines.append(f"\nTable 4.6 (bump, 28 ms, actuator {act})      ours: peak  settle   seed: peak  settle  | peak gain ours/seed")
+        lines.append(f"\nTable 4.6 (bump, 28 ms, actuator {act})      ours: peak  settle chapter: peak  settle  | peak gain ours/chapter")
         for resp, laws in rows.items():
             for name, r in laws.items():
                 gain = ""
                 if name != "passive":
-                    seed_gain = 100 * (1 - r["seed_peak"] / laws["passive"]["seed_peak"])
+                    chapter_gain = 100 * (1 - r["chapter_peak"] / laws["passive"]["chapter_peak"])
                     ours = r.get("peak_improvement_pct")
-                    gain = f"{_f(ours, 1):>7}% / {seed_gain:.1f}%"
+                    gain = f"{_f(ours, 1):>7}% / {chapter_gain:.1f}%"
                 lines.append(f"  {resp:16s} {name:14s} {_f(r['peak'], 2):>8} {_f(r['settling_s'], 2):>7}   "
-                             f"{r['seed_peak']:>9.2f} {r['seed_settling_s']:>7.2f}  | {gain}")
+                             f"{r['chapter_peak']:>9.2f} {r['chapter_settling_s']:>7.2f}  | {gain}")
     for key, title in (("table_4_7", "Table 4.7 controller I"), ("table_4_8", "Table 4.8 controller II")):
         for act, rows in t[key].items():
             lines.append(f"\n{title} (random road, actuator {act})")
-            lines.append("  lag ms   accel  defl cm  tyre cm  stable |  seed: accel  defl cm  tyre cm")
+            lines.append("  lag ms   accel  defl cm  tyre cm  stable | chapter: accel  defl cm  tyre cm")
             for r in rows:
-                s = r["seed"]
-                seed = (f"{s['body_accel_mps2']:>12.3f} {s['deflection_cm']:>8.3f} {s['tyre_defl_cm']:>8.3f}" if s else "")
+                s = r["chapter"]
+                printed = (f"{s['body_accel_mps2']:>14.3f} {s['deflection_cm']:>8.3f} {s['tyre_defl_cm']:>8.3f}" if s else "")
                 lines.append(f"  {r['lag_ms']:6.1f} {_f(r['body_accel_mps2']):>7} {_f(r['deflection_cm']):>8} "
-                             f"{_f(r['tyre_defl_cm']):>8} {'yes' if r['stable'] else 'NO':>7} | {seed}")
+                             f"{_f(r['tyre_defl_cm']):>8} {'yes' if r['stable'] else 'NO':>7} | {printed}")
     return "\n".join(lines)
 
 
@@ -91,7 +93,7 @@ def write_plots(t: dict, out: str, damper: str, gains: str) -> list[str]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from controllers.seed_tables import bump_runs
+    from controllers.chapter_tables import bump_runs
 
     d = Path(out)
     if d.exists() and not d.is_dir():
@@ -121,8 +123,8 @@ def write_plots(t: dict, out: str, damper: str, gains: str) -> list[str]:
             rows = [r for r in t[key][act] if r["lag_ms"] <= 50 and r["body_accel_mps2"] is not None]
             ax.plot([r["lag_ms"] for r in rows], [r["body_accel_mps2"] for r in rows], style, marker="o",
                     label=f"controller {lab}, {act}")
-        seed = [(r["lag_ms"], r["seed"]["body_accel_mps2"]) for r in t[key]["ideal"] if r["seed"]]
-        ax.plot(*zip(*seed), ":", marker="x", label=f"seed controller {lab}")
+        printed = [(r["lag_ms"], r["chapter"]["body_accel_mps2"]) for r in t[key]["ideal"] if r["chapter"]]
+        ax.plot(*zip(*printed), ":", marker="x", label=f"chapter's controller {lab}")
     ax.axhline(t["passive_random_rms"]["body_accel_mps2"], color="k", lw=0.8, label="passive")
     ax.set_xlabel("lag [ms]")
     ax.set_ylabel("RMS body acceleration [m/s^2]")
@@ -141,8 +143,8 @@ def _ms(x) -> str:
 
 
 def run(args) -> int:
+    from controllers.chapter_tables import chapter_tables
     from controllers.params import DAMPER_PRESETS
-    from controllers.seed_tables import seed_tables
 
     if args.damper not in DAMPER_PRESETS:
         raise ConfigError(f"unknown damper preset {args.damper!r}; known: {', '.join(DAMPER_PRESETS)}")
@@ -150,9 +152,9 @@ def run(args) -> int:
         raise ConfigError(f"--duration must be between 5 and 600 s, got {args.duration}")
 
     def progress(msg: str) -> None:
-        print(f"seed-tables: {msg}", file=sys.stderr, flush=True)
+        print(f"chapter-tables: {msg}", file=sys.stderr, flush=True)
 
-    t = seed_tables(args.damper, args.gains, args.duration, progress)
+    t = chapter_tables(args.damper, args.gains, args.duration, progress)
     if args.out:
         for path in write_plots(t, args.out, args.damper, args.gains):
             progress(f"wrote {path}")

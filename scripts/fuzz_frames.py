@@ -281,13 +281,12 @@ def bus_phase(frames: int, seed: int, rate: float, say) -> dict:
         # a flood on a loaded machine may stall the lockstep plant for seconds: no sensor timeout
         cfg = RunConfig(controller="passive", duration=3600.0, clock="lockstep", bus=plant.bus_spec,
                         sensor_timeout=100000)
-        core, _, _ = build_core(cfg)
+        codec = Codec()
+        core, _, _ = build_core(cfg, codec)
         bus = open_bus(plant.bus_spec)
         tune_for_lockstep(bus)
-        codec = Codec()
         # no wall-time limit: the loop runs until the sender is done (a loaded machine sends slowly)
-        loop = RigLoop(bus, core, codec, LoopOptions(clock="lockstep", keep_history=False, integrity_trip=False),
-                       None, plant.alive)
+        loop = RigLoop(bus, core, LoopOptions(keep_history=False, integrity_trip=False), None, plant.alive)
         child: dict = {}
         procs: list[subprocess.Popen] = []
 

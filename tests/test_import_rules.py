@@ -28,7 +28,7 @@ FORBIDDEN = {
     "socket": "socket", "select": "socket", "selectors": "socket",
     "subprocess": "subprocess", "multiprocessing": "subprocess",
     "os": "file", "io": "file", "pathlib": "file", "shutil": "file", "tempfile": "file", "mmap": "file",
-    "mcap": "file", "rig.logs.mcaplog": "file",
+    "mcap": "file", "rig.logs": "file",
 }
 FORBIDDEN_CALLS = {"open": "file", "__import__": "dynamic import"}
 
@@ -153,11 +153,12 @@ def test_the_rules_catch_violations(tmp_path):
     """On a small tree: a core module reaching time (in a function) and open() through a
     helper, an import under TYPE_CHECKING (allowed), a relative import of rig.bus, and a
     controllers module importing rig in a function."""
-    (tmp_path / "rig").mkdir()
+    (tmp_path / "rig" / "loop").mkdir(parents=True)
     (tmp_path / "controllers").mkdir()
     files = {
         "rig/__init__.py": "from pathlib import Path\n",
         "rig/loop/core.py": "from rig import helper\nfrom . import typed\n",
+        "rig/loop/sample.py": "import can\nfrom rig.logs.history import RunHistory\n",
         "rig/helper.py": "def f():\n    import time\n    return open('x')\n",
         "rig/typed.py": "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    import socket\n",
         "rig/relative.py": "from .bus import vbus\n",
@@ -169,6 +170,11 @@ def test_the_rules_catch_violations(tmp_path):
     assert core_violations(tmp_path, "rig.loop.core") == [
         "rig/helper.py:2 imports time (clock code) (through rig.loop.core)",
         "rig/helper.py:3 calls open() (file) (through rig.loop.core)",
+    ]
+    assert core_violations(tmp_path, "rig.loop.sample") == [
+        "rig/loop/sample.py:1 imports can (bus code)",
+        "rig/loop/sample.py:2 imports rig.logs.history (file code)",
+        "rig/loop/sample.py:2 imports rig.logs.history.RunHistory (file code)",
     ]
     assert core_violations(tmp_path, "rig.typed") == []
     assert core_violations(tmp_path, "rig.relative") == ["rig/relative.py:1 imports rig.bus (bus code)",

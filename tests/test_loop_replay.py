@@ -1,6 +1,8 @@
-"""Replay of the golden run log (tests/golden/replay_I_random.mcap, scripts/make_golden_log.py):
-the received frames, fed back through a fresh controller built from the logged config,
-reproduce the logged commands byte for byte."""
+"""Replay of the golden run logs (tests/golden/, scripts/make_golden_log.py): the received
+frames, fed back through a fresh controller built from the logged config, reproduce the logged
+commands byte for byte. replay_faults.mcap (recorded by the loop before its core was made
+pure, issue 14) has incomplete samples and missed periods: the replay finds the deadlines
+the loop had from the log alone."""
 from __future__ import annotations
 
 from dataclasses import replace
@@ -14,6 +16,7 @@ from rig.loop.replay import replay_log
 from rig.loop.run import RunConfig, _jsonable, build_core
 
 GOLDEN = Path(__file__).parent / "golden" / "replay_I_random.mcap"
+FAULTS = GOLDEN.with_name("replay_faults.mcap")
 
 
 def _same(a, b) -> bool:
@@ -27,9 +30,8 @@ def _same(a, b) -> bool:
     return a == b
 
 
-@pytest.fixture(scope="module")
-def golden():
-    data = read_log(GOLDEN)
+def _load(path: Path):
+    data = read_log(path)
     cfg = dict(data.config["config"])
     cfg["inject"] = tuple(cfg.get("inject", ()))
     _core, _profile, controls = build_core(RunConfig(**cfg))
@@ -39,6 +41,33 @@ def golden():
         pytest.skip("a law, the damper, the lag or the estimator changed since the golden log was "
                     "recorded: re-record it with scripts/make_golden_log.py")
     return data
+
+
+@pytest.fixture(scope="module")
+def golden():
+    return _load(GOLDEN)
+
+
+def test_a_log_with_lost_frames_and_missed_periods_replays_to_its_commands():
+    data = _load(FAULTS)
+    events = [r["kind"] for _, r in data.topic("event")]
+    missed = [r for _, r in data.topic("command") if r["kind"] == "missed"]
+    assert events.count("flush") >= 3 and len(missed) >= 3  # the deadlines the replay must find
+    result = replay_log(data)
+    assert len(result.logged) == data.summary["frames"]["sent"]["total"]
+    assert result.identical, result.mismatches[:5]
+
+
+def test_a_fresh_run_with_faults_replays_to_its_commands(tmp_path):
+    """The loop as it is now: a realtime run with corrupted frames and a dropout."""
+    from rig.loop.run import execute
+
+    log = tmp_path / "faults.mcap"
+    s = execute(RunConfig(controller="II", profile="random", duration=1.0, rate=200.0, clock="realtime",
+                          log=str(log), inject=("corrupt:29", "dropout:100:4")))
+    assert s["missed_periods"] >= 1 and s["frames"]["incomplete_samples"] >= 1
+    result = replay_log(log)
+    assert result.identical, result.mismatches[:5]
 
 
 def test_golden_log_replays_to_the_logged_commands(golden):

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import os
 import socket
+from collections.abc import Sequence
 from typing import Any
 
 import can
@@ -49,7 +50,7 @@ def tune_for_lockstep(bus: can.BusABC) -> None:
         bus.spin_s = LOCKSTEP_SPIN_S
 
 
-def send_burst(bus: can.BusABC, msgs: list[can.Message]) -> None:
+def send_burst(bus: can.BusABC, msgs: Sequence[can.Message]) -> None:
     """Put `msgs` on the bus back to back: rigvbus's ``send_many`` (one lock, one wake-up of
     each reader, no other member's frame between them) where the bus has it, else frame by
     frame. Errors are python-can's, as from ``send``."""

@@ -1,25 +1,37 @@
-"""Replay a run log through the controller: the frames the loop received, with the times the
-loop logged, go through a fresh codec and core built from the logged run configuration; the
-commands it computes are encoded and compared, byte for byte, with the frames the loop sent.
+"""Replay a run log through the controller: the inputs the loop logged go, at the times it
+logged, into a fresh core (rig.loop.core) built from the logged run configuration, and the
+frames it says to send are compared, byte for byte, with the frames the loop sent.
 
-This works because the loop owns time and logs every input the core saw (raw frames with
-their receive time, missed-period ticks, partial-sample flushes, stop and fail events); the
-core and the laws read no clock and draw no random numbers.
+No policy here: the core decides everything (samples, modes, commands, deadlines). This
+module only turns the log back into the core's inputs:
+
+- a received frame: decoded by a fresh codec (the stale check in real time only, as the
+  shell does) and given to ``on_frame``, or to ``on_drop`` when refused; a second sender
+  (a RIG_* frame from the bus, interleaved counters) is a fault (``on_fault``), as in the shell;
+- a ``start``, ``stop`` or ``fail`` event the shell logged (a fault it found: wall-time
+  limit, send error): ``start``, ``on_stop``, ``on_fault``/``on_send_error``;
+- a deadline: the shell logs none of its own, but every deadline that did anything left a
+  record the core makes only there (a ``missed`` command, an ``idle_tick``, a ``flush`` the
+  frames before it do not explain, a ``fail`` in CORE_FAILS): at the first such record that
+  the core has not produced yet, it gets ``on_deadline`` at that record's time.
+
+Times: a lockstep log's record time is simulated; the loop's own time is the record's
+``wall_time`` (rig.logs.mcaplog), used where present. Replay stops at the ``drain`` event
+(frames logged after the run: the core never saw them).
 """
 from __future__ import annotations
 
+from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import can
 
-from rig import CORNERS
 from rig.errors import RigError
 from rig.logs.mcaplog import LogData, read_log
+from rig.loop.core import CORE_FAILS, Output
+from rig.loop.shell import integrity_message, own_frame_detail, rig_name, second_sender
 from rig.wire.codec import Codec
-
-DRIVE_SIGNALS = tuple(f"POST_SETPOINT_{c}" for c in CORNERS)
-CURRENT_SIGNALS = tuple(f"COIL_CURRENT_{c}" for c in CORNERS)
 
 
 @dataclass
@@ -43,6 +55,33 @@ class ReplayResult:
         return not self.mismatches and bool(self.logged)
 
 
+def _deadline_mark(kind: str, rec: dict) -> str | None:
+    """The deadline-only output a log record shows, if any (module doc)."""
+    if kind == "command":
+        return "missed" if rec.get("kind") == "missed" else None
+    if kind != "event":
+        return None
+    what = rec.get("kind")
+    if what in ("idle_tick", "flush"):
+        return what
+    if what == "fail" and rec.get("reason") in CORE_FAILS:
+        return f"fail:{rec['reason']}"
+    return None
+
+
+def _marks(out: Output) -> list[str]:
+    """The deadline marks of a core output (what its log records would show)."""
+    marks = ["flush"] if out.flushed else []
+    if out.command is not None and out.sample is None:
+        marks.append("missed")
+    for ev in out.events:
+        if ev.kind == "idle_tick":
+            marks.append("idle_tick")
+        elif ev.kind == "fail":
+            marks.append(f"fail:{ev.fields.get('reason')}")
+    return marks
+
+
 def replay_log(data: LogData | str | Path) -> ReplayResult:
     """Replay a log (a path or a LogData already read); see the module docstring."""
     from rig.loop.run import RunConfig, build_core
@@ -55,27 +94,25 @@ def replay_log(data: LogData | str | Path) -> ReplayResult:
     cfg_dict = dict(cfg_dict)
     cfg_dict["inject"] = tuple(cfg_dict.get("inject", ()))
     cfg = RunConfig(**cfg_dict)
-    core, _profile, _controls = build_core(cfg)
     codec = Codec()
+    core, _profile, _controls = build_core(cfg, codec)
+    names = {codec.frame_id(name): name for name in codec.names}
+    age_check = not core.lockstep  # as the shell (rig.loop.shell)
     result = ReplayResult()
-    out = result.replayed
+    expected: Counter[str] = Counter()  # deadline marks the core produced, not yet met in the log
 
-    def send(name: str, values: dict) -> None:
-        msg = codec.encode(name, values)
-        out.append((msg.arbitration_id, bytes(msg.data)))
+    def take(out: Output) -> None:
+        result.replayed.extend((msg.arbitration_id, bytes(msg.data)) for msg in out.frames)
+        expected.update(_marks(out))
 
-    def emit(cmd) -> None:
-        send("RIG_HEARTBEAT", {"MODE": int(cmd.mode)})
-        send("RIG_DRIVE_CMD", dict(zip(DRIVE_SIGNALS, cmd.drive)))
-        values = dict(zip(CURRENT_SIGNALS, cmd.currents))
-        values["SAMPLE_ECHO"] = cmd.echo
-        send("RIG_DAMPER_CMD", values)
+    now = 0.0  # the time of the frame being decoded (a fault the codec finds in it)
 
-    seen_sample = False
+    def integrity(name: str, detail: str) -> None:  # as the shell: SAFE
+        take(core.on_fault("bus_integrity", integrity_message(name, detail), now, "bus_integrity"))
+
+    codec.on_integrity = integrity
+
     records = data.records
-    # the loop checks frame age in real time only (rig.loop.shell)
-    age_check = not any(rec.get("kind") == "start" and rec.get("clock") == "lockstep"
-                        for _t, rec in records.get("event", []))
     for kind, index in data.order:
         if kind == "frame":
             fr = data.frames[index]
@@ -83,31 +120,36 @@ def replay_log(data: LogData | str | Path) -> ReplayResult:
                 result.logged.append((fr.arbitration_id, fr.data))
                 continue
             msg = can.Message(arbitration_id=fr.arbitration_id, data=fr.data, timestamp=fr.timestamp,
-                              is_extended_id=False)
-            frame = codec.decode(msg, fr.t if age_check else None)
-            if frame is None:
+                              is_extended_id=fr.is_extended_id)
+            name = rig_name(msg, names)
+            now = fr.t
+            if second_sender(msg, name):
+                integrity(str(name), own_frame_detail(str(name)))
                 continue
-            sample = core.on_frame(frame, fr.t)
-            if sample is not None:
-                seen_sample = True
-                emit(core.on_sample(sample))
-        elif kind == "event":
-            t, rec = records["event"][index]
-            what = rec.get("kind")
-            if what == "drain":
-                break  # frames logged after the run: the core never saw them
-            if what == "flush":
-                emit(core.on_sample(core.flush_sample(t)))
-            elif what == "idle_tick":
-                send("RIG_HEARTBEAT", {"MODE": int(core.safety.mode)})
-            elif what == "stop":
-                core.stop("interrupted", f"interrupted by {rec.get('why')}")
-            elif what == "fail":
-                core.fail(rec.get("reason", "fail"), rec.get("message", ""))
-                if not seen_sample:
-                    core.done = True
-        elif kind == "command":
-            _t, rec = records["command"][index]
-            if rec.get("kind") == "missed":
-                emit(core.on_missed())
+            frame = codec.decode(msg, now if age_check else None)
+            take(core.on_drop(name, now) if frame is None else core.on_frame(frame, now))
+            continue
+        if kind not in ("event", "command"):
+            continue
+        rec_t, rec = records[kind][index]
+        t = rec.get("wall_time", rec_t)
+        mark = _deadline_mark(kind, rec)
+        if mark is not None:
+            if expected[mark] <= 0:
+                gone = rec.get("message") if mark == "fail:lost_plant" else None
+                take(core.on_deadline(t, gone))
+            expected[mark] -= 1
+            continue
+        if kind != "event":
+            continue
+        what = rec.get("kind")
+        if what == "drain":
+            break  # frames logged after the run: the core never saw them
+        if what == "start":
+            take(core.start(t))
+        elif what == "stop":
+            take(core.on_stop(str(rec.get("why")), t))
+        elif what == "fail":
+            reason, message = str(rec.get("reason", "fail")), str(rec.get("message", ""))
+            take(core.on_send_error(message, t) if reason == "bus_error" else core.on_fault(reason, message, t))
     return result

@@ -132,9 +132,10 @@ def check_inputs(cfg: RunConfig) -> None:
         load_lag_result(cfg.lag_file)  # read with bounds, parsed and its kind checked
 
 
-def build_core(cfg: RunConfig):
-    """(LoopCore, DriveProfile, controls) for a run config. Deterministic: the same config
-    gives the same core (rig.loop.replay relies on it). ProfileError / RigError when refused."""
+def build_core(cfg: RunConfig, codec=None):
+    """(LoopCore, DriveProfile, controls) for a run config, encoding with ``codec`` (a new
+    rig.wire.codec.Codec when None). Deterministic: the same config gives the same core
+    (rig.loop.replay relies on it). ProfileError / RigError when refused."""
     if cfg.plant not in PLANT_CORNERS:
         raise RigError(f"unknown plant {cfg.plant!r}; expected quarter or full")
     profile = build_profile(cfg)  # first: a bad drive file is refused before the controllers load
@@ -158,7 +159,12 @@ def build_core(cfg: RunConfig):
     limits = SafetyLimits(sensor_timeout=cfg.sensor_timeout, status_timeout=periods(0.1),
                           arm_periods=periods(0.05), ramp_periods=periods(0.5),
                           post_disp_max=POST_DISP_LIMIT_M)
-    core = LoopCore(profile.x, controls, CoreConfig(rate=cfg.rate, limits=limits), idle_current=0.0)
+    if codec is None:
+        from rig.wire.codec import Codec
+
+        codec = Codec()
+    config = CoreConfig(rate=cfg.rate, limits=limits, clock=cfg.clock, start_timeout=cfg.start_timeout)
+    core = LoopCore(profile.x, controls, config, idle_current=0.0, codec=codec)
     return core, profile, controls
 
 
@@ -180,7 +186,6 @@ def execute(cfg: RunConfig, progress: Callable[[str], None] | None = None,
     from rig.logs.mcaplog import McapLog
     from rig.loop.shell import LoopOptions, RigLoop, SignalStop
     from rig.plant.process import PlantProcess
-    from rig.wire.codec import Codec
 
     target = LogTarget(cfg.log) if cfg.log is not None else None  # a --log that cannot be written: refused now
     core, profile, controls = build_core(cfg)  # a bad profile is refused here, before any process starts
@@ -234,10 +239,9 @@ def execute(cfg: RunConfig, progress: Callable[[str], None] | None = None,
                     "rate_hz": cfg.rate, "git_revision": git_revision(),
                     "laws": [c.law.describe() if c is not None else None for c in controls],
                     "fingerprint": fingerprint(controls)}
-            options = LoopOptions(rate=cfg.rate, clock=cfg.clock, start_timeout=cfg.start_timeout,
-                                  max_duration=cfg.max_duration, on_progress=on_step,
+            options = LoopOptions(max_duration=cfg.max_duration, on_progress=on_step,
                                   keep_history=keep_history, running_metrics=running)
-            loop = RigLoop(bus, core, Codec(), options, None, plant.alive if plant else None)
+            loop = RigLoop(bus, core, options, None, plant.alive if plant else None)
             if target is not None or cfg.live_port is not None:
                 # through the writer process (rig.logs.writer), which also serves --live
                 log = McapLog(target.prepare() if target is not None else None, bus_spec,

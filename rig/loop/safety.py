@@ -1,5 +1,5 @@
-"""Safety state machine of the loop: IDLE -> ARMED -> RUN -> (SAFE | ESTOP), plus the checks
-that trip it. Pure logic, no clock, no bus: the loop feeds it samples, status frames and
+"""Safety and mode state machine of the loop: IDLE -> ARMED -> RUN -> (IDLE | SAFE | ESTOP), plus
+the checks that trip it; every mode change is made here (rig.loop.core only asks). Pure logic, no clock, no bus: the loop feeds it samples, status frames and
 missed-sample ticks, all counted in loop periods, so a replay trips it the same way.
 
 - sensor timeout: ``sensor_timeout`` consecutive periods with no DAQ sample -> SAFE;
@@ -159,10 +159,20 @@ class Safety:
         elif self.mode == Mode.IDLE:
             self._trip(Mode.SAFE, "latched", f"damper driver latched before the run (cause: {cause}); {RESET_HINT}")
 
-    # -- state changes the loop asks for -------------------------------------------------------
-    def ready_to_arm(self) -> bool:
-        """IDLE -> ARMED once a sample and both status frames have been seen."""
-        return self.mode == Mode.IDLE and self.since_drv is not None and self.since_shaker is not None
+    # -- the mode sequence (every mode change is made here) ------------------------------------
+    def advance(self, sample_seen: bool) -> None:
+        """IDLE -> ARMED once a sample and both status frames have been seen; ARMED -> RUN
+        after ``arm_periods`` in ARMED. Nothing once tripped."""
+        if self.tripped:
+            return
+        if self.mode == Mode.IDLE and sample_seen and self.since_drv is not None and self.since_shaker is not None:
+            self.set_mode(Mode.ARMED, "nodes seen")
+        elif self.mode == Mode.ARMED and self.periods_in_mode >= self.limits.arm_periods:
+            self.set_mode(Mode.RUN, "armed")
+
+    def complete(self) -> None:
+        """The profile has played: RUN -> IDLE (reason ``completed``)."""
+        self.set_mode(Mode.IDLE, "completed")
 
     def set_mode(self, mode: Mode, why: str = "") -> None:
         if mode != self.mode:

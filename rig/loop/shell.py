@@ -1,18 +1,20 @@
-"""The real-time loop: bus frames in, commands out, once per DAQ sample.
+"""The real-time loop (the shell around rig.loop.core): it receives, logs, sends and keeps the clock.
 
-The loop owns time: it reads the one monotonic clock (rig.loop.rt.monotonic, shifted once to the
-bus's epoch time base so log times and frame time stamps compare), and passes times down to
-the codec (stale check, real time only: in lockstep the plant waits for us, so a frame's wall
-age says nothing and the sample counter keeps it current), the core and the log. Nothing below it reads the clock, so a replay
-of a log through the same core (rig.loop.replay) reproduces the commands.
+The shell owns time: it reads the one monotonic clock (rig.loop.rt.monotonic, shifted once to
+the bus's epoch time base so log times and frame time stamps compare) and passes times down
+to the codec (stale check, real time only: in lockstep the plant waits for us, so a frame's
+wall age says nothing and the sample counter keeps it current), the core and the log. All
+policy is the core's (rig.loop.core: samples, safety and modes, the commands, the next
+deadline, done); nothing below the shell reads the clock, so a replay of a log through the
+same core (rig.loop.replay) reproduces the commands.
 
 Per received frame: log it raw, decode it (E2E check, drops counted by reason), give it to
-the core. When the core completes a DAQ sample (body acceleration frame, last of 5), compute
-and send RIG_HEARTBEAT, RIG_DRIVE_CMD, RIG_DAMPER_CMD (last; SAMPLE_ECHO = sample counter),
-then log. Compute is triggered by the sample; the sample-to-command latency is measured
-and a deadline miss counted when it exceeds the period. When no sample comes for a period
-(``tick`` below), the loop sends heartbeat and held commands itself, and the core counts a
-missed sample (sensor timeout -> SAFE). Never send_periodic: a hung loop must go silent.
+the core (``on_frame``, or ``on_drop`` for a refused frame); when no frame comes before the
+core's deadline, tell it so (``on_deadline``). Each call returns an Output: the shell sends
+its frames (one burst: RIG_HEARTBEAT, RIG_DRIVE_CMD, RIG_DAMPER_CMD with SAMPLE_ECHO), logs
+the sample, the command and the events, measures the sample-to-command latency (a deadline
+miss when it exceeds the period), and waits for the next frame until the output's deadline.
+Never send_periodic: a hung loop must go silent.
 
 I/O faults are faults: a log write error (a disk filling) or a bus send error trips the run
 (SAFE: fail-safe current, drive ramped down, reason ``log_error`` / ``bus_error``) instead of
@@ -32,7 +34,7 @@ import math
 import signal
 import time
 from array import array
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -40,36 +42,48 @@ import can
 
 from rig import CORNERS
 from rig.bus import send_burst
+from rig.logs.history import RunHistory
 from rig.logs.mcaplog import McapLog
 from rig.loop import rt
-from rig.loop.core import Command, LoopCore
+from rig.loop.core import COMMAND_FRAMES, STATUS_FRAMES, Command, LoopCore, Output
 from rig.loop.safety import Mode
-from rig.wire.codec import Codec
 
 if TYPE_CHECKING:
     from rig.logs.metrics import RunningMetrics
     from rig.loop.sample import Sample
+    from rig.wire.codec import Codec
 
 _RUNNING = (("body_accel", "BODY_ACCEL"), ("deflection", "DEFLECTION"), ("tyre_load", "TYRE_LOAD"),
             ("post_disp", "POST_DISP"))
-DRIVE_SIGNALS = tuple(f"POST_SETPOINT_{c}" for c in CORNERS)
-CURRENT_SIGNALS = tuple(f"COIL_CURRENT_{c}" for c in CORNERS)
-COMMAND_FRAMES = ("RIG_HEARTBEAT", "RIG_DRIVE_CMD", "RIG_DAMPER_CMD")  # one tick's, in send order
-STATUS_FRAMES = ("DRV_STATUS", "SHAKER_STATUS", "DRV_LATCH")
 RIG_SENT = (*COMMAND_FRAMES, "RIG_RESET")
 """Frames only a rig controller sends: from the bus, they are a second sender."""
 
 
+def rig_name(msg: can.Message, names: dict[int, str]) -> str | None:
+    """The rig message a received frame claims to be (None: a 29-bit frame, an error frame
+    whose ID is its error class, or an ID the DBC does not have)."""
+    return None if msg.is_extended_id or msg.is_error_frame else names.get(msg.arbitration_id)
+
+
+def second_sender(msg: can.Message, name: str | None) -> bool:
+    """A received frame of a message only a rig controller sends (RIG_SENT): another sender."""
+    return name in RIG_SENT and msg.is_rx is not False and not msg.is_remote_frame
+
+
+def integrity_message(name: str, detail: str) -> str:
+    """The trip message of a bus-integrity fault on message ``name``."""
+    return f"bus integrity fault: {detail} (another node or process sends {name}; docs/safety.md)"
+
+
+def own_frame_detail(name: str) -> str:
+    return f"{name} from the bus: a second rig controller"
+
+
 @dataclass
 class LoopOptions:
-    """rate [Hz]; clock 'realtime' or 'lockstep'; start_timeout [s wall] for the first sample;
-    lockstep_timeout [s wall] without a sample before a missed period counts in lockstep
-    (the plant may be slow, not gone); max_duration [s wall] hard stop."""
+    """max_duration [s wall] hard stop; keep_history: the RUN history in the result (else
+    ``running_metrics``). Rate, clock and timeouts are the core's (rig.loop.core.CoreConfig)."""
 
-    rate: float = 500.0
-    clock: str = "lockstep"
-    start_timeout: float = 5.0
-    lockstep_timeout: float = 0.25
     max_duration: float | None = None
     keep_history: bool = True
     running_metrics: RunningMetrics | None = None
@@ -108,8 +122,8 @@ class LoopStats:
 @dataclass
 class LoopResult:
     """Outcome of a run: exit ``reason`` ('completed' or a trip reason), one-line ``message``,
-    final ``mode``, stats, codec drops, and (keep_history) the RUN-time series for metrics:
-    ``history[name]`` lists per RUN sample, names ``t``, ``post_disp_FL``, ``body_accel_FL``..."""
+    final ``mode``, stats, codec drops, and (keep_history) the RUN-time series for metrics
+    (rig.logs.history.RunHistory)."""
 
     reason: str
     message: str
@@ -118,8 +132,7 @@ class LoopResult:
     drops: dict[str, int]
     incomplete_samples: int
     skipped_samples: int
-    history: dict[str, list[float]]
-    rt: dict
+    history: RunHistory
     saturated: dict[str, int] = field(default_factory=dict)
     """Accepted frames per signal that sat at an end of its DBC range (Codec.saturated)."""
 
@@ -129,48 +142,39 @@ class LoopResult:
 
 
 class RigLoop:
-    """Run one closed-loop experiment on ``bus`` with ``core``.
+    """Run one closed-loop experiment on ``bus`` with ``core`` (its codec decodes too).
 
     ``log`` (optional) gets every frame and record; ``plant_alive`` (optional) returns None
     while the plant process we started lives, else a one-line reason it is gone.
     """
 
-    def __init__(self, bus: can.BusABC, core: LoopCore, codec: Codec | None = None,
-                 options: LoopOptions | None = None, log: McapLog | None = None,
-                 plant_alive: Callable[[], str | None] | None = None,
+    def __init__(self, bus: can.BusABC, core: LoopCore, options: LoopOptions | None = None,
+                 log: McapLog | None = None, plant_alive: Callable[[], str | None] | None = None,
                  clock: Callable[[], float] = rt.monotonic) -> None:
         self.bus = bus
         self.core = core
-        self.codec = codec or Codec()
+        self.codec: Codec = core.codec  # type: ignore[assignment]  # the core's: one rolling counter per frame
         self.options = options or LoopOptions()
         self.log = log
         self.plant_alive = plant_alive
         self._mono = clock
         self._offset = time.time() - clock()
-        self.period = 1.0 / self.options.rate
+        self.period = core.period
+        self.lockstep = core.lockstep
         self.stats = LoopStats()
         self._stop_signal: str | None = None
         self._log_errors = (OSError, ValueError)
         self._ids = {name: self.codec.frame_id(name) for name in self.codec.names}
-        self._enc_heartbeat = self.codec.encoder("RIG_HEARTBEAT", ("MODE",))
-        self._enc_drive = self.codec.encoder("RIG_DRIVE_CMD", DRIVE_SIGNALS)
-        self._enc_damper = self.codec.encoder("RIG_DAMPER_CMD", (*CURRENT_SIGNALS, "SAMPLE_ECHO"))
         self._names = {fid: name for name, fid in self._ids.items()}
         self._t0_ns = 0  # loop time of the start of run() [ns]
-        self._period_ns = round(1e9 / self.options.rate)
-        self._counts_every = max(1, int(self.options.rate // 20))  # /rig/counts at 20 Hz
-        self._own_ids = frozenset(self._ids[n] for n in RIG_SENT if n in self._ids)
-        self._trips_logged = 0
+        self._period_ns = round(1e9 * core.period)
+        rate = core.config.rate
+        self._counts_every = max(1, int(rate // 20))  # /rig/counts at 20 Hz
+        self._progress_every = max(1, int(rate))
         self._t = 0.0  # time of the frame being handled (for events raised inside decode)
+        self._out: Output | None = None  # the core's last output
         self.codec.on_integrity = self._integrity_fault
-        self.history: dict[str, list[float]] = {}
-        if self.options.keep_history:
-            for key in ("t", "step"):
-                self.history[key] = []
-            for c in CORNERS:
-                for q in ("post_disp", "body_accel", "deflection", "tyre_load", "wheel_accel",
-                          "current", "force", "drive"):
-                    self.history[f"{q}_{c}"] = []
+        self.history = RunHistory()  # filled while options.keep_history
 
     def now(self) -> float:
         """Loop time [s] on the bus's time base (epoch), monotonic."""
@@ -180,23 +184,77 @@ class RigLoop:
         """Ask for an orderly stop (signal handlers call this)."""
         self._stop_signal = why
 
-    # -- sending -----------------------------------------------------------------------------
-    def _send(self, name: str, values: dict, t: float) -> None:
-        self._send_frames((name,), [self.codec.encode(name, values)], t)
+    @property
+    def _tripped(self) -> bool:
+        return self._out is not None and self._out.tripped
 
-    def _send_frames(self, names: tuple[str, ...], msgs: list, t: float) -> None:
-        """Send `msgs` (named `names`) as one burst (`rig.bus.send_burst`)."""
+    # -- the core's outputs ------------------------------------------------------------------
+    def _apply(self, out: Output, t: float, latency_from: float | None = None) -> None:
+        """Send, count and log what the core said to do (module doc)."""
+        self._out = out
+        log, stats = self.log, self.stats
+        sample, cmd = out.sample, out.command
+        sim = sample is not None and log is not None and log.sim_ns is not None
+        if sim:  # lockstep: this sample and its command at the sample's simulated time
+            log.sim_ns = self._t0_ns + sample.index * self._period_ns  # type: ignore[union-attr, operator]
+        if out.flushed:
+            self._event(t, "flush")
+        if out.frames:
+            self._send(out.frames, t)
+        if cmd is not None:
+            latency = None
+            if sample is not None:
+                latency = self.now() - t
+                stats.samples += 1
+                if not out.flushed:
+                    stats.latencies.append(latency)
+                    if latency > self.period:
+                        stats.deadline_misses += 1
+                    if latency_from is not None:
+                        stats.bus_latencies.append(self.now() - latency_from)
+            else:
+                stats.missed_periods += 1
+            log = self.log
+            if log is not None:
+                if sample is not None:
+                    log.write("sample", t, {"sample": sample.index, "counter": sample.counter,
+                                            "missing": list(sample.missing), **sample.values})
+                self._log_command(cmd, t, "sample" if sample is not None else "missed", latency)
+                if sample is not None and sample.index % self._counts_every == 0:
+                    self._log_counts(t, sample.index)
+            if sample is not None and cmd.mode == Mode.RUN:
+                self._run_sample(sample, cmd)
+        for ev in out.events:
+            self._event(t, ev.kind, **ev.fields)
+        if sim:  # the next sample's frames come one period later in simulated time
+            log.sim_ns = self._t0_ns + (sample.index + 1) * self._period_ns  # type: ignore[union-attr, operator]
+
+    def _run_sample(self, sample: Sample, cmd: Command) -> None:
+        opts = self.options
+        if opts.keep_history:
+            self.history.append(cmd.step, cmd.step * self.period, sample.values, cmd.currents, cmd.forces, cmd.drive)
+        elif opts.running_metrics is not None:
+            v = sample.values
+            opts.running_metrics.add({f"{q}_{c}": v[f"{Q}_{c}"] for c in opts.running_metrics.corners
+                                      for q, Q in _RUNNING})
+        if opts.on_progress is not None and cmd.step % self._progress_every == 0:
+            opts.on_progress(cmd.step, len(self.core.profile))
+
+    def _send(self, msgs: Sequence[can.Message], t: float) -> None:
+        """Send `msgs` as one burst (`rig.bus.send_burst`); a send error is a fault: the core
+        trips (the ramp-down is still tried on every later tick; a bus that recovers carries it)."""
+        names = [self._names[msg.arbitration_id] for msg in msgs]
         try:
             send_burst(self.bus, msgs)
         except (can.CanError, OSError, ValueError) as exc:
-            # a fault, not an exception out of the loop: trip (the ramp-down is still tried
-            # on every later tick; a bus that recovers carries it)
             self.stats.send_errors += 1
-            if not self.core.safety.tripped:
+            if not self._tripped:
                 why = f"bus send error: cannot send {'+'.join(names)}: {' '.join(str(exc).split())}"
                 self._event(t, "fail", reason="bus_error", message=why)
-                self.core.fail("bus_error", why)
-                self._log_trips(t, "bus")
+                fault = self.core.on_send_error(why, t)
+                self._out = fault  # the latest state: deadline, done, mode
+                for ev in fault.events:
+                    self._event(t, ev.kind, **ev.fields)
             return
         sent = self.stats.sent
         for name in names:
@@ -206,13 +264,13 @@ class RigLoop:
             for msg in msgs:
                 self.log.frame(t, msg.arbitration_id, msg.data, "tx")
 
-    def _send_command(self, cmd: Command, t: float) -> None:
-        """Heartbeat, drive and damper command of one tick, in that order (the positional
-        encoders give the frames `codec.encode` gives for the same values)."""
-        msgs = [self._enc_heartbeat((int(cmd.mode),)), self._enc_drive(cmd.drive),
-                self._enc_damper((*cmd.currents, cmd.echo))]
-        self._send_frames(COMMAND_FRAMES, msgs, t)
+    def _fault(self, reason: str, message: str, t: float, source: str, event: bool = True) -> None:
+        """A fault found here (not by the core): log it (``fail`` record) and trip."""
+        if event:
+            self._event(t, "fail", reason=reason, message=message)
+        self._apply(self.core.on_fault(reason, message, t, source), t)
 
+    # -- logging -----------------------------------------------------------------------------
     def _log_command(self, cmd: Command, t: float, kind: str, latency: float | None) -> None:
         log = self.log
         assert log is not None  # called only while logging
@@ -239,14 +297,13 @@ class RigLoop:
         if self.log is not None:
             self.log.write("event", t, {"kind": kind, **fields})
 
-    def _commit_log(self, t: float) -> bool:
+    def _commit_log(self, t: float) -> None:
         """Write the held log records; on a write error (disk full, file too big, device
-        gone) stop logging and trip the run (reason ``log_error``). False after an error."""
+        gone) stop logging and trip the run (reason ``log_error``)."""
         log = self.log
         assert log is not None  # called only while logging
         try:
             log.commit()
-            return True
         except self._log_errors as exc:
             detail = getattr(exc, "strerror", None) or " ".join(str(exc).split()) or type(exc).__name__
             why = f"log write error: cannot write log {getattr(log, 'path', '')}: {detail}"
@@ -256,18 +313,7 @@ class RigLoop:
                 log.abandon()
             except Exception:
                 pass
-            if not self.core.safety.tripped:
-                self.core.fail("log_error", why)  # no trip record: the log is gone
-                self._trips_logged = len(self.core.safety.trips)
-            return False
-
-    def _log_trips(self, t: float, source: str) -> None:
-        """A /rig/event ``trip`` record for every trip not logged yet."""
-        trips = self.core.safety.trips
-        while self._trips_logged < len(trips):
-            trip = trips[self._trips_logged]
-            self._trips_logged += 1
-            self._event(t, "trip", reason=trip.reason, message=trip.message, mode=trip.mode.name, source=source)
+            self._fault("log_error", why, t, "log", event=False)  # no records: the log is gone
 
     def _integrity_fault(self, name: str, detail: str) -> None:
         """A second sender of `name` (module doc): count, log, SAFE."""
@@ -278,18 +324,30 @@ class RigLoop:
             self._event(t, "bus_integrity", message=name, detail=detail)
         if not self.options.integrity_trip:
             return
-        self.core.fail("bus_integrity", f"bus integrity fault: {detail} (another node or process sends "
-                       f"{name}; docs/safety.md)")
-        self._log_trips(t, "bus_integrity")
+        self._fault("bus_integrity", integrity_message(name, detail), t, "bus_integrity", event=False)
+
+    def _log_counts(self, t: float, index: int) -> None:
+        """/rig/counts (20 Hz): drops by reason, missed periods, deadline misses, incomplete
+        samples and samples at a DBC range limit per signal."""
+        stats, codec = self.stats, self.codec
+        rec = {"sample": index, "dropped_total": sum(codec.drops.values())}
+        for reason, n in codec.drops.items():
+            rec[f"dropped_{reason}"] = n
+        rec["missed_periods"] = stats.missed_periods
+        rec["deadline_misses"] = stats.deadline_misses
+        rec["incomplete_samples"] = self.core.counts.incomplete_samples
+        for name, n in codec.saturated.items():
+            rec[f"saturated_{name}"] = n
+        if self.log is not None:
+            self.log.write("counts", t, rec)
 
     # -- the loop ----------------------------------------------------------------------------
     def run(self) -> LoopResult:
-        """Run until the profile has played or a trip's ramp-down ended. Never raises for a
-        trip, a log write error or a bus send error (those trip too)."""
+        """Run until the core says done (profile played, a trip's ramp-down ended). Never
+        raises for a trip, a log write error or a bus send error (those trip too)."""
         opts = self.options
-        lockstep = opts.clock == "lockstep"
-        core, bus, codec, stats, log = self.core, self.bus, self.codec, self.stats, self.log
-        period = self.period
+        lockstep = self.lockstep
+        core, bus, codec, stats = self.core, self.bus, self.codec, self.stats
         names = self._names
         # frames queued before the loop started (a real-time plant streams from before we
         # joined): old, not for this loop; counted, not logged, not decoded
@@ -297,165 +355,67 @@ class RigLoop:
             stats.discarded_at_start += 1
         t_start = self.now()
         self._t0_ns = round(t_start * 1e9)
-        if log is not None and lockstep:
-            log.sim_ns = self._t0_ns  # log time = simulated time (rig.logs.mcaplog); advanced per sample
+        if self.log is not None and lockstep:
+            self.log.sim_ns = self._t0_ns  # log time = simulated time (rig.logs.mcaplog); advanced per sample
         wall_end = None if opts.max_duration is None else t_start + opts.max_duration
-        next_tick = t_start  # first heartbeat at once (lockstep plants wait for one)
-        first_sample = False
-        self._event(t_start, "start", clock=opts.clock, rate_hz=opts.rate)
+        self._event(t_start, "start", clock=core.config.clock, rate_hz=core.config.rate)
+        self._apply(core.start(t_start), t_start)
         recv = bus.recv
         decode = codec.decode
         age_check = not lockstep  # see the module doc
-        progress_every = max(1, int(opts.rate))
-        n_profile = len(core.profile)
-        # longest wait for the rest of a sample once one of its frames came (frames of a
-        # sample are sent back to back; in lockstep a loaded machine may stall the plant, so
-        # wait as long as for a sample; a body frame that came but was dropped ends it at once)
-        partial_wait = opts.lockstep_timeout if lockstep else 0.5 * period
-        body_id = self._ids["DAQ_ACCEL_BODY"]
-        own_ids = self._own_ids
-        self._progress = (progress_every, n_profile)
-        if log is not None:
-            log.defer = True  # no log I/O between a sample's last frame and its command
+        if self.log is not None:
+            self.log.defer = True  # no log I/O between a sample's last frame and its command
         with rt.no_gc():
-            while not core.finished:
-                if log is not None and not core.assembler.pending:
-                    if not self._commit_log(self.now()):
-                        log = None
+            while True:
+                out = self._out
+                assert out is not None  # set by start
+                if out.done:
+                    break
+                if self.log is not None and not out.assembling:
+                    self._commit_log(self.now())
                 if self._stop_signal is not None:
                     why = self._stop_signal
                     self._stop_signal = None
                     t = self.now()
                     self._event(t, "stop", why=why)
-                    core.stop("interrupted", f"interrupted by {why}: drive ramped down")
-                    self._log_trips(t, "signal")
-                    if core.finished:
-                        break
+                    self._apply(core.on_stop(why, t), t)
+                    continue
                 t = self.now()
                 if wall_end is not None and t > wall_end:
-                    self._event(t, "fail", reason="timeout")
-                    core.fail("timeout", f"run exceeded its wall-time limit of {opts.max_duration:.0f} s")
-                    self._log_trips(t, "loop")
+                    self._fault("timeout", f"run exceeded its wall-time limit of {opts.max_duration:.0f} s", t, "loop")
                     wall_end = None
-                timeout = next_tick - t
+                out = self._out  # the fault's, if one came above
+                assert out is not None
+                timeout = out.deadline - t
                 msg = recv(timeout if timeout > 0.0 else 0.0)
                 t = self.now()
                 if msg is None:
-                    next_tick = self._on_tick(t, first_sample, t_start, lockstep)
+                    gone = self.plant_alive() if self.plant_alive is not None and not self._tripped else None
+                    self._apply(core.on_deadline(t, gone), t)
                     continue
                 stats.received_total += 1
-                if log is not None:
-                    log.frame(t, msg.arbitration_id, msg.data, "rx", timestamp=msg.timestamp,
-                              is_extended_id=msg.is_extended_id)
-                aid = msg.arbitration_id
-                # a 29-bit frame or an error frame (its ID is the error class) is no rig frame
-                name = None if msg.is_extended_id or msg.is_error_frame else names.get(aid)
+                if self.log is not None:
+                    self.log.frame(t, msg.arbitration_id, msg.data, "rx", timestamp=msg.timestamp,
+                                   is_extended_id=msg.is_extended_id)
+                name = rig_name(msg, names)
+                self._t = t
                 if name is not None:
                     stats.received[name] = stats.received.get(name, 0) + 1
-                    if aid in own_ids and msg.is_rx is not False and not (
-                            msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame):
-                        self._t = t
-                        self._integrity_fault(name, f"{name} from the bus: a second rig controller")
+                    if second_sender(msg, name):
+                        self._integrity_fault(name, own_frame_detail(name))
                         continue
-                self._t = t
                 frame = decode(msg, t if age_check else None)
                 if frame is None:
-                    if msg.arbitration_id == body_id and core.assembler.pending:
-                        # the sample's last frame came but was dropped: complete it now
-                        self._event(t, "flush")
-                        closed = core.flush_sample(t)
-                        assert closed is not None  # a sample was pending
-                        self._handle_sample(closed, t, progress_every, n_profile, flushed=True)
-                        next_tick = t + (opts.lockstep_timeout if lockstep and not core.safety.tripped
-                                         else 1.5 * period)
+                    self._apply(core.on_drop(name, t), t)
                     continue
-                if frame.name in STATUS_FRAMES:
-                    if log is not None:
-                        log.write("status", t, {"frame": frame.name, **frame.values})
-                    sample = core.on_frame(frame, t)
-                    if len(core.safety.trips) != self._trips_logged:
-                        self._log_trips(t, frame.name)
-                else:
-                    sample = core.on_frame(frame, t)
-                if sample is None:
-                    if core.assembler.pending and next_tick > t + partial_wait:
-                        next_tick = t + partial_wait
-                    continue
-                first_sample = True
-                self._handle_sample(sample, t, progress_every, n_profile)
-                stats.bus_latencies.append(self.now() - msg.timestamp)
-                if core.assembler.pending:
-                    next_tick = t + partial_wait  # rest of this sample: wait only so long
-                elif lockstep and not core.safety.tripped:
-                    next_tick = t + opts.lockstep_timeout
-                else:
-                    next_tick = t + 1.5 * period
-        t_end = self.now()
-        stats.wall_time = t_end - t_start
-        trip = core.safety.trip
-        if trip is None:
-            reason, message = "completed", "profile played"
-        else:
-            reason, message = trip.reason, trip.message
-        return LoopResult(reason, message, core.safety.mode, stats, dict(codec.drops),
-                          core.assembler.incomplete, core.assembler.skipped, self.history, {},
-                          codec.saturated)
-
-    def _handle_sample(self, sample: Sample, t: float, progress_every: int, n_profile: int,
-                       flushed: bool = False) -> None:
-        """Compute and send the command answering ``sample``; stats, log, history."""
-        core, stats, log, opts = self.core, self.stats, self.log, self.options
-        sim = log is not None and log.sim_ns is not None
-        if sim:  # lockstep: this sample and its command at the sample's simulated time
-            log.sim_ns = self._t0_ns + sample.index * self._period_ns  # type: ignore[union-attr]
-        before = core.safety.mode
-        cmd = core.on_sample(sample)
-        self._send_command(cmd, t)
-        latency = self.now() - t
-        stats.samples += 1
-        if not flushed:
-            stats.latencies.append(latency)
-            if latency > self.period:
-                stats.deadline_misses += 1
-        if log is not None:
-            log.write("sample", t, {"sample": sample.index, "counter": sample.counter,
-                                    "missing": list(sample.missing), **sample.values})
-            self._log_command(cmd, t, "sample", latency)
-            if sample.index % self._counts_every == 0:
-                self._log_counts(t, sample.index)
-        if cmd.mode == Mode.RUN:
-            if opts.keep_history:
-                self._record(sample, cmd)
-            elif opts.running_metrics is not None:
-                v = sample.values
-                opts.running_metrics.add({f"{q}_{c}": v[f"{Q}_{c}"] for c in opts.running_metrics.corners
-                                          for q, Q in _RUNNING})
-            if opts.on_progress is not None and cmd.step % progress_every == 0:
-                opts.on_progress(cmd.step, n_profile)
-        if cmd.mode != before:
-            self._mode_change(t, before, cmd.mode)
-        if sim:  # the next sample's frames come one period later in simulated time
-            log.sim_ns = self._t0_ns + (sample.index + 1) * self._period_ns  # type: ignore[union-attr]
-        if len(core.safety.trips) != self._trips_logged:
-            self._log_trips(t, "sample")
-
-
-    def _log_counts(self, t: float, index: int) -> None:
-        """/rig/counts (20 Hz): drops by reason, missed periods, deadline misses, incomplete
-        samples and, where the core counts them, samples at a DBC range limit per signal."""
-        stats, codec, core = self.stats, self.codec, self.core
-        rec = {"sample": index, "dropped_total": sum(codec.drops.values())}
-        for reason, n in codec.drops.items():
-            rec[f"dropped_{reason}"] = n
-        rec["missed_periods"] = stats.missed_periods
-        rec["deadline_misses"] = stats.deadline_misses
-        rec["incomplete_samples"] = core.assembler.incomplete
-        saturated = getattr(core, "saturated", None) or getattr(codec, "saturated", None)
-        if isinstance(saturated, dict):
-            for name, n in saturated.items():
-                rec[f"saturated_{name}"] = n
-        if self.log is not None:
-            self.log.write("counts", t, rec)
+                if self.log is not None and frame.name in STATUS_FRAMES:
+                    self.log.write("status", t, {"frame": frame.name, **frame.values})
+                self._apply(core.on_frame(frame, t), t, latency_from=msg.timestamp)
+        stats.wall_time = self.now() - t_start
+        reason, message, mode = core.outcome()
+        counts = core.counts
+        return LoopResult(reason, message, mode, stats, dict(codec.drops), counts.incomplete_samples,
+                          counts.skipped_samples, self.history, codec.saturated)
 
     def drain(self, quiet: float = 0.05, limit: float = 1.0, until: float | None = None) -> int:
         """After the run: log (raw, rx) the frames still arriving, so the log holds every
@@ -486,74 +446,6 @@ class RigLoop:
             if self.log is not None:
                 self.log.frame(self.now(), msg.arbitration_id, msg.data, "rx", timestamp=msg.timestamp,
                                is_extended_id=msg.is_extended_id)
-
-    def _on_tick(self, t: float, first_sample: bool, t_start: float, lockstep: bool) -> float:
-        """No frame before the tick deadline: close a partial sample, or count a missed
-        period and send heartbeat + held commands. Returns the next tick time."""
-        core, period = self.core, self.period
-        if core.assembler.pending:
-            self._event(t, "flush")
-            sample = core.flush_sample(t)
-            assert sample is not None  # a sample was pending
-            self._handle_sample(sample, t, *self._progress, flushed=True)
-            if lockstep and not core.safety.tripped:
-                return t + self.options.lockstep_timeout
-            return t + 1.5 * period
-        if self.plant_alive is not None and not core.safety.tripped:
-            gone = self.plant_alive()
-            if gone:
-                self._event(t, "fail", reason="lost_plant", message=gone)
-                core.fail("lost_plant", gone)
-                self._log_trips(t, "loop")
-        if not first_sample:
-            if t - t_start > self.options.start_timeout and not core.safety.tripped:
-                self._event(t, "fail", reason="no_plant")
-                core.fail("no_plant", f"no DAQ sample from the plant within "
-                          f"{self.options.start_timeout:.0f} s: is a plant on the bus?")
-                self._log_trips(t, "loop")
-                core.done = True
-                return t
-            if core.safety.tripped:
-                core.done = True
-                return t
-            self._event(t, "idle_tick")
-            self._send("RIG_HEARTBEAT", {"MODE": int(core.safety.mode)}, t)
-            return t + period
-        before = core.safety.mode
-        cmd = core.on_missed()
-        self.stats.missed_periods += 1
-        self._send_command(cmd, t)
-        if self.log is not None:
-            self._log_command(cmd, t, "missed", None)
-        if cmd.mode != before:
-            self._mode_change(t, before, cmd.mode)
-        if len(core.safety.trips) != self._trips_logged:
-            self._log_trips(t, "missed")
-        if lockstep and not core.safety.tripped:
-            return t + self.options.lockstep_timeout
-        return t + period
-
-    def _mode_change(self, t: float, old: Mode, new: Mode) -> None:
-        trip = self.core.safety.trip
-        fields = {"from": old.name, "to": new.name}
-        if trip is not None and new in (Mode.SAFE, Mode.ESTOP):
-            fields.update(reason=trip.reason, message=trip.message)
-        self._event(t, "mode", **fields)
-
-    def _record(self, sample, cmd: Command) -> None:
-        h = self.history
-        h["t"].append(cmd.step * self.period)
-        h["step"].append(cmd.step)
-        v = sample.values
-        for i, c in enumerate(CORNERS):
-            h[f"post_disp_{c}"].append(v[f"POST_DISP_{c}"])
-            h[f"body_accel_{c}"].append(v[f"BODY_ACCEL_{c}"])
-            h[f"deflection_{c}"].append(v[f"DEFLECTION_{c}"])
-            h[f"tyre_load_{c}"].append(v[f"TYRE_LOAD_{c}"])
-            h[f"wheel_accel_{c}"].append(v[f"WHEEL_ACCEL_{c}"])
-            h[f"current_{c}"].append(cmd.currents[i])
-            h[f"force_{c}"].append(cmd.forces[i] if cmd.forces else 0.0)
-            h[f"drive_{c}"].append(cmd.drive[i])
 
 
 class SignalStop:

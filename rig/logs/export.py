@@ -244,7 +244,7 @@ def export(log: str | Path, fmt: str, out: str | Path | None = None,
     if fmt not in FORMATS:
         raise RigError(f"unknown export format {fmt!r}; expected one of {', '.join(FORMATS)}")
     log = Path(log)
-    data = read_log(log)
+    data = read_log(log, topics=(), order=False)  # the raw frames (and the run records)
     if not data.frames:
         raise RigError(f"{log}: no CAN frames in the log")
     out = Path(out) if out is not None else log.with_suffix("." + fmt)

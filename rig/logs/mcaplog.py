@@ -40,10 +40,10 @@ import binascii
 import functools
 import json
 import os
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 from mcap.exceptions import EndOfFile, McapError
 from mcap.reader import NonSeekingReader
@@ -52,6 +52,9 @@ from mcap.writer import CompressionType, Writer
 from rig import CORNERS
 from rig.errors import RigError
 from rig.logs.writer import open_log_file
+
+if TYPE_CHECKING:
+    import numpy as np
 
 RAW_SCHEMA = {
     "title": "rig.CanFrame",
@@ -345,6 +348,15 @@ class LogData:
     records: dict[str, list[tuple[float, dict]]] = field(default_factory=dict)
     complete: bool = True
     order: list[tuple[str, int]] = field(default_factory=list)
+    counts: dict[str, int] = field(default_factory=dict)
+    """messages per topic (``/can/...``, ``/rig/...``), decoded or not"""
+
+    @property
+    def frame_count(self) -> int:
+        """Raw frames in the log (every ``/can/`` topic), decoded or not."""
+        if not self.counts:
+            return len(self.frames)
+        return sum(n for t, n in self.counts.items() if t.startswith("/can/"))
 
     @property
     def config(self) -> dict:
@@ -433,9 +445,8 @@ def _base64_data(schema: bytes) -> bool:
     return prop.get("contentEncoding") == "base64"
 
 
-def read_log(path: str | Path) -> LogData:
-    """Read a run log written by :class:`McapLog` (complete or cut by kill -9; this format or
-    the one before it, with hex frame data)."""
+def check_readable(path: str | Path) -> None:
+    """RigError (one line) unless ``path`` is a regular file that starts with the MCAP magic."""
     path = Path(path)
     if not path.exists():
         raise RigError(f"log {path} does not exist")
@@ -446,6 +457,80 @@ def read_log(path: str | Path) -> LogData:
     f = _open_for_reading(path)
     with f:
         _check_magic(f, path)
+
+
+def read_log(path: str | Path, topics: Iterable[str] | None = None, frames: bool = True,
+             order: bool = True) -> LogData:
+    """Read a run log written by :class:`McapLog` (complete or cut by kill -9; this format or
+    the one before it, with hex frame data), in write order.
+
+    ``topics``: the ``/rig/`` topics to decode (default all; ``run`` is always read);
+    ``frames`` False leaves the raw frames undecoded; ``order`` False skips
+    :attr:`LogData.order` (replay needs it). :attr:`LogData.counts` has the number of
+    messages of every topic either way. Fast path: rig.logs.scan (message indexes, one JSON
+    decode per topic and chunk); :func:`read_log_stock` is the mcap library's reader.
+    """
+    import numpy as np
+
+    from rig.logs.scan import Scan, has_footer, loads_many
+
+    check_readable(path)
+    path = Path(path)
+    wanted = None if topics is None else {*topics, "run"}
+    data = LogData(complete=has_footer(path))
+    a2b = binascii.a2b_base64
+    frames_out, order_out, records = data.frames, data.order, data.records
+    scan = Scan(path)
+    for batches in scan.chunks():
+        names: list[str] = []
+        firsts: list[int] = []
+        offsets: list[np.ndarray] = []
+        for b in batches:
+            topic = b.channel.topic
+            if topic.startswith("/can/"):
+                data.raw_topic = topic
+                if not frames:
+                    continue
+                ns = b.log_ns()
+                recs = loads_many(b.payloads(), topic)
+                first = len(frames_out)
+                b64 = _base64_data(b.channel.schema)
+                for n, t, rec in zip(ns.tolist(), (ns * 1e-9).tolist(), recs):
+                    raw = a2b(rec["data"]) if b64 else bytes.fromhex(rec["data"])
+                    frames_out.append(RawFrame(t, rec["timestamp"], rec["arbitration_id"], raw,
+                                               rec["direction"], bool(rec.get("is_extended_id", False)), n))
+                name = "frame"
+            elif topic.startswith("/rig/"):
+                name = topic[5:]
+                if wanted is not None and name not in wanted:
+                    continue
+                lst = records.setdefault(name, [])
+                first = len(lst)
+                lst.extend(zip((b.log_ns() * 1e-9).tolist(), loads_many(b.payloads(), topic)))
+            else:
+                continue
+            if order:
+                names.append(name)
+                firsts.append(first)
+                offsets.append(b.offsets)
+        if order and names:
+            if len(names) == 1:
+                order_out.extend((names[0], firsts[0] + k) for k in range(offsets[0].size))
+            else:
+                codes = np.concatenate([np.full(o.size, i) for i, o in enumerate(offsets)])
+                index = np.concatenate([np.arange(o.size) + f for o, f in zip(offsets, firsts)])
+                by = np.argsort(np.concatenate(offsets), kind="stable")
+                order_out.extend(zip(map(names.__getitem__, codes[by].tolist()), index[by].tolist()))
+    data.counts = dict(scan.counts)
+    return data
+
+
+def read_log_stock(path: str | Path) -> LogData:
+    """:func:`read_log` as it was: the mcap library's ``NonSeekingReader`` and ``json.loads``
+    per message. Kept as the reference that tests and ``scripts/bench_readback.py`` compare
+    :func:`read_log` with (about 10x slower)."""
+    check_readable(path)
+    path = Path(path)
     data = LogData(complete=_has_footer(path))
     a2b = binascii.a2b_base64
     frames, order, records = data.frames, data.order, data.records

@@ -15,12 +15,14 @@ import numpy as np
 from rig import CORNERS
 
 QUANTITIES = ("body_accel", "deflection", "tyre_load")
+Series = Sequence[float] | np.ndarray
+"""A signal: a list of floats (a loop's history) or a numpy array (a log read back)."""
 UNITS = {"body_accel": "m/s^2", "deflection": "m", "tyre_load": "N", "post_disp": "m"}
 SETTLE_FRACTION = 0.05
 """Settling: the response stays within this fraction of its peak magnitude afterwards."""
 
 
-def rms(x: Sequence[float]) -> float:
+def rms(x: Series) -> float:
     """Root mean square of the dynamic part (mean removed)."""
     a = np.asarray(x, dtype=float)
     if a.size == 0:
@@ -28,7 +30,7 @@ def rms(x: Sequence[float]) -> float:
     return float(np.sqrt(np.mean((a - a.mean()) ** 2)))
 
 
-def peak(x: Sequence[float]) -> float:
+def peak(x: Series) -> float:
     """Largest magnitude of the dynamic part (mean of the first 5 % removed: the static rest)."""
     a = np.asarray(x, dtype=float)
     if a.size == 0:
@@ -37,7 +39,7 @@ def peak(x: Sequence[float]) -> float:
     return float(np.max(np.abs(a - ref)))
 
 
-def onset_index(post: Sequence[float], threshold: float = 0.5e-3) -> int | None:
+def onset_index(post: Series, threshold: float = 0.5e-3) -> int | None:
     """First sample where the post has moved more than ``threshold`` [m] from its start."""
     p = np.asarray(post, dtype=float)
     if p.size == 0:
@@ -46,7 +48,7 @@ def onset_index(post: Sequence[float], threshold: float = 0.5e-3) -> int | None:
     return int(moved[0]) if moved.size else None
 
 
-def settling_time(x: Sequence[float], post: Sequence[float], rate: float,
+def settling_time(x: Series, post: Series, rate: float,
                   fraction: float = SETTLE_FRACTION) -> float | None:
     """Time [s] from the post's onset until |x| stays within a band: ``fraction`` of its peak,
     or 1.5x the residual of the last 0.5 s if that is larger (a damper's Coulomb friction
@@ -66,7 +68,7 @@ def settling_time(x: Sequence[float], post: Sequence[float], rate: float,
     return float((above[-1] + 1) / rate) if above.size else 0.0
 
 
-def corner_metrics(history: Mapping[str, Sequence[float]], rate: float, bump: bool = False,
+def corner_metrics(history: Mapping[str, Series], rate: float, bump: bool = False,
                    corners: Sequence[str] = CORNERS) -> dict[str, dict[str, float | None]]:
     """Per corner: ``<q>_rms``, ``<q>_peak`` (q in QUANTITIES) and, for a bump,
     ``<q>_settling_s``. Corners whose post never moves and body stays still are skipped."""
@@ -93,7 +95,7 @@ def _round(v: float | None) -> float | None:
     return float(f"{v:.6g}")
 
 
-def active_corners(history: Mapping[str, Sequence[float]]) -> list[str]:
+def active_corners(history: Mapping[str, Series]) -> list[str]:
     """Corners whose post moved (a quarter plant drives one corner)."""
     out = []
     for c in CORNERS:
@@ -103,7 +105,7 @@ def active_corners(history: Mapping[str, Sequence[float]]) -> list[str]:
     return out
 
 
-def psd(x: Sequence[float], rate: float) -> tuple[np.ndarray, np.ndarray]:
+def psd(x: Series, rate: float) -> tuple[np.ndarray, np.ndarray]:
     """Welch PSD (f [Hz], PSD [unit^2/Hz]) with ~0.25 Hz resolution (4 s segments)."""
     a = np.asarray(x, dtype=float)
     nper = int(min(len(a), max(64, 4 * rate)))
@@ -113,7 +115,7 @@ def psd(x: Sequence[float], rate: float) -> tuple[np.ndarray, np.ndarray]:
     return sps.welch(a - a.mean(), fs=rate, nperseg=nper)
 
 
-def response(post: Sequence[float], accel: Sequence[float], rate: float) -> tuple[np.ndarray, np.ndarray]:
+def response(post: Series, accel: Series, rate: float) -> tuple[np.ndarray, np.ndarray]:
     """Amplitude-frequency response post displacement -> body acceleration, H1 estimate
     |S_xy / S_xx| [(m/s^2)/m] over f [Hz]. NaN where the post hardly moves (S_xx below 1e-4 of
     its peak, e.g. above a band-limited drive's 20 Hz): there the ratio is noise over noise."""

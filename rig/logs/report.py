@@ -7,6 +7,7 @@ Works on a log cut by kill -9 (everything up to the last complete chunk).
 """
 from __future__ import annotations
 
+import functools
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
@@ -14,47 +15,85 @@ import numpy as np
 
 from rig import CORNERS
 from rig.errors import RigError
-from rig.logs.mcaplog import LogData, read_log
-from rig.logs.metrics import active_corners, corner_metrics, psd, response
+from rig.logs.mcaplog import LogData
+from rig.logs.metrics import Series, active_corners, corner_metrics, psd, response
+from rig.logs.scan import LogColumns, columns_from_records, read_columns
 
 SIGNAL_KEYS = {"post_disp": "POST_DISP", "body_accel": "BODY_ACCEL", "deflection": "DEFLECTION",
                "tyre_load": "TYRE_LOAD", "wheel_accel": "WHEEL_ACCEL"}
 
 
-def history_from_log(data: LogData) -> dict[str, list[float]]:
-    """RUN-time series from a log, keyed like rig.loop.shell.LoopResult.history."""
-    samples = {rec["sample"]: rec for _, rec in data.topic("sample")}
-    forces = {rec["sample"]: rec for _, rec in data.topic("force")}
-    h: dict[str, list[float]] = {"t": [], "step": []}
+def _columns(data: LogData | LogColumns) -> LogColumns:
+    if isinstance(data, LogColumns):
+        return data
+    return columns_from_records(data.records, data.raw_topic, data.complete, data.frame_count)
+
+
+def _lookup(ids: np.ndarray, wanted: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For each of ``wanted``, the index of the last record whose id is it, and whether
+    there is one (a dict ``{id: record}`` built in write order, vectorised)."""
+    if ids.size == 0:
+        return np.zeros(wanted.size, dtype=np.int64), np.zeros(wanted.size, dtype=bool)
+    by = np.argsort(ids, kind="stable")
+    srt = ids[by]
+    pos = np.searchsorted(srt, wanted, side="right") - 1
+    ok = pos >= 0
+    pos = np.where(ok, pos, 0)
+    ok &= srt[pos] == wanted
+    return by[pos], ok
+
+
+def report_keys() -> dict[str, list[str]]:
+    """The keys of each topic that :func:`history_from_log` and :func:`log_saturation` use."""
+    sample = ["sample", *(f"{key}_{c}" for key in SIGNAL_KEYS.values() for c in CORNERS)]
+    sample += [s for s in _daq_ends() if s not in sample]
+    return {"sample": sample,
+            "command": ["kind", "step", "sample", *(f"{q}_{c}" for q in ("current", "drive") for c in CORNERS)],
+            "force": ["sample", *CORNERS]}
+
+
+def history_from_log(data: LogData | LogColumns) -> dict[str, np.ndarray]:
+    """RUN-time series from a log (read with :func:`rig.logs.scan.read_columns`, or every
+    record with read_log), keyed like rig.loop.shell.LoopResult.history: one entry per
+    ``/rig/command`` record of kind ``sample`` with a step >= 0 whose sample was logged (the
+    last ``/rig/sample`` record of that number); a key no record of its topic has reads 0."""
+    cols = _columns(data)
+    rate = float(cols.config.get("rate_hz", 500.0))
+    n_cmd = cols.column("command", "t").size
+    kind = cols.column("command", "kind")
+    step = cols.column("command", "step")
+    is_sample = (kind == "sample") if kind.dtype == object else np.zeros(n_cmd, dtype=bool)
+    with np.errstate(invalid="ignore"):
+        keep = is_sample & (step >= 0)
+    cmd_sample = cols.column("command", "sample")
+    s_idx, found = _lookup(cols.column("sample", "sample"), cmd_sample)
+    keep &= found
+    rows = np.nonzero(keep)[0]
+    s_rows = s_idx[rows]
+    f_idx, f_found = _lookup(cols.column("force", "sample"), cmd_sample[rows])
+
+    def take(topic: str, key: str, at: np.ndarray, ok: np.ndarray | None = None) -> np.ndarray:
+        if key not in cols.columns.get(topic, {}):
+            return np.zeros(at.size)
+        col = np.asarray(cols.columns[topic][key], dtype=float)
+        out = col[at] if col.size else np.zeros(at.size)
+        return out if ok is None else np.where(ok, out, 0.0)
+
+    steps = step[rows]
+    h: dict[str, np.ndarray] = {"t": steps / rate, "step": steps.astype(np.int64)}
     for c in CORNERS:
-        for q in (*SIGNAL_KEYS, "current", "force", "drive"):
-            h[f"{q}_{c}"] = []
-    rate = float(data.config.get("rate_hz", 500.0))
-    for _, cmd in data.topic("command"):
-        if cmd.get("kind") != "sample" or cmd.get("step", -1) < 0:
-            continue
-        s = samples.get(cmd["sample"])
-        if s is None:
-            continue
-        h["t"].append(cmd["step"] / rate)
-        h["step"].append(cmd["step"])
-        f = forces.get(cmd["sample"], {})
-        for c in CORNERS:
-            for q, key in SIGNAL_KEYS.items():
-                h[f"{q}_{c}"].append(s.get(f"{key}_{c}", 0.0))
-            h[f"current_{c}"].append(cmd.get(f"current_{c}", 0.0))
-            h[f"drive_{c}"].append(cmd.get(f"drive_{c}", 0.0))
-            h[f"force_{c}"].append(f.get(c, 0.0))
+        for q, key in SIGNAL_KEYS.items():
+            h[f"{q}_{c}"] = take("sample", f"{key}_{c}", s_rows)
+        h[f"current_{c}"] = take("command", f"current_{c}", rows)
+        h[f"drive_{c}"] = take("command", f"drive_{c}", rows)
+        h[f"force_{c}"] = take("force", c, f_idx, f_found)
     return h
 
 
-def log_saturation(data: LogData) -> tuple[dict[str, int], str]:
-    """Signals that sat at an end of their DBC range in a run log: the run's own count from
-    its summary (accepted frames, every signal), or for a log without one (killed run) the
-    logged DAQ sample records counted against the DBC ranges. Returns (counts, what counted)."""
-    summary = data.summary or {}
-    if isinstance(summary.get("saturated"), dict):
-        return {k: int(v) for k, v in summary["saturated"].items() if v}, "frames"
+@functools.cache
+def _daq_ends() -> dict[str, tuple[float, float]]:
+    """DAQ signal (with a unit) -> the values at which it counts as saturated (within half a
+    step of its DBC range's ends, SI)."""
     from rig.loop.sample import DAQ_FRAMES
     from rig.wire.codec import Codec
 
@@ -66,18 +105,30 @@ def log_saturation(data: LogData) -> tuple[dict[str, int], str]:
                 lo, hi = codec.signal_range(name, sig.name)
                 tol = 0.5 * sig.conversion.scale * (1e-3 if sig.unit.startswith("mm") else 1.0)
                 ends[sig.name] = (lo + tol, hi - tol)
-    counts = dict.fromkeys(ends, 0)
-    for _, rec in data.topic("sample"):
-        for sig, (lo, hi) in ends.items():
-            v = rec.get(sig)
-            if isinstance(v, (int, float)) and (v <= lo or v >= hi):
-                counts[sig] += 1
+    return ends
+
+
+def log_saturation(data: LogData | LogColumns) -> tuple[dict[str, int], str]:
+    """Signals that sat at an end of their DBC range in a run log: the run's own count from
+    its summary (accepted frames, every signal), or for a log without one (killed run) the
+    logged DAQ sample records counted against the DBC ranges. Returns (counts, what counted)."""
+    summary = data.summary or {}
+    if isinstance(summary.get("saturated"), dict):
+        return {k: int(v) for k, v in summary["saturated"].items() if v}, "frames"
+    cols = _columns(data)
+    counts = {}
+    for sig, (lo, hi) in _daq_ends().items():
+        v = cols.column("sample", sig)
+        if v.dtype == object:
+            v = np.array([x if isinstance(x, (int, float)) else np.nan for x in v], dtype=float)
+        with np.errstate(invalid="ignore"):
+            counts[sig] = int(np.count_nonzero((v <= lo) | (v >= hi)))
     return {k: n for k, n in counts.items() if n}, "samples"
 
 
 def build_report(log_path: str | Path, out_dir: str | Path | None = None, plots: bool = True) -> dict:
     """Read a log, compute metrics, write PNGs to ``out_dir``; return a JSON-able dict."""
-    data = read_log(log_path)
+    data = read_columns(log_path, ("sample", "command", "force"), keys=report_keys())
     cfg = data.config
     if not cfg:
         raise RigError(f"{log_path}: no run configuration record; not a rig run log")
@@ -87,7 +138,7 @@ def build_report(log_path: str | Path, out_dir: str | Path | None = None, plots:
                        f"{'lag' if kind == 'identify-lag' else 'damper'}.json and PNGs that command wrote")
     rate = float(cfg.get("rate_hz", 500.0))
     h = history_from_log(data)
-    if not h["t"]:
+    if not len(h["t"]):
         raise RigError(f"{log_path}: no RUN samples in the log (the run never left ARMED)")
     corners = active_corners(h) or [CORNERS[0]]
     profile = cfg.get("profile", {})
@@ -98,7 +149,7 @@ def build_report(log_path: str | Path, out_dir: str | Path | None = None, plots:
         "controller": cfg.get("controller"), "profile": name, "plant": cfg.get("plant"),
         "rate_hz": rate, "run_samples": len(h["t"]), "corners": corners,
         "metrics": corner_metrics(h, rate, bump=bump, corners=corners),
-        "frames_logged": len(data.frames),
+        "frames_logged": data.frame_count,
         "exit_reason": (data.summary or {}).get("exit_reason", "unknown (log has no summary)"),
         "plots": [],
     }
@@ -111,7 +162,7 @@ def build_report(log_path: str | Path, out_dir: str | Path | None = None, plots:
     return report
 
 
-def write_plots(histories: Mapping[str, Mapping[str, Sequence[float]]], rate: float,
+def write_plots(histories: Mapping[str, Mapping[str, Series]], rate: float,
                 corners: Sequence[str], out: Path, title: str = "", prefix: str = "") -> list[Path]:
     """Time histories, PSDs and post -> body accel response, one line per history (several
     histories overlay, e.g. the controllers of an experiment). Returns the PNG paths."""

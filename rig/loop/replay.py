@@ -87,7 +87,7 @@ def replay_log(data: LogData | str | Path) -> ReplayResult:
     from rig.loop.run import RunConfig, build_core
 
     if not isinstance(data, LogData):
-        data = read_log(data)
+        data = read_log(data, topics=("event", "command"))  # the frames, events, commands and their order
     cfg_dict = data.config.get("config")
     if not cfg_dict:
         raise RigError("log has no run configuration; cannot replay")

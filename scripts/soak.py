@@ -15,7 +15,8 @@ running figures, not a list per sample), then reads the log back. Reports:
 - RSS of this process (the loop) at its start and end, and while the loop runs (first and
   last second of the profile: ``rss_growth_mb`` is their difference, imports and the profile
   excluded), its peak before and after reading the log back;
-- log size (MB and MB per second of run) and the time to read it back (rig.logs.mcaplog.read_log)
+- log size (MB and MB per second of run: of the periods the run had, ``run_s``, which is
+  shorter than ``--duration`` when the run ended early) and the time to read it back (rig.logs.mcaplog.read_log)
   and to build `rig report`'s figures from it (no plots).
 
 Targets (issue 13): 0 frames lost after join; p99 <= 250 us; <= 1 deadline miss in 10^4
@@ -82,6 +83,7 @@ def soak(duration: float, controller: str = "I", log: str | None = None, progres
     plant_sent = (summary.get("plant_process") or {}).get("frames_sent")
     seen = frames["discarded_at_start"] + frames["received"]["total"]
     periods = max(1, summary["samples"] + summary["missed_periods"])
+    rate = float(summary.get("rate_hz", 500.0))
     out = {
         "duration_s": duration, "sensor_timeout": sensor_timeout, "wall_s": round(wall, 2), "exit_reason": summary["exit_reason"],
         "message": summary["message"],
@@ -101,7 +103,8 @@ def soak(duration: float, controller: str = "I", log: str | None = None, progres
                           else None),
         "rss_peak_mb_before_read": round(peak_before_read, 1),
         "rss_peak_mb_with_read": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, 1),
-        "log_mb": round(size / 1e6, 2), "log_mb_per_s": round(size / 1e6 / duration, 3),
+        "run_s": round(periods / rate, 2),
+        "log_mb": round(size / 1e6, 2), "log_mb_per_s": round(size / 1e6 / max(periods / rate, 1e-9), 3),
         "read_log_s": round(read_s, 2), "report_s": report_s,
         "load_average": os.getloadavg(),
     }

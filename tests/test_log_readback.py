@@ -51,7 +51,7 @@ def _write_log(path: Path, n: int = 3000, process: bool = False, summary: bool =
         for i in range(3):
             log.frame(t + 1e-4, 0x100 + i, bytes([k % 256, i]), "tx")
         if k % 3 == 0:
-            log.write("force", t, {"sample": k, **{c: 10.0 * k for c in CORNERS}})
+            log.write("force", t, {"sample": k, **{c: 10.0 * k + i for i, c in enumerate(CORNERS)}})
         if k % 10 == 0:
             extra = {"STATE": 2} if k % 20 else {}
             log.write("status", t, {"frame": "DRV_STATUS", "COIL_CURRENT_FL": 0.1, **extra})

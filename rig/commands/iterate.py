@@ -70,7 +70,7 @@ def register(subparsers) -> None:
     p.add_argument("--min-coherence", type=float, default=0.5,
                    help="zero the inverse where any channel's multiple coherence is below this (default 0.5)")
     p.add_argument("--ident-from-log", action="store_true",
-                   help="read the identification samples back from its MCAP log (slow) instead of the loop's record")
+                   help="read the identification samples back from its MCAP log instead of the loop's record")
     p.add_argument("--update-model", action="store_true",
                    help="add each iteration's drive and response to the FRF estimate and re-invert")
     p.add_argument("--on-limit", choices=("scale", "refuse"), default="scale",

@@ -30,8 +30,9 @@ Times: log time is the loop's clock (real time), or simulated time in lockstep: 
 
 Kill -9 safety: the writer closes the current chunk and flushes the file at least every
 ``flush_period`` seconds of wall time, so a killed run leaves every complete chunk readable
-with :func:`read_log` (a footer-less file is read with ``NonSeekingReader``; its ``EndOfFile``
-is caught). :func:`repair` (``rig log repair``) rewrites such a log into a complete MCAP that
+with :func:`read_log` (rig.logs.scan reads the chunks itself and stops at the first
+incomplete record; :func:`read_log_stock`, the mcap library's ``NonSeekingReader``, reads
+the same). :func:`repair` (``rig log repair``) rewrites such a log into a complete MCAP that
 any reader opens with its defaults.
 """
 from __future__ import annotations

@@ -21,8 +21,11 @@ read or not. A log cut short ends at its last complete record (as :func:`iter_lo
 from __future__ import annotations
 
 import json
+import math
 import operator
 import struct
+import sys
+from array import array
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -327,7 +330,7 @@ def loads_many(payloads: list[bytes], what: str = "") -> list[Any]:
 class LogColumns:
     """Chosen ``/rig/`` topics of a log as numpy columns: ``columns[topic][key]`` (float64,
     NaN where a record lacks the key; object arrays for strings and lists) with ``t`` [s] (log
-    time) and ``log_ns``. ``records`` holds the small topics (``run``, ``event``) as (t, dict),
+    time). ``records`` holds the small topics (``run``, ``event``) as (t, dict),
     ``counts`` the messages of every topic (``/can/...`` and ``/rig/...``), read or not."""
 
     raw_topic: str | None = None
@@ -372,9 +375,12 @@ def _to_column(values: list) -> np.ndarray:
             return arr
     except (TypeError, ValueError):
         pass
-    arr = np.empty(len(values), dtype=object)
-    arr[:] = values
-    return arr
+    return _objects(values)
+
+
+def _objects(values: list) -> np.ndarray:
+    """A 1-D object array of ``values`` (lists stay elements, not a second dimension)."""
+    return np.fromiter(values, dtype=object, count=len(values))
 
 
 def _numeric_columns(recs: list[dict], keys: list[str]) -> dict[str, np.ndarray]:
@@ -397,10 +403,23 @@ def _numeric_columns(recs: list[dict], keys: list[str]) -> dict[str, np.ndarray]
 
 
 class _ColumnBuilder:
+    """Columns grown a chunk at a time: numbers in ``array('d')`` (8 bytes a value, no copy
+    when built), anything else in a list (strings interned: the same few names repeat)."""
+
     def __init__(self, keys: Iterable[str] | None):
         self.keys = None if keys is None else list(keys)
-        self.parts: dict[str, list[np.ndarray]] = {}
+        self.cols: dict[str, array | list] = {}
+        self.ns = array("q")
         self.n = 0
+
+    def _append(self, key: str, col: np.ndarray) -> None:
+        acc = self.cols[key]
+        if col.dtype != object and isinstance(acc, array):
+            acc.frombytes(np.ascontiguousarray(col, dtype=np.float64).tobytes())
+            return
+        if isinstance(acc, array):
+            acc = self.cols[key] = acc.tolist()
+        acc.extend(sys.intern(v) if type(v) is str else v for v in col.tolist())
 
     def add(self, ns: np.ndarray, recs: list[dict]) -> None:
         keys = self.keys
@@ -409,21 +428,22 @@ class _ColumnBuilder:
             keys = first + sorted(set().union(*recs).difference(first))
         cols = _numeric_columns(recs, keys)
         for k in keys:
-            col = cols[k] if k in cols else _to_column([r.get(k) for r in recs])
-            lst = self.parts.get(k)
-            if lst is None:
-                lst = self.parts[k] = [np.full(self.n, np.nan)] if self.n else []
-            lst.append(col)
-        for k, lst in self.parts.items():
-            if k not in keys and k not in ("t", "log_ns"):
-                lst.append(np.full(len(recs), np.nan))
-        self.parts.setdefault("log_ns", []).append(ns)
+            if k not in self.cols:
+                self.cols[k] = array("d", [math.nan]) * self.n
+            self._append(k, cols[k] if k in cols else _to_column([r.get(k) for r in recs]))
+        if len(self.cols) > len(keys):
+            wanted = set(keys)
+            for k in self.cols:
+                if k not in wanted:
+                    self._append(k, np.full(len(recs), np.nan))
+        self.ns.frombytes(np.ascontiguousarray(ns, dtype=np.int64).tobytes())
         self.n += len(recs)
 
     def build(self) -> dict[str, np.ndarray]:
-        out = {k: np.concatenate(v) if v else np.zeros(0) for k, v in self.parts.items()}
-        ns = out.pop("log_ns", np.zeros(0, dtype=np.int64))
-        return {"t": ns * 1e-9, "log_ns": ns, **out}
+        out = {"t": np.frombuffer(self.ns, dtype=np.int64) * 1e-9}
+        for k, acc in self.cols.items():
+            out[k] = np.frombuffer(acc, dtype=np.float64) if isinstance(acc, array) else _objects(acc)
+        return out
 
 
 def columns_from_records(records: dict[str, list[tuple[float, dict]]], raw_topic: str | None = None,

@@ -327,8 +327,8 @@ def identify(session: RigSession, channels: list[str], opts: IterateOptions, out
     """Random drive on the active posts (uncorrelated, opts.ident_band, peak amplitude
     opts.ident_amplitude_m, checked against the post limits), played through the rig and
     logged; the FRF from the log."""
-    from rig.logs.mcaplog import read_log
-    from rig.logs.report import history_from_log
+    from rig.logs.report import history_from_log, report_keys
+    from rig.logs.scan import read_columns
     from rig.profiles.drive import DriveProfile, make_profile, save_drive_file
 
     rate = session.s.rate
@@ -348,8 +348,8 @@ def identify(session: RigSession, channels: list[str], opts: IterateOptions, out
     t0 = time.perf_counter()
     _summary, history = session.run(path, log)
     wall = time.perf_counter() - t0
-    if opts.ident_from_log and log is not None:  # the same samples, read back from the MCAP log (slow: JSON)
-        history = history_from_log(read_log(log))
+    if opts.ident_from_log and log is not None:  # the same samples, read back from the MCAP log
+        history = history_from_log(read_columns(log, ("sample", "command", "force"), keys=report_keys()))
     n = len(history["t"])
     u = np.column_stack([np.asarray(history[f"drive_{c}"]) for c in active])
     y = responses(history, channels, n)

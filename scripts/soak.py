@@ -16,8 +16,10 @@ running figures, not a list per sample), then reads the log back. Reports:
   last second of the profile: ``rss_growth_mb`` is their difference, imports and the profile
   excluded), its peak before and after reading the log back;
 - log size (MB and MB per second of run: of the periods the run had, ``run_s``, which is
-  shorter than ``--duration`` when the run ended early) and the time to read it back (rig.logs.mcaplog.read_log)
-  and to build `rig report`'s figures from it (no plots).
+  shorter than ``--duration`` when the run ended early), the time to read every raw frame
+  back (``read_frames_s``: rig.logs.scan.count_frames, which counts the rx frames logged in
+  constant memory; read_log would hold every record, ~290 MB per minute of run) and to build
+  `rig report`'s figures from it (no plots).
 
 Targets (issue 13): 0 frames lost after join; p99 <= 250 us; <= 1 deadline miss in 10^4
 periods; RSS growth <= 50 MB; log <= 0.35 MB/s; `rig report` of an hour's log <= 120 s.
@@ -44,8 +46,8 @@ def rss_mb() -> float:
 
 def soak(duration: float, controller: str = "I", log: str | None = None, progress=None,
          sensor_timeout: int = 10) -> dict:
-    from rig.logs.mcaplog import read_log
     from rig.logs.report import build_report
+    from rig.logs.scan import count_frames
     from rig.loop.run import RunConfig, execute
 
     tmpdir = None
@@ -69,10 +71,8 @@ def soak(duration: float, controller: str = "I", log: str | None = None, progres
     peak_before_read = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     size = Path(summary.get("log") or log).stat().st_size
     t1 = time.monotonic()
-    data = read_log(summary.get("log") or log)
+    rx_logged = count_frames(summary.get("log") or log).get("rx", 0)
     read_s = time.monotonic() - t1
-    rx_logged = sum(1 for f in data.frames if f.direction == "rx")
-    del data
     t2 = time.monotonic()
     try:
         build_report(summary.get("log") or log, plots=False)
@@ -105,7 +105,7 @@ def soak(duration: float, controller: str = "I", log: str | None = None, progres
         "rss_peak_mb_with_read": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, 1),
         "run_s": round(periods / rate, 2),
         "log_mb": round(size / 1e6, 2), "log_mb_per_s": round(size / 1e6 / max(periods / rate, 1e-9), 3),
-        "read_log_s": round(read_s, 2), "report_s": report_s,
+        "read_frames_s": round(read_s, 2), "report_s": report_s,
         "load_average": os.getloadavg(),
     }
     if tmpdir is not None:

@@ -17,7 +17,7 @@ from mcap.reader import make_reader
 from rig import CORNERS
 from rig.logs.mcaplog import McapLog, read_log, read_log_stock
 from rig.logs.report import history_from_log, log_saturation, report_keys
-from rig.logs.scan import Scan, read_columns
+from rig.logs.scan import Scan, count_frames, read_columns
 
 ROOT = Path(__file__).resolve().parent.parent
 GOLDEN = ROOT / "tests" / "golden" / "replay_I_random.mcap"  # hex data, uncompressed chunks
@@ -90,6 +90,14 @@ def test_every_record_written_is_read_back(tmp_path, process):
     scan = Scan(path)
     assert sum(len(b) for batches in scan.chunks() for b in batches) == sum(stock.values())
     assert scan.indexed_chunks > 20 and scan.walked_chunks == 0  # every chunk through its index
+
+
+def test_frames_counted_by_direction_in_a_stream(tmp_path):
+    path = tmp_path / "rb.mcap"
+    _write_log(path, n=700)
+    frames = read_log_stock(path).frames
+    assert count_frames(path) == {"rx": 5 * 700, "tx": 3 * 700}
+    assert count_frames(path)["rx"] == sum(1 for f in frames if f.direction == "rx")
 
 
 def test_topics_not_asked_for_are_counted_not_lost(tmp_path):

@@ -325,7 +325,7 @@ class McapLog:
 
 
 # -- reader -------------------------------------------------------------------------------
-@dataclass
+@dataclass(slots=True)
 class RawFrame:
     """One logged CAN frame: log time ``t`` [s], bus ``timestamp`` [s], id, data, direction."""
 

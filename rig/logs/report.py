@@ -76,7 +76,12 @@ def history_from_log(data: LogData | LogColumns) -> dict[str, np.ndarray]:
         if key not in cols.columns.get(topic, {}):
             return np.zeros(at.size)
         col = np.asarray(cols.columns[topic][key], dtype=float)
-        out = col[at] if col.size else np.zeros(at.size)
+        if not col.size:
+            return np.zeros(at.size)
+        if at.size and at[-1] - at[0] + 1 == at.size and np.all(np.diff(at) == 1):
+            out = col[at[0]:at[-1] + 1]  # the usual case: consecutive records, a view (no copy)
+        else:
+            out = col[at]
         return out if ok is None else np.where(ok, out, 0.0)
 
     steps = step[rows]

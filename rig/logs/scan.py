@@ -325,6 +325,23 @@ def loads_many(payloads: list[bytes], what: str = "") -> list[Any]:
     return out
 
 
+def count_frames(path: str | Path) -> dict[str, int]:
+    """Raw frames of a log by direction (``rx``, ``tx``; every ``/can/`` topic), each frame
+    decoded, a chunk at a time: constant memory for a log of any length (read_log holds every
+    record: about 290 MB per minute of a 500 Hz run)."""
+    from rig.logs.mcaplog import check_readable
+
+    check_readable(path)
+    out: dict[str, int] = {}
+    for batches in Scan(path).chunks():
+        for b in batches:
+            if b.channel.topic.startswith("/can/"):
+                for rec in loads_many(b.payloads(), b.channel.topic):
+                    d = rec.get("direction", "") if isinstance(rec, dict) else ""
+                    out[d] = out.get(d, 0) + 1
+    return out
+
+
 # -- columns ----------------------------------------------------------------------------------
 @dataclass
 class LogColumns:

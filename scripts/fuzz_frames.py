@@ -45,6 +45,7 @@ import can  # noqa: E402
 
 from rig.wire import protection as e2e  # noqa: E402
 from rig.wire.codec import DROP_REASONS, Codec  # noqa: E402
+from rig.wire.protection import COUNTER_MASK, counter_delta, next_counter  # noqa: E402
 
 CATEGORIES = ("valid", "bad_crc", "wrong_length", "unknown_id", "remote_frame", "error_frame", "extended_id",
               "bad_enum", "counter_skip", "counter_repeat", "replay", "stale")
@@ -67,7 +68,7 @@ class Stream:
         return self.codec.encode(self.name, self.values(), counter)
 
     def valid(self):
-        c = 0 if self.ref is None else (self.ref + 1) & 0xF
+        c = 0 if self.ref is None else next_counter(self.ref)
         self.ref = c
         msg = self._frame(c)
         if len(self.captured) < 64:
@@ -84,11 +85,11 @@ class Stream:
     def skip(self):
         if self.ref is None:
             return self.valid()
-        self.ref = (self.ref + self.rng.randint(2, 15)) & 0xF
+        self.ref = (self.ref + self.rng.randint(2, COUNTER_MASK)) & COUNTER_MASK
         return self._frame(self.ref), "counter_skip"
 
     def stale(self):
-        c = 0 if self.ref is None else (self.ref + 1) & 0xF
+        c = 0 if self.ref is None else next_counter(self.ref)
         self.ref = c  # a stale frame still moves the reference (authentic, only late)
         return self._frame(c), "stale"
 
@@ -101,7 +102,7 @@ class Stream:
         if self.ref is None:
             self.ref = c
             return msg, "accepted"
-        delta = (c - self.ref) & 0xF
+        delta = counter_delta(self.ref, c)
         if delta == 0:
             return msg, "counter_repeat"
         self.ref = c

@@ -1,6 +1,8 @@
 """E2E layer (rig.wire.protection): CRC-8 SAE J1850 table and data-ID scheme, cross-checked with crccheck."""
 from __future__ import annotations
 
+import re
+
 import pytest
 from crccheck.crc import Crc8SaeJ1850
 from hypothesis import given, settings
@@ -55,6 +57,23 @@ def test_counter_helpers_wrap_at_16():
     assert e2e.counter_delta(15, 0) == 1
     assert e2e.counter_delta(3, 3) == 0
     assert e2e.counter_delta(3, 5) == 2
+    assert e2e.counter_of(17) == 1 and e2e.counter_of(15) == 15
+
+
+def test_the_counter_modulus_is_the_dbc_counter_length_and_the_codec_refuses_another(tmp_path):
+    from rig import DBC_PATH
+    from rig.wire.codec import Codec, load_database
+
+    db = load_database()
+    lengths = {m.name: m.get_signal_by_name("COUNTER").length for m in db.messages}
+    assert set(lengths.values()) == {e2e.COUNTER_BITS} and e2e.COUNTER_MODULO == 2 ** e2e.COUNTER_BITS
+    text = DBC_PATH.read_text()
+    narrow = re.sub(r"SG_ COUNTER : (\d+)\|4@", r"SG_ COUNTER : \1|3@", text, count=1)  # a 3-bit counter
+    assert narrow != text
+    path = tmp_path / "narrow.dbc"
+    path.write_text(narrow)
+    with pytest.raises(CodecError, match="COUNTER: must be a 4-bit"):
+        Codec(path)
 
 
 class _Conv:

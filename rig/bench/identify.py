@@ -41,6 +41,7 @@ from rig.errors import RigError
 from rig.inputs import load_lag_result  # noqa: F401 (its home is light, for rig run's checks)
 from rig.logs.mcaplog import McapLog
 from rig.wire.codec import Codec
+from rig.wire.protection import COUNTER_MODULO, counter_delta, counter_of
 
 # Table 4.4 of the chapter: response lag [ms] per transition.
 CHAPTER_TABLE_4_4_MS = {
@@ -183,7 +184,7 @@ class BenchSession:
         self._send("RIG_HEARTBEAT", {"MODE": mode})
         if rod is not None:
             self._send("RIG_DRIVE_CMD", {"POST_SETPOINT_FL": rod})
-        self._send("RIG_DAMPER_CMD", {"COIL_CURRENT_FL": current, "SAMPLE_ECHO": echo % 16})
+        self._send("RIG_DAMPER_CMD", {"COIL_CURRENT_FL": current, "SAMPLE_ECHO": counter_of(echo)})
 
     def _check_stop(self) -> None:
         if self.stop_signal is not None:
@@ -328,7 +329,7 @@ class BenchSession:
                     f"bench stopped answering at t={k / self.rate:.2f} s: no BENCH_FORCE for "
                     f"{self.sample_timeout:g} s ({self._shaker_text()})"
                 )
-            step = (frame.counter - last_counter) % 16 or 16
+            step = counter_delta(last_counter, frame.counter) or COUNTER_MODULO
             last_counter = frame.counter
             lost += step - 1
             k += step

@@ -15,12 +15,10 @@ import numpy as np
 
 from rig import CORNERS
 from rig.errors import RigError
+from rig.logs.history import MEASURED, RunHistory
 from rig.logs.mcaplog import LogData
 from rig.logs.metrics import Series, active_corners, corner_metrics, psd, response
 from rig.logs.scan import LogColumns, columns_from_records, read_columns
-
-SIGNAL_KEYS = {"post_disp": "POST_DISP", "body_accel": "BODY_ACCEL", "deflection": "DEFLECTION",
-               "tyre_load": "TYRE_LOAD", "wheel_accel": "WHEEL_ACCEL"}
 
 
 def _columns(data: LogData | LogColumns) -> LogColumns:
@@ -45,16 +43,16 @@ def _lookup(ids: np.ndarray, wanted: np.ndarray) -> tuple[np.ndarray, np.ndarray
 
 def report_keys() -> dict[str, list[str]]:
     """The keys of each topic that :func:`history_from_log` and :func:`log_saturation` use."""
-    sample = ["sample", *(f"{key}_{c}" for key in SIGNAL_KEYS.values() for c in CORNERS)]
+    sample = ["sample", *(f"{key}_{c}" for key in MEASURED.values() for c in CORNERS)]
     sample += [s for s in _daq_ends() if s not in sample]
     return {"sample": sample,
             "command": ["kind", "step", "sample", *(f"{q}_{c}" for q in ("current", "drive") for c in CORNERS)],
             "force": ["sample", *CORNERS]}
 
 
-def history_from_log(data: LogData | LogColumns) -> dict[str, np.ndarray]:
+def history_from_log(data: LogData | LogColumns) -> RunHistory:
     """RUN-time series from a log (read with :func:`rig.logs.scan.read_columns`, or every
-    record with read_log), keyed like rig.loop.shell.LoopResult.history: one entry per
+    record with read_log) in the loop's layout (rig.logs.history.RunHistory, numpy arrays): one entry per
     ``/rig/command`` record of kind ``sample`` with a step >= 0 whose sample was logged (the
     last ``/rig/sample`` record of that number); a key no record of its topic has reads 0."""
     cols = _columns(data)
@@ -87,12 +85,12 @@ def history_from_log(data: LogData | LogColumns) -> dict[str, np.ndarray]:
     steps = step[rows]
     h: dict[str, np.ndarray] = {"t": steps / rate, "step": steps.astype(np.int64)}
     for c in CORNERS:
-        for q, key in SIGNAL_KEYS.items():
+        for q, key in MEASURED.items():
             h[f"{q}_{c}"] = take("sample", f"{key}_{c}", s_rows)
         h[f"current_{c}"] = take("command", f"current_{c}", rows)
         h[f"drive_{c}"] = take("command", f"drive_{c}", rows)
         h[f"force_{c}"] = take("force", c, f_idx, f_found)
-    return h
+    return RunHistory(rate, h)
 
 
 @functools.cache

@@ -51,14 +51,11 @@ def corner_params(plant: str, corner: str) -> QuarterCarParams:
 
 class CurrentBelief(LagLine):
     """The loop's belief of the coil current [A]: commanded currents through the driver's
-    dead time + first-order lag (controllers.lag.LagLine); ``current`` is the belief now."""
+    dead time + first-order lag (controllers.lag.LagLine: ``push`` a command, ``step`` gives
+    the belief now); ``i0`` [A] the current believed at the start."""
 
     def __init__(self, lag: LagParams, dt: float, i0: float = 0.0):
         super().__init__(lag, dt, i0)
-
-    @property
-    def current(self) -> float:
-        return self.y
 
 
 @dataclass

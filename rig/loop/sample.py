@@ -16,13 +16,13 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 from rig import CORNERS
+from rig.wire.protection import COUNTER_MODULO, counter_delta
 
 if TYPE_CHECKING:
     from rig.wire.codec import Frame
 
 DAQ_FRAMES = ("DAQ_POST", "DAQ_DEFLECTION", "DAQ_ACCEL_WHEEL", "DAQ_TYRE_LOAD", "DAQ_ACCEL_BODY")
 LAST_FRAME = "DAQ_ACCEL_BODY"
-COUNTER_MOD = 16
 
 # measurement name per corner -> DBC signal prefix (values in SI from the codec)
 SIGNALS = {
@@ -117,7 +117,7 @@ class SampleAssembler:
         if self._last_counter is None:
             gap = 1
         else:
-            gap = (counter - self._last_counter) % COUNTER_MOD or COUNTER_MOD
+            gap = counter_delta(self._last_counter, counter) or COUNTER_MODULO
         self._index += gap
         skipped = gap - 1
         self.skipped += skipped

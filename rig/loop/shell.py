@@ -174,7 +174,7 @@ class RigLoop:
         self._t = 0.0  # time of the frame being handled (for events raised inside decode)
         self._out: Output | None = None  # the core's last output
         self.codec.on_integrity = self._integrity_fault
-        self.history = RunHistory()  # filled while options.keep_history
+        self.history = RunHistory(rate)  # filled while options.keep_history
 
     def now(self) -> float:
         """Loop time [s] on the bus's time base (epoch), monotonic."""
@@ -232,7 +232,7 @@ class RigLoop:
     def _run_sample(self, sample: Sample, cmd: Command) -> None:
         opts = self.options
         if opts.keep_history:
-            self.history.append(cmd.step, cmd.step * self.period, sample.values, cmd.currents, cmd.forces, cmd.drive)
+            self.history.append(cmd.step, sample.values, cmd.currents, cmd.forces, cmd.drive)
         elif opts.running_metrics is not None:
             v = sample.values
             opts.running_metrics.add({f"{q}_{c}": v[f"{Q}_{c}"] for c in opts.running_metrics.corners

@@ -44,6 +44,7 @@ import can
 from rig.errors import BusError
 from rig.plant.sim import STATUS_SIGNALS, Plant
 from rig.wire.codec import Codec
+from rig.wire.protection import counter_of
 
 STEP_MARGIN_S = 0.0003
 DRIVE, ANSWER = 1, 2  # `PlantRunner.handle` results
@@ -141,7 +142,7 @@ class PlantRunner:
         if aid == self._dmp_id:
             plant.on_damper_cmd(fr.values)
             self._last_cmd_n = plant.n if self._early is None else plant.n - 1  # the tick's sample
-            want = plant.n % 16 if self._early is None else self._early
+            want = counter_of(plant.n) if self._early is None else self._early
             if fr.values["SAMPLE_ECHO"] == want:
                 self._answered = True
                 return ANSWER
@@ -163,7 +164,7 @@ class PlantRunner:
         """Encode the frames of the plant's current sample (sent by `send_sample`). DAQ (and
         bench) frames carry the sample counter, the status frames their own rolling one."""
         plant = self.plant
-        frames = self._sample_encoder(plant.sample_live(), plant.n % 16)
+        frames = self._sample_encoder(plant.sample_live(), counter_of(plant.n))
         for name, values in plant.status_values():
             frames.append(self._status_encoders[name](values))
         n = plant.n
@@ -294,7 +295,7 @@ class PlantRunner:
                     if got == DRIVE and not stepped and self.early_steps and plant.can_step_early():
                         # the tick's drive is in and its damper command cannot act before
                         # t_{n+1}: step and encode now, while the controller computes
-                        self._early = plant.n % 16
+                        self._early = counter_of(plant.n)
                         self.early_count += 1
                         plant.step_early()
                         self.encode_sample()

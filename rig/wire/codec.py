@@ -47,7 +47,14 @@ import cantools
 
 from rig import CORNERS, DBC_PATH
 from rig.errors import CodecError
-from rig.wire.protection import CRC8_TABLE, XOR_OUT, crc_byte_index, data_id_register
+from rig.wire.protection import (
+    COUNTER_BITS,
+    COUNTER_MASK,
+    CRC8_TABLE,
+    XOR_OUT,
+    crc_byte_index,
+    data_id_register,
+)
 
 COUNTER_SIGNAL = "COUNTER"
 CRC_SIGNAL = "CRC"
@@ -251,7 +258,7 @@ def _raw_lines(spec: _Spec, args: dict[str, str], tag: str) -> tuple[list[str], 
 
 def _frame_lines(spec: _Spec, raw: str, tag: str, out: str) -> list[str]:
     """Generated lines that finish frame `spec` from its raw dict ``raw`` into the
-    can.Message ``out``: COUNTER (``counter % 16`` when given, else the message's rolling
+    can.Message ``out``: COUNTER (``counter`` mod 16 when given, else the message's rolling
     counter in ``tx_next``, which continues after it either way), cantools' compiled layouts
     (bitstruct) pack, then the CRC byte, the E2E CRC-8 (rig.wire.protection) of the data ID and every
     other payload byte; the Message built without ``__init__`` where ``_FAST_MESSAGE``
@@ -259,8 +266,8 @@ def _frame_lines(spec: _Spec, raw: str, tag: str, out: str) -> list[str]:
     L = ["    if counter is None:",
          f"        k = tx_next[{spec.name!r}]",
          "    else:",
-         "        k = counter & 0xF",
-         f"    tx_next[{spec.name!r}] = (k + 1) & 0xF",
+         f"        k = counter & {COUNTER_MASK}",
+         f"    tx_next[{spec.name!r}] = (k + 1) & {COUNTER_MASK}",
          f"    {raw}[{COUNTER_SIGNAL!r}] = k"]
     be, le = f"be{tag}", f"le{tag}"
     if spec.be_fmt is None:
@@ -385,7 +392,7 @@ def _decode_function(spec: _Spec, codec: Codec):
           "    if now is not None and now - timestamp > spec.max_age:",
           f"        return drop('stale', {spec.name!r})",
           "    if last is not None:",
-          "        delta = (counter - last) & 0xF",
+          f"        delta = (counter - last) & {COUNTER_MASK}",
           "        if delta == 0:",
           f"            return resync('counter_repeat', {spec.name!r}, {spec.frame_id}, timestamp)",
           "        if delta > codec.max_counter_delta:",
@@ -473,8 +480,9 @@ class Codec:
             if required not in signals:
                 raise CodecError(f"{name}: every rig frame needs a {required} signal")
         counter = signals[COUNTER_SIGNAL]
-        if counter.length != 4 or counter.is_signed or counter.conversion.scale != 1:
-            raise CodecError(f"{name}.{COUNTER_SIGNAL}: must be a 4-bit unsigned unscaled signal")
+        if counter.length != COUNTER_BITS or counter.is_signed or counter.conversion.scale != 1:
+            raise CodecError(f"{name}.{COUNTER_SIGNAL}: must be a {COUNTER_BITS}-bit unsigned unscaled signal "
+                             "(rig.wire.protection.COUNTER_BITS)")
         spec = _Spec()
         spec.name, spec.frame_id, spec.length = name, message.frame_id, message.length
         spec.message, spec.is_fd = message, bool(message.is_fd)
@@ -595,7 +603,7 @@ class Codec:
     def encode(self, name: str, values: Mapping[str, float | str], counter: int | None = None) -> can.Message:
         """Frame ``name`` from SI ``values`` (missing signals 0), with COUNTER and CRC filled.
 
-        COUNTER is ``counter % 16`` when given (e.g. the DAQ sample counter), else this codec's
+        COUNTER is ``counter`` mod 16 (rig.wire.protection) when given (e.g. the DAQ sample counter), else this codec's
         own rolling counter of the message; either way the rolling counter continues after it.
         Values are clipped to the DBC range; NaN, an unknown signal or an unknown choice raise
         CodecError. The same as ``encoder(name, tuple(values))(values.values(), counter)``.

@@ -6,7 +6,10 @@ The scheme is in the manner of AUTOSAR E2E profile 1 (dbc/rig.dbc, network comme
   (check value 0x4B for b"123456789").
 - The data ID is the 11-bit frame ID as 2 bytes, little endian, prepended to the payload.
 - The CRC covers the data ID and then every payload byte except the CRC byte itself.
-- COUNTER is 4 bits, +1 (mod 16) per frame sent; receivers drop a repeated or skipped value.
+- COUNTER is 4 bits (COUNTER_BITS, the DBC's COUNTER signals: the codec refuses another length),
+  +1 (mod COUNTER_MODULO = 16) per frame sent; receivers drop a repeated or skipped value.
+  This module is the one home of that modulus (:func:`counter_of`, :func:`next_counter`,
+  :func:`counter_delta`, COUNTER_MASK for generated code).
 
 The codec (rig.wire.codec) finds the CRC byte from the DBC's ``CRC`` signal with
 :func:`crc_byte_index`, which refuses a CRC that is not one whole byte.
@@ -18,7 +21,10 @@ from rig.errors import CodecError
 POLY = 0x1D
 INIT = 0xFF
 XOR_OUT = 0xFF
-COUNTER_MODULO = 16
+COUNTER_BITS = 4
+"""Length of every frame's COUNTER signal in dbc/rig.dbc (rig.wire.codec checks each message)."""
+COUNTER_MODULO = 1 << COUNTER_BITS
+COUNTER_MASK = COUNTER_MODULO - 1
 
 
 def _make_table(poly: int = POLY) -> bytes:
@@ -109,6 +115,11 @@ def crc_byte_index(signal, length: int, message_name: str = "?") -> int:
     if not 0 <= index < length:
         raise CodecError(f"{where}: the CRC byte {index} is outside the {length}-byte frame")
     return index
+
+
+def counter_of(n: int) -> int:
+    """The COUNTER value of the n-th frame or sample (n mod 16)."""
+    return n % COUNTER_MODULO
 
 
 def next_counter(counter: int) -> int:

@@ -17,7 +17,9 @@ import sys
 from rig.errors import RigError
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(only: tuple[str, ...] | None = None) -> argparse.ArgumentParser:
+    """The `rig` parser with every module of rig/commands/ (``only``: just those, e.g. the
+    plant process's ``("plant",)``, which then skips importing the design studies)."""
     parser = argparse.ArgumentParser(
         prog="rig",
         description="Hardware-in-the-loop rig controller for an MR-damped car on a 4-post shaker.",
@@ -29,6 +31,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     for info in sorted(pkgutil.iter_modules(commands_pkg.__path__), key=lambda i: i.name):
         if info.name.startswith("_") or info.ispkg:  # packages (design/) hold sub-subcommands
+            continue
+        if only is not None and info.name not in only:
             continue
         module = importlib.import_module(f"rig.commands.{info.name}")
         module.register(sub)
@@ -66,8 +70,8 @@ def main(argv: list[str] | None = None) -> int:
     return code
 
 
-def _main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+def _main(argv: list[str] | None = None, only: tuple[str, ...] | None = None) -> int:
+    parser = build_parser(only)
     args = parser.parse_args(argv)
     try:
         old = signal.signal(signal.SIGTERM, _sigterm)

@@ -203,21 +203,9 @@ def remove_channel(channel: str) -> None:
 def _main(argv: list[str]) -> int:
     """``python -m rig.plant.process plant ARGS``: `rig plant` without importing every other
     subcommand of the CLI (the design studies take seconds to import)."""
-    import argparse
+    from rig import cli
 
-    from rig.commands import plant as plant_cmd
-
-    parser = argparse.ArgumentParser(prog="rig")
-    sub = parser.add_subparsers(dest="command")
-    plant_cmd.register(sub)
-    args = parser.parse_args(argv)
-    try:
-        return int(args.func(args) or 0)
-    except RigError as exc:
-        print(f"rig plant: error: {exc}", file=sys.stderr)
-        return 1
-    except KeyboardInterrupt:
-        return 130
+    return cli._main(argv, only=("plant",))
 
 
 if __name__ == "__main__":

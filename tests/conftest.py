@@ -9,28 +9,7 @@ from pathlib import Path
 import can
 import pytest
 from bus_params import BUS_SPECS, fresh_spec
-
-
-def _children(pid: int) -> set[int]:
-    """PIDs of live (non-zombie) direct and indirect children of pid, read from /proc."""
-    parents: dict[int, int] = {}
-    for entry in Path("/proc").iterdir():
-        if not entry.name.isdigit():
-            continue
-        try:
-            stat = (entry / "stat").read_text()
-        except OSError:
-            continue
-        fields = stat[stat.rfind(")") + 2 :].split()
-        if fields[0] == "Z":
-            continue
-        parents[int(entry.name)] = int(fields[1])
-    found: set[int] = set()
-    frontier = {pid}
-    while frontier:
-        frontier = {child for child, parent in parents.items() if parent in frontier} - found
-        found |= frontier
-    return found
+from procs import descendants
 
 
 def _is_resource_tracker(pid: int) -> bool:
@@ -44,7 +23,7 @@ def _is_resource_tracker(pid: int) -> bool:
 
 
 def _leaked_since(before: set[int]) -> set[int]:
-    return {pid for pid in _children(os.getpid()) - before if not _is_resource_tracker(pid)}
+    return {pid for pid in set(descendants(os.getpid())) - before if not _is_resource_tracker(pid)}
 
 
 @pytest.fixture(params=BUS_SPECS)
@@ -56,7 +35,7 @@ def bus_spec(request) -> str:
 @pytest.fixture(autouse=True)
 def no_leaked_processes():
     """A test must end every process it starts (the guide: tests clean up what they start)."""
-    before = _children(os.getpid())
+    before = set(descendants(os.getpid()))
     yield
     deadline = time.monotonic() + 2.0
     leaked = _leaked_since(before)

@@ -14,34 +14,14 @@ import sys
 import time
 from pathlib import Path
 
+from procs import gone, plant_child
+
 from rig.logs.mcaplog import read_log
 from rig.logs.report import build_report
 from rig.plant.process import remove_channel
 
 RIG = [sys.executable, "-m", "rig.cli"]
 GUARD_S = 120.0  # only so a broken build fails instead of hanging; never asserted on
-
-
-def descendants(pid: int) -> dict[int, str]:
-    """Live descendants of pid -> their command line."""
-    parents, cmds = {}, {}
-    for entry in Path("/proc").iterdir():
-        if not entry.name.isdigit():
-            continue
-        try:
-            stat = (entry / "stat").read_text()
-            cmd = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode()
-        except OSError:
-            continue
-        fields = stat[stat.rfind(")") + 2:].split()
-        if fields[0] != "Z":
-            parents[int(entry.name)] = int(fields[1])
-            cmds[int(entry.name)] = cmd
-    found, frontier = set(), {pid}
-    while frontier:
-        frontier = {c for c, p in parents.items() if p in frontier} - found
-        found |= frontier
-    return {p: cmds[p] for p in found}
 
 
 def start_run(tmp_path, *extra):
@@ -58,19 +38,9 @@ def wait_running(proc, log: Path, min_bytes: int = 60_000) -> int:
     while time.monotonic() < end:
         assert proc.poll() is None, proc.stderr.read()
         if log.exists() and log.stat().st_size > min_bytes:
-            plants = [p for p, cmd in descendants(proc.pid).items() if "rig.plant.process plant" in cmd]
-            assert len(plants) == 1
-            return plants[0]
+            return plant_child(proc.pid)
         time.sleep(0.05)
     raise AssertionError("run did not start logging")
-
-
-def gone(pid: int) -> bool:
-    try:
-        stat = Path(f"/proc/{pid}/stat").read_text()
-    except OSError:
-        return True
-    return stat[stat.rfind(")") + 2:].split()[0] == "Z"
 
 
 def test_plant_killed_mid_run_goes_safe_with_a_clear_message(tmp_path):

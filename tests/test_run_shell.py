@@ -18,6 +18,7 @@ import time
 from pathlib import Path
 
 import pytest
+from procs import descendants, gone, plant_child
 
 from rig.bus.vbus import channel_dir
 from rig.logs.mcaplog import read_log
@@ -26,32 +27,6 @@ from rig.plant.process import fresh_channel, remove_channel
 ROOT = Path(__file__).resolve().parent.parent
 RIG = [sys.executable, "-m", "rig.cli"]
 GUARD_S = 180.0  # only so a broken build fails instead of hanging
-
-
-def gone(pid: int) -> bool:
-    try:
-        stat = Path(f"/proc/{pid}/stat").read_text()
-    except OSError:
-        return True
-    return stat[stat.rfind(")") + 2:].split()[0] == "Z"
-
-
-def plant_child(pid: int) -> int:
-    """The one `rig plant` child of ``pid`` (its other child is the log writer process)."""
-    plants = [k for k in children(pid)
-              if b"plant" in Path(f"/proc/{k}/cmdline").read_bytes().split(b"\0")[2:4]]
-    assert len(plants) == 1, plants
-    return plants[0]
-
-
-def children(pid: int) -> list[int]:
-    out = []
-    for task in Path(f"/proc/{pid}/task").iterdir():
-        try:
-            out += [int(x) for x in (task / "children").read_text().split()]
-        except OSError:
-            pass
-    return out
 
 
 class BenchPlant:
@@ -201,8 +176,8 @@ def test_sigterm_while_the_plant_starts_leaves_nothing_behind(tmp_path):
         _wait_for(proc, r"starting virtual plant")
         end = time.monotonic() + GUARD_S
         while plant is None and time.monotonic() < end:
-            kids = children(proc.pid)
-            plant = kids[0] if kids else None
+            plant = next((p for p, cmd in descendants(proc.pid).items()
+                          if "rig.plant.process plant" in cmd), None)
             time.sleep(0.01)
         proc.send_signal(signal.SIGTERM)
         _out, err = proc.communicate(timeout=GUARD_S)

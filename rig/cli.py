@@ -1,9 +1,11 @@
 """`rig` command line. Subcommands are modules in rig/commands/, each with
 ``register(subparsers)``; adding a command means adding a module, not editing this file.
 User errors (RigError) end as one line on stderr and exit 1; argparse errors exit 2.
-SIGTERM is handled as SIGINT (KeyboardInterrupt, exit 130) so every command's ``finally``
-runs (logs closed, started processes ended); `rig run` handles both itself for an orderly
-ramp-down. A closed stdout (``rig busload | head``) ends quietly.
+SIGTERM is handled as SIGINT (a KeyboardInterrupt) so every command's ``finally`` runs (logs
+closed, started processes ended); `rig run` and the identification commands handle both
+themselves for an orderly stop. Every command ended by a signal exits 128 + its number, as a
+shell reports it: 130 for SIGINT, 143 for SIGTERM (`signal_exit_code`). A closed stdout
+(``rig busload | head``) ends quietly.
 """
 from __future__ import annotations
 
@@ -49,6 +51,14 @@ def version() -> str:
         return "unknown"
 
 
+def signal_exit_code(signame: str | None) -> int:
+    """128 + the number of the signal named ``signame`` (SIGINT when unknown or None)."""
+    try:
+        return 128 + int(signal.Signals[signame or "SIGINT"])
+    except KeyError:
+        return 128 + int(signal.SIGINT)
+
+
 def _sigterm(signum, _frame) -> None:
     raise KeyboardInterrupt(signal.Signals(signum).name)
 
@@ -82,9 +92,9 @@ def _main(argv: list[str] | None = None, only: tuple[str, ...] | None = None) ->
     except RigError as exc:
         print(f"rig {args.command}: error: {exc}", file=sys.stderr)
         return 1
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:  # Ctrl-C (no name) or _sigterm's KeyboardInterrupt("SIGTERM")
         print(f"rig {args.command}: interrupted", file=sys.stderr)
-        return 130
+        return signal_exit_code(str(exc) or None)
     except BrokenPipeError:
         # the reader of stdout went away (| head): nothing more to say, and no traceback
         # from the interpreter's own flush at exit

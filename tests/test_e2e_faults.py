@@ -123,7 +123,7 @@ def test_sigterm_ramps_down_and_closes_the_log(tmp_path):
         if proc.poll() is None:
             proc.kill()
             proc.communicate()
-    assert proc.returncode == 130
+    assert proc.returncode == 143  # 128 + SIGTERM
     summary = json.loads(out)
     assert summary["exit_reason"] == "interrupted"
     data = read_log(log)

@@ -130,7 +130,7 @@ def test_signal_in_the_run_ends_it_within_2_s_with_a_readable_log(bench_plant, t
         if proc.poll() is None:
             proc.kill()
             proc.communicate()
-    assert proc.returncode == 130
+    assert proc.returncode == 128 + sig  # 130 for SIGINT, 143 for SIGTERM
     assert elapsed < 2.0
     assert "interrupted" in out
     data = read_log(log)
@@ -157,7 +157,7 @@ def test_signal_before_the_first_sample_ends_the_run_with_a_readable_log(tmp_pat
             proc.kill()
             proc.communicate()
         remove_channel(channel)
-    assert proc.returncode == 130, err
+    assert proc.returncode == 143, err
     assert elapsed < 2.0
     assert "Traceback" not in err
     data = read_log(log)
@@ -165,7 +165,7 @@ def test_signal_before_the_first_sample_ends_the_run_with_a_readable_log(tmp_pat
 
 
 def test_sigterm_while_the_plant_starts_leaves_nothing_behind(tmp_path):
-    """SIGTERM before the loop exists (the virtual plant is starting): exit 130, one line,
+    """SIGTERM before the loop exists (the virtual plant is starting): exit 143, one line,
     the plant ended, its channel removed, no log written."""
     channel = fresh_channel("start")
     log = tmp_path / "early.mcap"
@@ -185,7 +185,7 @@ def test_sigterm_while_the_plant_starts_leaves_nothing_behind(tmp_path):
         if proc.poll() is None:
             proc.kill()
             proc.communicate()
-    assert proc.returncode == 130, err
+    assert proc.returncode == 143, err
     assert err.strip().splitlines()[-1] == "rig run: interrupted"
     end = time.monotonic() + 5
     while not gone(plant) and time.monotonic() < end:
@@ -368,7 +368,7 @@ def test_a_failed_run_never_replaces_an_existing_log(tmp_path):
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL])
 def test_identification_ended_by_a_signal_leaves_no_plant(tmp_path, sig):
-    """`rig identify-lag` with its own virtual bench: SIGTERM ends it (exit 130, its raw log
+    """`rig identify-lag` with its own virtual bench: SIGTERM ends it (exit 143, its raw log
     closed and readable); kill -9 ends it too, and in both cases the bench plant it started
     ends within 1 s and its channel is removed (the same lifeline as rig run's)."""
     channel = fresh_channel("idk")

@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from controllers.identification import LAG_DEFINITION
+from rig.cli import signal_exit_code
 from rig.logs.live import add_live_options, live_port
 
 BUS_HELP = ("join a bench on this bus INTERFACE:CHANNEL (e.g. socketcan:can0); default: start the "
@@ -214,10 +215,8 @@ class _Bench:
 
 
 def _stopped(kind: str, exc) -> int:
-    import signal
-
     print(f"rig {kind}: {exc}; the bench was left with the damper unpowered, log closed", file=sys.stderr)
-    return 128 + int(getattr(signal, exc.signame, signal.SIGINT))
+    return signal_exit_code(exc.signame)
 
 
 def run_lag(args) -> int:

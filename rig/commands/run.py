@@ -2,8 +2,10 @@
 from __future__ import annotations
 
 import json
+import re
 import sys
 
+from rig.cli import signal_exit_code
 from rig.errors import RigError
 from rig.logs.live import add_live_options, live_port
 from rig.loop.run import RunConfig, execute
@@ -11,7 +13,6 @@ from rig.profiles.drive import DRIVE_SEED
 
 CONTROLLERS = ("passive", "skyhook", "II", "I", "lqg", "smc")
 EXIT_TRIPPED = 3
-EXIT_INTERRUPTED = 130
 
 
 def register(subparsers) -> None:
@@ -110,7 +111,10 @@ def run(args) -> int:
     if summary["exit_reason"] == "completed":
         return 0
     print(f"rig run: error: {summary['message']}", file=sys.stderr)
-    return EXIT_INTERRUPTED if summary["exit_reason"] == "interrupted" else EXIT_TRIPPED
+    if summary["exit_reason"] == "interrupted":  # "interrupted by SIGTERM: ..." (rig.loop)
+        named = re.search(r"\bby (SIG[A-Z]+)", summary.get("message") or "")
+        return signal_exit_code(named.group(1) if named else None)
+    return EXIT_TRIPPED
 
 
 def warn_saturated(command: str, saturated: dict, what: str = "frames") -> None:

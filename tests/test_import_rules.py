@@ -166,6 +166,7 @@ def test_the_rules_catch_violations(tmp_path):
         "controllers/law.py": "import math\n\ndef f():\n    from rig.wire.codec import Codec\n",
     }
     for rel, text in files.items():
+        (tmp_path / rel).parent.mkdir(parents=True, exist_ok=True)
         (tmp_path / rel).write_text(text)
     assert core_violations(tmp_path, "rig.loop.core") == [
         "rig/helper.py:2 imports time (clock code) (through rig.loop.core)",

@@ -30,6 +30,12 @@ def fresh_channel(prefix: str = "run") -> str:
     return f"{prefix}-{os.getpid()}-{secrets.token_hex(3)}"
 
 
+LIFELINE_WAIT_S = 0.5
+"""How long `PlantProcess.stop` waits for the plant to end on its stdin's EOF (it takes
+0.03-0.07 s) before it sends SIGTERM: a signal that races the plant's own exit would end it
+with -15 instead of its orderly 0."""
+
+
 class PlantProcess:
     """A `rig plant` child process. Use as a context manager; ``bus_spec`` names its bus."""
 
@@ -147,6 +153,10 @@ class PlantProcess:
                 if proc.stdin is not None:
                     proc.stdin.close()
             except OSError:
+                pass
+            try:  # it ends on EOF within ~0.1 s: a signal then would only race its exit
+                proc.wait(LIFELINE_WAIT_S)
+            except subprocess.TimeoutExpired:
                 pass
             if proc.poll() is None:
                 try:

@@ -191,3 +191,21 @@ def test_bench_readback_refuses_what_is_not_a_log(tmp_path):
     done = subprocess.run([sys.executable, str(ROOT / "scripts" / "bench_readback.py"), str(bad)],
                           capture_output=True, text=True, timeout=60)
     assert done.returncode == 1 and done.stderr.count("\n") == 1 and "not an MCAP log" in done.stderr
+
+
+def test_history_read_back_is_the_loop_s_own(tmp_path):
+    """A lockstep run's RUN history, read back from its log through the columns, is the one
+    the loop kept as it ran (rig.logs.history.RunHistory), series by series."""
+    from rig.loop.run import RunConfig, execute
+
+    log = tmp_path / "run.mcap"
+    kept: dict = {}
+    s = execute(RunConfig(controller="I", profile="random", duration=2.0, log=str(log)), history_out=kept)
+    assert s["exit_reason"] == "completed"
+    back = history_from_log(read_columns(log, ("sample", "command", "force"), keys=report_keys()))
+    assert set(back) == set(kept) and len(back["t"]) == len(kept["t"]) == s["run_samples"] > 500
+    for key in kept:
+        assert np.allclose(back[key], kept[key], rtol=0, atol=1e-12), key
+    frames = s["frames"]
+    assert read_columns(log, ()).frame_count == (frames["sent"]["total"] + frames["received"]["total"]
+                                                 + frames["discarded_at_start"])

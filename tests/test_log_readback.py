@@ -209,3 +209,14 @@ def test_history_read_back_is_the_loop_s_own(tmp_path):
     frames = s["frames"]
     assert read_columns(log, ()).frame_count == (frames["sent"]["total"] + frames["received"]["total"]
                                                  + frames["discarded_at_start"])
+
+
+def test_report_progress_goes_through_the_file(tmp_path):
+    from rig.logs.report import build_report
+
+    path = tmp_path / "rb.mcap"
+    _write_log(path, n=2000)
+    seen: list[int] = []
+    rep = build_report(path, plots=False, progress=seen.append)
+    assert rep["run_samples"] > 0 and len(seen) > 10
+    assert seen == sorted(seen) and 0.9 * path.stat().st_size < seen[-1] <= path.stat().st_size

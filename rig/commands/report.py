@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import json
-import sys
 
 from rig.logs.report import build_report
 
@@ -36,9 +35,15 @@ def run(args) -> int:
         size = os.stat(args.log).st_size if os.path.isfile(args.log) else 0
     except OSError:
         size = 0
-    if not args.json and size > 50e6:  # progress for a long read only: a bad file is one line
-        print(f"rig report: reading {args.log} ({size / 1e6:.0f} MB)", file=sys.stderr)
-    rep = build_report(args.log, args.out, plots=not args.no_plots)
+    if size > 50e6:  # progress for a long read only (~1 s per 30 MB): a bad file is one line
+        from rig.progress import job
+
+        with job("rig report", total=round(size / 1e6, 1), unit="MB", what=f"reading {args.log}",
+                 json_mode=args.json, digits=0) as bar:
+            rep = build_report(args.log, args.out, plots=not args.no_plots,
+                               progress=lambda n: bar.update(n / 1e6))
+    else:
+        rep = build_report(args.log, args.out, plots=not args.no_plots)
     from rig.commands.run import warn_saturated
 
     warn_saturated("rig report", rep.get("saturated", {}), rep.get("saturated_counted_in", "frames"))

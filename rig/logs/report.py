@@ -8,7 +8,7 @@ Works on a log cut by kill -9 (everything up to the last complete chunk).
 from __future__ import annotations
 
 import functools
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -129,9 +129,11 @@ def log_saturation(data: LogData | LogColumns) -> tuple[dict[str, int], str]:
     return {k: n for k, n in counts.items() if n}, "samples"
 
 
-def build_report(log_path: str | Path, out_dir: str | Path | None = None, plots: bool = True) -> dict:
-    """Read a log, compute metrics, write PNGs to ``out_dir``; return a JSON-able dict."""
-    data = read_columns(log_path, ("sample", "command", "force"), keys=report_keys())
+def build_report(log_path: str | Path, out_dir: str | Path | None = None, plots: bool = True,
+                 progress: Callable[[int], None] | None = None) -> dict:
+    """Read a log, compute metrics, write PNGs to ``out_dir``; return a JSON-able dict.
+    ``progress`` gets the bytes of the log read so far (rig.logs.scan.read_columns)."""
+    data = read_columns(log_path, ("sample", "command", "force"), keys=report_keys(), progress=progress)
     cfg = data.config
     if not cfg:
         raise RigError(f"{log_path}: no run configuration record; not a rig run log")

@@ -109,6 +109,8 @@ class Scan:
         self.walked_chunks = 0
         """chunks read record by record (no usable message index)"""
         self.indexed_chunks = 0
+        self.position = 0
+        """bytes of the file read so far"""
 
     # -- records inside a region ------------------------------------------------------------
     def _definition(self, op: int, buf, body: int, end: int) -> None:
@@ -252,6 +254,7 @@ class Scan:
                 body = f.read(length)
                 if len(body) < length:
                     break
+                self.position = f.tell()
                 if op == OP_MESSAGE_INDEX and pending is not None:
                     try:
                         (cid,) = _U16.unpack_from(body, 0)
@@ -486,7 +489,8 @@ def read_columns(path: str | Path, topics: Iterable[str],
                  progress: Callable[[int], None] | None = None) -> LogColumns:
     """Read the ``/rig/<topic>`` records of ``topics`` into columns (``keys[topic]``: only
     those keys; default every key seen); ``run`` and ``event`` are always read as records.
-    Raw frames are counted, not decoded. ``progress`` gets the chunks read so far."""
+    Raw frames are counted, not decoded. ``progress`` gets the bytes of the file read so far
+    after each chunk."""
     from rig.logs.mcaplog import check_readable
 
     check_readable(path)
@@ -494,7 +498,7 @@ def read_columns(path: str | Path, topics: Iterable[str],
     want = [t for t in topics if t not in ("run", "event")]
     builders = {t: _ColumnBuilder(None if keys is None or t not in keys else keys[t]) for t in want}
     out = LogColumns()
-    for n, batches in enumerate(scan.chunks(), 1):
+    for batches in scan.chunks():
         for b in batches:
             topic = b.channel.topic
             if topic.startswith("/can/"):
@@ -509,7 +513,7 @@ def read_columns(path: str | Path, topics: Iterable[str],
             elif name in builders:
                 builders[name].add(b.log_ns(), loads_many(b.payloads(), topic))
         if progress is not None:
-            progress(n)
+            progress(scan.position)
     out.complete = has_footer(path)
     out.counts = dict(scan.counts)
     out.columns = {t: b.build() for t, b in builders.items()}

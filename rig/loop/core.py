@@ -126,7 +126,7 @@ class Event:
         return {"kind": self.kind, **self.fields}
 
 
-@dataclass
+@dataclass(slots=True)
 class Output:
     """What to do after one input.
 
@@ -217,6 +217,8 @@ class LoopCore:
         self._tick: tuple[float, str] = (0.0, "start")  # time and kind of the last tick (the deadline's base)
         self._modes_reported = 0
         self._trips_reported = 0
+        self._finished = False  # finished and the mode as of the last full output (the hot path's)
+        self._mode = Mode.IDLE
 
     # -- inputs ------------------------------------------------------------------------------
     def start(self, t: float) -> Output:
@@ -243,9 +245,11 @@ class LoopCore:
             self._pull_in(t)
             return self._output(self._changes(name))
         sample = self._assembler.add(frame, t)
-        if sample is None:
-            self._pull_in(t)
-            return self._output(())
+        if sample is None:  # the hot path (4 of a sample's 5 frames): no state but the deadline changed
+            pending = self._assembler.pending
+            if pending and self._deadline > t + self.partial_wait:
+                self._deadline = t + self.partial_wait
+            return Output(self._deadline, self._finished, self._mode, pending)
         return self._answer(sample, t, flushed=False)
 
     def on_drop(self, name: str | None, t: float) -> Output:
@@ -359,21 +363,20 @@ class LoopCore:
             return self._passive_command(sample, safety.mode)
         drive = self.profile[self._step_index]
         self._last_drive = drive
-        meas = [sample.corner(c) for c in CORNERS]
         if self.vehicle is not None:
-            car_currents, car_forces, car_estimates = self.vehicle.step_all(meas)
+            car_currents, car_forces, car_estimates = self.vehicle.step_all([sample.corner(c) for c in CORNERS])
             return Command(Mode.RUN, drive, tuple(car_currents), sample.counter, sample.index,
                            self._step_index, tuple(car_forces), tuple(car_estimates))
         currents: list[float] = []
         forces: list[float] = []
         estimates: list[tuple[float, ...]] = []
-        for m, control in zip(meas, self.controls):
+        for corner, control in zip(CORNERS, self.controls):
             if control is None:  # corner not driven by this plant (quarter: FL only)
                 currents.append(self.idle_current)
                 forces.append(0.0)
                 estimates.append(())
                 continue
-            current, force, estimate = control.step(m)
+            current, force, estimate = control.step(sample.corner(corner))
             currents.append(current)
             forces.append(force)
             estimates.append(estimate)
@@ -403,12 +406,11 @@ class LoopCore:
 
     def _passive_command(self, sample: Sample, mode: Mode) -> Command:
         drive, currents = self._outputs(mode)
-        meas = [sample.corner(c) for c in CORNERS]
         if self.vehicle is not None:
-            estimates = tuple(self.vehicle.passive_all(meas, currents))
+            estimates = tuple(self.vehicle.passive_all([sample.corner(c) for c in CORNERS], currents))
         else:
-            estimates = tuple(() if control is None else control.passive(m, currents[i])
-                              for i, (m, control) in enumerate(zip(meas, self.controls)))
+            estimates = tuple(() if control is None else control.passive(sample.corner(corner), currents[i])
+                              for i, (corner, control) in enumerate(zip(CORNERS, self.controls)))
         return Command(mode, drive, currents, sample.counter, sample.index, -1, (), estimates)
 
     def _frames(self, cmd: Command) -> list[Message]:
@@ -460,5 +462,6 @@ class LoopCore:
 
     def _output(self, events: tuple[Event, ...], frames: Sequence[Message] = (), command: Command | None = None,
                 sample: Sample | None = None, flushed: bool = False) -> Output:
-        return Output(self._deadline, self.finished, self.safety.mode, self._assembler.pending, frames, command,
-                      sample, flushed, events)
+        self._finished = finished = self.finished
+        self._mode = mode = self.safety.mode
+        return Output(self._deadline, finished, mode, self._assembler.pending, frames, command, sample, flushed, events)

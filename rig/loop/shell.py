@@ -192,6 +192,8 @@ class RigLoop:
     def _apply(self, out: Output, t: float, latency_from: float | None = None) -> None:
         """Send, count and log what the core said to do (module doc)."""
         self._out = out
+        if out.command is None and not out.frames and not out.events:
+            return  # most frames: a part of a sample, nothing to do but wait on
         log, stats = self.log, self.stats
         sample, cmd = out.sample, out.command
         sim = sample is not None and log is not None and log.sim_ns is not None

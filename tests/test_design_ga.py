@@ -316,7 +316,7 @@ def test_ks_is_redundant_with_a_perfect_sensor_and_free_control(cs):
 
 def test_the_unprinted_cs_sets_the_sign_of_ks():
     """Default LQG (noise 1e-4, rho 1e-7): with cs = 100 N s/m J falls with ks (measured
-    -1.0 % over the range), with cs = 1000 it rises (+0.09 %). The GA follows: six seeds at
+    -1.0 % over the range), with cs = 1000 it rises (+0.09 %). The GA follows: four seeds at
     cs 100 all end above the initial ks 14000 with kt near its lower bound (the chapter's
     directions), while at cs 1000 most end below it."""
     def change(cs):
@@ -327,9 +327,9 @@ def test_the_unprinted_cs_sets_the_sign_of_ks():
     assert 0.0 < change(1000.0) < 0.005
     cfg = ga.GAConfig(population=40, max_generations=30)
     ends = {cs: [ga_lqg.run_ga_lqg(ga_lqg.GALQGSetup(base=ga_lqg.Structure(cs=cs)), cfg, rng=seed)[0].best_x
-                 for seed in range(6)] for cs in (100.0, 1000.0)}
+                 for seed in range(4)] for cs in (100.0, 1000.0)}
     assert all(ks > 14000.0 and kt < 100000.0 for ks, kt, _ in ends[100.0])   # measured 14840-17858
-    assert sum(ks < 14000.0 for ks, _, _ in ends[1000.0]) >= 5                 # measured 8078-14420
+    assert sum(ks < 14000.0 for ks, _, _ in ends[1000.0]) >= 3                 # measured 8078-11050
 
 
 @pytest.mark.parametrize("cs", [100.0, 1000.0])

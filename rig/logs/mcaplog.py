@@ -52,6 +52,7 @@ from mcap.writer import CompressionType, Writer
 
 from rig import CORNERS
 from rig.errors import RigError
+from rig.logs.scan import RunRecords
 from rig.logs.writer import open_log_file
 
 if TYPE_CHECKING:
@@ -340,7 +341,7 @@ class RawFrame:
 
 
 @dataclass
-class LogData:
+class LogData(RunRecords):
     """Everything in a run log, in write order. ``complete`` is False for a log without footer
     (a killed run); ``records[topic]`` is a list of (t [s], dict)."""
 
@@ -358,22 +359,6 @@ class LogData:
         if not self.counts:
             return len(self.frames)
         return sum(n for t, n in self.counts.items() if t.startswith("/can/"))
-
-    @property
-    def config(self) -> dict:
-        """The run configuration (first ``/rig/run`` record), or {} if it is missing."""
-        for _, rec in self.records.get("run", []):
-            if rec.get("kind") == "config":
-                return rec
-        return {}
-
-    @property
-    def summary(self) -> dict | None:
-        """The run summary (last ``/rig/run`` record), or None for a killed run."""
-        for _, rec in reversed(self.records.get("run", [])):
-            if rec.get("kind") == "summary":
-                return rec
-        return None
 
     def topic(self, name: str) -> list[tuple[float, dict]]:
         """Records of ``/rig/<name>`` (empty list when absent)."""

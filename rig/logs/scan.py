@@ -346,8 +346,30 @@ def count_frames(path: str | Path) -> dict[str, int]:
 
 
 # -- columns ----------------------------------------------------------------------------------
+class RunRecords:
+    """The run's configuration and summary out of a log's ``/rig/run`` records (``records``)."""
+
+    records: dict[str, list[tuple[float, dict]]]
+
+    @property
+    def config(self) -> dict:
+        """The run configuration (first ``/rig/run`` record), or {} if it is missing."""
+        for _, rec in self.records.get("run", []):
+            if rec.get("kind") == "config":
+                return rec
+        return {}
+
+    @property
+    def summary(self) -> dict | None:
+        """The run summary (last ``/rig/run`` record), or None for a killed run."""
+        for _, rec in reversed(self.records.get("run", [])):
+            if rec.get("kind") == "summary":
+                return rec
+        return None
+
+
 @dataclass
-class LogColumns:
+class LogColumns(RunRecords):
     """Chosen ``/rig/`` topics of a log as numpy columns: ``columns[topic][key]`` (float64,
     NaN where a record lacks the key; object arrays for strings and lists) with ``t`` [s] (log
     time). ``records`` holds the small topics (``run``, ``event``) as (t, dict),
@@ -363,20 +385,6 @@ class LogColumns:
     def frame_count(self) -> int:
         """Raw frames in the log (every ``/can/`` topic)."""
         return sum(n for t, n in self.counts.items() if t.startswith("/can/"))
-
-    @property
-    def config(self) -> dict:
-        for _, rec in self.records.get("run", []):
-            if rec.get("kind") == "config":
-                return rec
-        return {}
-
-    @property
-    def summary(self) -> dict | None:
-        for _, rec in reversed(self.records.get("run", [])):
-            if rec.get("kind") == "summary":
-                return rec
-        return None
 
     def column(self, topic: str, key: str) -> np.ndarray:
         """``columns[topic][key]``; NaN of the topic's length when absent (empty when no topic)."""

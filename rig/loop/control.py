@@ -59,8 +59,8 @@ class CurrentBelief(LagLine):
 
 
 @dataclass
-class CornerController:
-    """One corner: estimator + law + inverse (rig.loop.core.CornerControl)."""
+class QuarterCarController:
+    """One corner on its quarter-car model: estimator + law + inverse (a rig.loop.core.CornerControl; FullCarController is the whole-car one)."""
 
     law: ControlLaw
     estimator: SteadyStateEstimator
@@ -182,11 +182,11 @@ def build_controls(controller: str, plant: str = "quarter", rate: float = 500.0,
         law = make_law(LAW_NAMES[controller], damper=bingham, dt=dt, params=params,
                        **(law_options or {}))
         est = SteadyStateEstimator(quarter_car(params, cs=bingham.cs), dt=dt)
-        controls.append(CornerController(law, est, bingham, CurrentBelief(lag, dt, failsafe_current)))
+        controls.append(QuarterCarController(law, est, bingham, CurrentBelief(lag, dt, failsafe_current)))
     return controls
 
 
-def fingerprint(controls: Sequence[CornerController | None]) -> list[dict | None]:
+def fingerprint(controls: Sequence[QuarterCarController | None]) -> list[dict | None]:
     """Everything the commands of a run depend on besides the frames: law parameters, damper,
     lag belief and estimator gain per corner (logged; the golden replay test compares it)."""
     from dataclasses import asdict

@@ -92,7 +92,7 @@ def run(args) -> int:
     if args.scheduler and args.executor != "dask":
         raise ConfigError("--scheduler goes with --executor dask")
     controllers = _list(args.controllers, "controllers")
-    from rig.loop.control import LAW_NAMES
+    from rig.loop import LAW_NAMES
 
     bad = [c for c in controllers if c not in LAW_NAMES]
     if bad:

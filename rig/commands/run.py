@@ -8,10 +8,10 @@ import sys
 from rig.cli import signal_exit_code
 from rig.errors import RigError
 from rig.logs.live import add_live_options, live_port
+from rig.loop import LAW_NAMES
 from rig.loop.run import RunConfig, execute
 from rig.profiles.drive import DRIVE_SEED
 
-CONTROLLERS = ("passive", "skyhook", "II", "I", "lqg", "smc")
 EXIT_TRIPPED = 3
 
 
@@ -21,7 +21,7 @@ def register(subparsers) -> None:
         description="Closed-loop rig run. Without --bus it starts the virtual rig (a `rig plant` "
                     "on a fresh rigvbus channel) and ends it afterwards; with --bus it joins an "
                     "existing bus and plant (e.g. socketcan:can0 on a bench).")
-    p.add_argument("--controller", choices=CONTROLLERS, default="I",
+    p.add_argument("--controller", choices=tuple(LAW_NAMES), default="I",
                    help="control law (default I; smc is the registry's SMC law, the same design as I at its "
                         "default 28 ms lag; with --lag-file both take tau from the file)")
     p.add_argument("--profile", default="random",

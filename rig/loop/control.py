@@ -31,10 +31,7 @@ from controllers.laws.base import Measurement as _Meas
 from controllers.models import quarter_car
 from controllers.params import BinghamParams, FullCarParams, LagParams, QuarterCarParams, damper_preset
 from rig import CORNERS
-
-LAW_NAMES = {"passive": "passive", "skyhook": "skyhook", "II": "controller_ii",
-             "I": "controller_i", "lqg": "lqg", "smc": "smc"}
-"""CLI controller name -> controllers.laws registry name."""
+from rig.loop import LAW_NAMES
 
 
 def corner_params(plant: str, corner: str) -> QuarterCarParams:

@@ -22,7 +22,14 @@ from controllers.params import (
 from rig.config import Field, boolean, choice, integer, load_toml, number, schema_doc, text, validate
 from rig.errors import ConfigError
 
-MODELS = ("quarter", "full", "bench")
+MODEL_REGISTRY: dict[str, str] = {
+    "quarter": "rig.plant.models.quarter:QuarterModel",
+    "full": "rig.plant.models.full:FullModel",
+    "bench": "rig.plant.models.bench:BenchModel",
+}
+"""Plant model name -> ``module:class`` (rig.plant.models.make_model builds it). Registering a
+model is one line here; the config check and `--model`'s choices follow."""
+MODELS = tuple(MODEL_REGISTRY)
 _LAG = LagParams()
 _Q = QuarterCarParams()
 _F = FullCarParams()

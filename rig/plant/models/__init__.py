@@ -10,13 +10,9 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from rig.plant.models.base import PlantModel
-from rig.plant.settings import PlantSettings
+from rig.plant.settings import MODEL_REGISTRY, PlantSettings
 
-REGISTRY: dict[str, str] = {
-    "quarter": "rig.plant.models.quarter:QuarterModel",
-    "full": "rig.plant.models.full:FullModel",
-    "bench": "rig.plant.models.bench:BenchModel",
-}
+REGISTRY = MODEL_REGISTRY
 
 
 def make_model(settings: PlantSettings) -> PlantModel:

@@ -4,6 +4,7 @@ it did not start; bad inputs are one line."""
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 
@@ -56,6 +57,9 @@ def test_iteration_joined_to_a_plant_it_did_not_start_reduces_the_error(quarter_
     assert len(errs) == 3 and res["converged"] is False
     assert errs[-1] < errs[0] and errs[-1] < 25.0
     assert "RMS error" in r.stderr  # the per-iteration table on stderr
+    # each run's progress (rig.progress plain lines through a pipe: "... s (P %)", rising to 100 %)
+    pct = [int(m) for m in re.findall(r"^rig iterate: .*\((\d+) %\)", r.stderr, re.M)]
+    assert pct and max(pct) == 100, r.stderr
     f = read_rpc3(out / "drive_final.rsp")
     assert f.names == ["FL", "FR", "RL", "RR"] and f.units == ["m"] * 4 and f.n == n
     assert abs(f.dt - 0.002) < 1e-12 and f.data[0].tolist() == [0.0] * 4

@@ -37,4 +37,8 @@ def test_short_soak_loses_no_frame():
 
 @pytest.mark.slow
 def test_soak_60_s_loses_no_frame_after_join():
-    check(soak(60))
+    out = soak(60)
+    check(out)
+    # the whole minute: the plant's first full garbage collection (~26 s in) once stalled it
+    # past the loop's sensor timeout on a quiet machine (rig.plant.node freezes the heap now)
+    assert out["exit_reason"] == "completed", out["message"]

@@ -33,6 +33,7 @@ encoded (`Plant.on_reset`). Nothing a frame holds can raise out of the loop.
 """
 from __future__ import annotations
 
+import gc
 import select
 import signal
 import sys
@@ -344,6 +345,11 @@ def serve(plant: Plant, bus_spec: str | None, clock: str, *, lockstep_timeout_s:
     runner = PlantRunner(plant, bus, codec, clock, lockstep_timeout_s=lockstep_timeout_s, spin_s=spin_s,
                          max_samples=max_samples, early_steps=early_steps)
     old = {s: signal.signal(s, runner.stop) for s in (signal.SIGTERM, signal.SIGINT)}
+    # The heap of the imports out of the cyclic collector's sight: its first full collection
+    # (some 26 s into a real-time run at 500 Hz) scanned it all and stalled the plant for over
+    # 20 ms, so the loop tripped on its sensor timeout. What the run allocates is still collected.
+    gc.collect()
+    gc.freeze()
     try:
         print("ready", file=out, flush=True)
         runner.run()

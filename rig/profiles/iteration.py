@@ -242,7 +242,21 @@ class RigSession:
             if first and message.startswith("live view"):
                 self.say(message)
 
-        summary = execute(cfg, progress, on_step, history_out=history)
+        bar = None
+
+        def step(k: int, n: int) -> None:  # one progress line with the ETA per run (rig.progress)
+            nonlocal bar
+            if bar is None:
+                from rig.progress import job
+
+                bar = job("rig iterate", total=(n - 1) / self.s.rate, unit="s", what=drive_file.name)
+            bar.update(k / self.s.rate)
+
+        try:
+            summary = execute(cfg, progress, on_step or step, history_out=history)
+        finally:
+            if bar is not None:
+                bar.close()
         self.runs.append(summary)
         if summary.get("live") and self.s.live_port == 0:
             self.s.live_port = summary["live"]["port"]  # the next runs serve where this one did

@@ -49,6 +49,8 @@ from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Protocol
 
+import numpy as np
+
 from rig import CORNERS
 from rig.loop.safety import Mode, Safety, SafetyLimits, ramp_factor
 from rig.loop.sample import Sample, SampleAssembler
@@ -181,6 +183,25 @@ class CoreCounts:
     late_frames: int
 
 
+class ProfileRows:
+    """The drive profile's rows as tuples of floats [m], converted one row at a time when the
+    core plays it: a list of tuples of an hour at 500 Hz would hold ~440 MB beside the
+    profile's own 58 MB array."""
+
+    __slots__ = ("_rows",)
+
+    def __init__(self, rows: Sequence[Sequence[float]]) -> None:
+        self._rows = np.ascontiguousarray(np.asarray(rows, dtype=float))
+        if self._rows.ndim != 2:
+            raise ValueError(f"drive profile must be rows of post setpoints, got shape {self._rows.shape}")
+
+    def __len__(self) -> int:
+        return len(self._rows)
+
+    def __getitem__(self, index: int) -> tuple[float, ...]:
+        return tuple(self._rows[index].tolist())
+
+
 class LoopCore:
     """Deterministic controller core (module doc). ``profile`` is a sequence of post setpoint
     rows (4 values [m], one per sample); ``controls`` one CornerControl per corner, or None
@@ -195,7 +216,7 @@ class LoopCore:
             raise ValueError(f"need {len(CORNERS)} corner controls, got {len(controls)}")
         if len(profile) == 0:
             raise ValueError("empty drive profile")
-        self.profile = [tuple(float(v) for v in row) for row in profile]
+        self.profile = ProfileRows(profile)
         self.controls = list(controls)
         self.idle_current = float(idle_current)
         self.period = 1.0 / self.config.rate

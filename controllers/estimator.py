@@ -59,11 +59,12 @@ larger for a while; the steady-state filter keeps its gain). One instance per co
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg
 
+from controllers.checks import Rule, checked, finite_positive
 from controllers.discrete import foh
 from controllers.models import QuarterCarModel, quarter_car
 from controllers.params import DEFAULT_DAMPER, BinghamParams, QuarterCarParams, damper_preset
@@ -76,6 +77,7 @@ N_STATES = 5  # quarter-car state + damper force error
 
 
 @dataclass(frozen=True)
+@checked(Rule(finite_positive, "estimator noise {name} must be finite and > 0, got {value}"))
 class EstimatorNoise:
     """Noise parameters (see the module docstring for why these values).
 
@@ -92,12 +94,6 @@ class EstimatorNoise:
     tyre_force: float = 10.0
     force_error: float = 300.0
     force_error_time: float = 0.010
-
-    def __post_init__(self) -> None:
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if not (value > 0.0 and math.isfinite(value)):
-                raise ValueError(f"estimator noise {f.name} must be finite and > 0, got {value}")
 
 
 @dataclass(frozen=True)
@@ -187,15 +183,9 @@ def _nan_check(accel: float, deflection: float, tyre_load: float, x0: float, u: 
         raise ValueError("estimator input is NaN (use predict_only for a missing sample)")
 
 
-class CornerKalman:
-    """Generic time-varying Kalman filter (filterpy.kalman.KalmanFilter) for one corner.
-
-    model: quarter_car(...) of the corner (default corner_model(): Table 4.5 car with the
-    automotive damper's cs; pass corner_model("chapter") for Table 4.5's cs 1317 N s/m); dt [s];
-    noise: EstimatorNoise; hold "foh" or "zoh"; p0 [m^2]: initial displacement variance
-    (velocities 100 p0 [m^2/s^2], force error 1e4 N^2).
-    step(...) returns x[k|k] = [x2, x2-x1, x2', x2'-x1'] as a numpy array.
-    """
+class _CornerFilter:
+    """What both corner filters are built from: the arguments below, discretised once into
+    ``self.corner`` (a DiscreteCorner); each filter sets itself up from it in ``_start``."""
 
     def __init__(
         self,
@@ -203,11 +193,30 @@ class CornerKalman:
         dt: float = DEFAULT_DT,
         noise: EstimatorNoise | None = None,
         hold: str = DEFAULT_HOLD,
-        p0: float = 1e-4,
     ) -> None:
+        self.corner = _build(model, dt, noise, hold)
+        self._start(self.corner)
+
+    def _start(self, c: DiscreteCorner) -> None:
+        raise NotImplementedError
+
+
+class CornerKalman(_CornerFilter):
+    """Generic time-varying Kalman filter (filterpy.kalman.KalmanFilter) for one corner.
+
+    model: quarter_car(...) of the corner (default corner_model(): Table 4.5 car with the
+    automotive damper's cs; pass corner_model("chapter") for Table 4.5's cs 1317 N s/m); dt [s];
+    noise: EstimatorNoise; hold "foh" or "zoh". The class attribute p0 [m^2] is the initial
+    displacement variance (velocities 100 p0 [m^2/s^2], force error 1e4 N^2).
+    step(...) returns x[k|k] = [x2, x2-x1, x2', x2'-x1'] as a numpy array.
+    """
+
+    p0: float = 1e-4
+
+    def _start(self, c: DiscreteCorner) -> None:
         from filterpy.kalman import KalmanFilter
 
-        self.corner = c = _build(model, dt, noise, hold)
+        p0 = self.p0
         kf = KalmanFilter(dim_x=N_STATES, dim_z=3, dim_u=4)
         kf.F = c.F.copy()
         kf.B = np.hstack([c.G - c.G1, c.G1])  # acts on [u_prev, w_prev, u, w]
@@ -258,7 +267,7 @@ class CornerKalman:
         return self.kf.x[:4, 0].copy()
 
 
-class SteadyStateEstimator:
+class SteadyStateEstimator(_CornerFilter):
     """Steady-state Kalman filter for one corner: fixed gain, plain-Python step (~2 us).
 
     Same arguments, API and ordering as CornerKalman, and the same estimates once the generic
@@ -268,14 +277,7 @@ class SteadyStateEstimator:
     with M = (I - K H) F,  N = [(I - K H)(G - G1), (I - K H) G1 - K J, K].
     """
 
-    def __init__(
-        self,
-        model: QuarterCarModel | None = None,
-        dt: float = DEFAULT_DT,
-        noise: EstimatorNoise | None = None,
-        hold: str = DEFAULT_HOLD,
-    ) -> None:
-        self.corner = c = _build(model, dt, noise, hold)
+    def _start(self, c: DiscreteCorner) -> None:
         self.K, self.P = steady_state_gain(c)
         ikh = np.eye(N_STATES) - self.K @ c.H
         M = ikh @ c.F

@@ -13,10 +13,21 @@ import numpy as np
 from controllers.params import FullCarParams, HalfCarParams, QuarterCarParams
 
 
-def _statespace(model, inputs, outputs, states) -> control.StateSpace:
-    """x' = A x + [B E] [f; w], y = C x + [D1 D2] [f; w] with named signals."""
-    return control.ss(model.A, np.hstack([model.B, model.E]), model.C, np.hstack([model.D1, model.D2]),
-                      inputs=list(inputs), outputs=list(outputs), states=list(states))
+@dataclass(frozen=True)
+class _LinearModel:
+    """x' = A x + B f + E w,  y = C x + D1 f + D2 w: the matrices every model here carries."""
+
+    A: np.ndarray
+    B: np.ndarray
+    E: np.ndarray
+    C: np.ndarray
+    D1: np.ndarray
+    D2: np.ndarray
+
+    def _statespace(self, inputs, outputs, states) -> control.StateSpace:
+        """x' = A x + [B E] [f; w], y = C x + [D1 D2] [f; w] with named signals."""
+        return control.ss(self.A, np.hstack([self.B, self.E]), self.C, np.hstack([self.D1, self.D2]),
+                          inputs=list(inputs), outputs=list(outputs), states=list(states))
 
 
 QUARTER_STATES = ("body_disp", "deflection", "body_vel", "deflection_rate")
@@ -24,7 +35,7 @@ QUARTER_OUTPUTS = ("body_accel", "deflection", "tyre_deflection")
 
 
 @dataclass(frozen=True)
-class QuarterCarModel:
+class QuarterCarModel(_LinearModel):
     """Quarter car of eq. 4.34: x' = A x + B u(t - tau) + E w,  y = C x + D1 u + D2 w.
 
     State x = [x2, x2-x1, x2', x2'-x1'] (m, m, m/s, m/s); u = F_MR sgn(v) [N], the damper's
@@ -34,18 +45,12 @@ class QuarterCarModel:
     cs is the damper's viscous coefficient [N s/m], part of A.
     """
 
-    A: np.ndarray
-    B: np.ndarray
-    E: np.ndarray
-    C: np.ndarray
-    D1: np.ndarray
-    D2: np.ndarray
     params: QuarterCarParams
     cs: float
 
     def statespace(self) -> control.StateSpace:
         """Continuous StateSpace with inputs [u, w] and outputs y."""
-        return _statespace(self, ["u", "w"], QUARTER_OUTPUTS, QUARTER_STATES)
+        return self._statespace(["u", "w"], QUARTER_OUTPUTS, QUARTER_STATES)
 
 
 def quarter_car(params: QuarterCarParams | None = None, cs: float = 1317.0) -> QuarterCarModel:
@@ -91,7 +96,7 @@ def quarter_car(params: QuarterCarParams | None = None, cs: float = 1317.0) -> Q
 
 
 @dataclass(frozen=True)
-class VehicleModel:
+class VehicleModel(_LinearModel):
     """x' = A x + B f + E x0,  y = C x + D1 f + D2 x0 (half or full car).
 
     State, input and output names are in `states`, `force_inputs`, `road_inputs`, `outputs`
@@ -99,12 +104,6 @@ class VehicleModel:
     in the generalised coordinates `coordinates`.
     """
 
-    A: np.ndarray
-    B: np.ndarray
-    E: np.ndarray
-    C: np.ndarray
-    D1: np.ndarray
-    D2: np.ndarray
     M: np.ndarray
     Cd: np.ndarray
     K: np.ndarray
@@ -117,7 +116,7 @@ class VehicleModel:
 
     def statespace(self) -> control.StateSpace:
         """Continuous StateSpace with inputs [f..., x0...] and named states/outputs."""
-        return _statespace(self, self.force_inputs + self.road_inputs, self.outputs, self.states)
+        return self._statespace(self.force_inputs + self.road_inputs, self.outputs, self.states)
 
     def natural_frequencies(self) -> np.ndarray:
         """Undamped natural frequencies [Hz], ascending: sqrt(eig(M^-1 K)) / 2 pi."""

@@ -8,6 +8,8 @@ import math
 import sys
 from dataclasses import dataclass
 
+from controllers.checks import Rule, checked, finite_nonnegative, finite_positive
+
 
 @dataclass(frozen=True)
 class QuarterCarParams:
@@ -25,23 +27,14 @@ class QuarterCarParams:
 
 
 
-def _check_positive(obj: object, names: tuple[str, ...]) -> None:
-    """ValueError unless every named field is finite and > 0."""
-    for name in names:
-        value = getattr(obj, name)
-        if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0.0):
-            raise ValueError(f"{type(obj).__name__}.{name} must be finite and > 0, got {value!r}")
-
-
-def _check_nonnegative(obj: object, names: tuple[str, ...]) -> None:
-    """ValueError unless every named field is finite and >= 0."""
-    for name in names:
-        value = getattr(obj, name)
-        if not (math.isfinite(value) and value >= 0.0):
-            raise ValueError(f"{type(obj).__name__}.{name} must be finite and >= 0, got {value!r}")
+def _car_rules(damping: tuple[str, ...]) -> tuple[Rule, Rule]:
+    """Every field of a car finite and > 0 but the ``damping`` ones, finite and >= 0."""
+    return (Rule(finite_positive, "{cls}.{name} must be finite and > 0, got {value!r}"),
+            Rule(finite_nonnegative, "{cls}.{name} must be finite and >= 0, got {value!r}", damping))
 
 
 @dataclass(frozen=True)
+@checked(*_car_rules(damping=("csf", "csr")))
 class HalfCarParams:
     """4-DOF half car (pitch plane) of eq. 4.1-4.3, Figure 4.1.
 
@@ -65,10 +58,6 @@ class HalfCarParams:
     ktf: float = 190_000.0
     ktr: float = 190_000.0
 
-    def __post_init__(self) -> None:
-        _check_positive(self, ("m2", "i_pitch", "a", "b", "m1f", "m1r", "ksf", "ksr", "ktf", "ktr"))
-        _check_nonnegative(self, ("csf", "csr"))
-
     @property
     def distribution_coefficient(self) -> float:
         """epsilon = rho_y^2 / (a b) = Ic / (m2 a b) (eq. 4.2)."""
@@ -86,6 +75,7 @@ class HalfCarParams:
 
 
 @dataclass(frozen=True)
+@checked(*_car_rules(damping=("cs_front", "cs_rear")))
 class FullCarParams:
     """7-DOF full car of eq. 4.54-4.61, Table 4.12 (left/right symmetric).
 
@@ -106,10 +96,6 @@ class FullCarParams:
     cs_front: float = 1000.0
     cs_rear: float = 1100.0
     kt: float = 190_000.0
-
-    def __post_init__(self) -> None:
-        _check_positive(self, ("m2", "i_pitch", "i_roll", "a", "b", "t", "m1", "ks_front", "ks_rear", "kt"))
-        _check_nonnegative(self, ("cs_front", "cs_rear"))
 
     def half_car(self) -> HalfCarParams:
         """One side of this car as the half car of eq. 4.3 (half body mass and pitch inertia)."""

@@ -19,6 +19,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from enum import IntEnum
 
+from controllers.checks import Rule, checked
 from rig import CORNERS
 
 
@@ -40,6 +41,8 @@ RESET_HINT = "only a person clears it: rig reset --bus SPEC (docs/safety.md)"
 
 
 @dataclass(frozen=True)
+@checked(Rule(lambda value: value >= 1, "safety limit {name} must be >= 1",
+              ("sensor_timeout", "status_timeout", "ramp_periods")))
 class SafetyLimits:
     """Limits and timeouts. Periods are loop periods (2 ms at 500 Hz).
 
@@ -58,11 +61,6 @@ class SafetyLimits:
     deflection_max: float = 0.15
     post_disp_max: float = 0.15
     failsafe_current: float = 0.5
-
-    def __post_init__(self) -> None:
-        for name in ("sensor_timeout", "status_timeout", "ramp_periods"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"safety limit {name} must be >= 1")
 
 
 @dataclass

@@ -225,9 +225,6 @@ def test_kill_9_of_rig_run_ends_its_plant_within_1_s_and_removes_the_channel(tmp
         time.sleep(0.01)
     left = channel_dir(channel).exists()
     remove_channel(channel)
-    if left and clock == "realtime":  # the plant ended (asserted above); its channel did not go
-        pytest.xfail("known (issue 13): after kill -9 of a realtime run the ended plant sometimes "
-                     "leaves the channel directory; the next member to join sweeps it")
     assert not left
 
 

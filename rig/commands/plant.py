@@ -45,6 +45,9 @@ def exit_with_stdin() -> None:
     stop: the runner leaves the bus, and the last member to leave removes the channel)."""
     import signal
     import threading
+    import time
+
+    parent = os.getppid()
 
     def watch() -> None:
         try:
@@ -52,9 +55,25 @@ def exit_with_stdin() -> None:
                 pass
         except OSError:
             pass
+        # A parent killed (-9) closes its files, the lifeline among them, before its bus socket
+        # is gone: leaving the bus now would see the parent as a live member and keep the
+        # channel. Wait (at most 1 s) until an exiting parent has exited.
+        deadline = time.monotonic() + 1.0
+        while os.getppid() == parent and _exiting(parent) and time.monotonic() < deadline:
+            time.sleep(0.002)
         os.kill(os.getpid(), signal.SIGTERM)
 
     threading.Thread(target=watch, name="stdin-lifeline", daemon=True).start()
+
+
+def _exiting(pid: int) -> bool:
+    """Whether process ``pid`` is exiting (the kernel's PF_EXITING flag in /proc/PID/stat)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            stat = f.read()
+        return bool(int(stat[stat.rfind(")") + 2:].split()[6]) & 0x4)
+    except (OSError, ValueError, IndexError):
+        return False
 
 
 def one_blas_thread() -> None:

@@ -5,7 +5,7 @@ actuator + a control law (controllers.laws) + optionally the steady-state Kalman
 Numerics (fixed step). The controller runs every ``dt`` (default 2 ms, the rig's 500 Hz);
 the plant is stepped ``substeps`` times per control sample (default 4, 0.5 ms) by the exact
 zero-order-hold discretisation of eq. 4.34 (x_{n+1} = Phi x_n + Gu u_n + Gw w_n, w at the
-mid-step). The MR damper's Coulomb term F_MR sgn(v) is taken implicitly: u_n =
+mid-step; controllers.stepper.QuarterCarStepper, one car). The MR damper's Coulomb term F_MR sgn(v) is taken implicitly: u_n =
 F_MR sat(v_{n+1}/v_eps), solved exactly (the map is monotone and piecewise linear), which is
 stable at any step and sticks correctly near v = 0 (v_eps = 1 mm/s, the inverse's dead band).
 
@@ -26,11 +26,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from controllers import road
-from controllers.discrete import zoh
 from controllers.lag import LagLine
 from controllers.laws.base import ControlLaw, Measurement
 from controllers.models import quarter_car
 from controllers.params import BinghamParams, LagParams, QuarterCarParams
+from controllers.stepper import QuarterCarStepper
 
 V_EPS = 1e-3
 """Regularisation of sgn(v) in the plant [m/s]."""
@@ -126,11 +126,6 @@ class SimResult:
         return float(self.t[last + 1] - self.road.t0)
 
 
-def _discretise(A: np.ndarray, B: np.ndarray, E: np.ndarray, h: float):
-    Phi, Gam = zoh(A, np.hstack([B[:, :1], E[:, :1]]), h)
-    return Phi, Gam[:, 0], Gam[:, 1]
-
-
 def simulate(
     law: ControlLaw,
     road_input: RoadInput,
@@ -164,14 +159,12 @@ def simulate(
     if sub < 1 or abs(sub * h - dt) > 1e-12:
         raise ValueError(f"control step dt = {dt} s must be a multiple of the road step {h} s")
     model = quarter_car(p, cs=d.cs)
-    Phi, Gu, Gw = _discretise(model.A, model.B, model.E, h)
-    P = [[float(v) for v in row] for row in Phi]
-    gu = [float(v) for v in Gu]
-    gw = [float(v) for v in Gw]
+    plant = QuarterCarStepper(model.A, model.B[:, 0], model.E[:, 0], h)
+    free, force = plant.free, plant.force
     a2 = [float(v) for v in model.A[2]]
     b2 = float(model.B[2, 0])
     kt = p.kt
-    g3 = -gu[3]  # > 0: u decelerates v
+    g3 = -plant.gain(3)  # > 0: u decelerates v
     inv_eps = 1.0 / V_EPS
     mr = actuator == "mr"
     lagger = LagLine(lag, h)
@@ -193,7 +186,8 @@ def simulate(
     law.reset()
     if estimator is not None:
         estimator.reset()
-    s0 = s1 = s2 = s3 = 0.0
+    s = plant.zero()
+    s0, s1 = s[0], s[1]  # deflection inputs of the first sample
     u = 0.0
     accel = 0.0
     diverged = False
@@ -202,7 +196,7 @@ def simulate(
         w = float(x0s[k_fine])
         tyre_load = kt * (w - (s0 - s1))
         if estimator is None:
-            est = (s0, s1, s2, s3)
+            est = s
             meas = Measurement(accel, s1, w, tyre_load)
         else:
             if noise is not None:
@@ -218,11 +212,8 @@ def simulate(
         for _ in range(sub):
             y = lagger(level)
             wm = 0.5 * (float(x0s[k_fine]) + float(x0s[k_fine + 1]))
-            r0, r1, r2, r3 = P
-            n0 = r0[0] * s0 + r0[1] * s1 + r0[2] * s2 + r0[3] * s3 + gw[0] * wm
-            n1 = r1[0] * s0 + r1[1] * s1 + r1[2] * s2 + r1[3] * s3 + gw[1] * wm
-            n2 = r2[0] * s0 + r2[1] * s1 + r2[2] * s2 + r2[3] * s3 + gw[2] * wm
-            n3 = r3[0] * s0 + r3[1] * s1 + r3[2] * s2 + r3[3] * s3 + gw[3] * wm
+            n = free(s, wm)
+            n3 = n[3]
             if mr:
                 gy = g3 * y
                 if n3 - gy > V_EPS:
@@ -233,10 +224,8 @@ def simulate(
                     u = y * (n3 / (1.0 + gy * inv_eps)) * inv_eps
             else:
                 u = y
-            s0 = n0 + gu[0] * u
-            s1 = n1 + gu[1] * u
-            s2 = n2 + gu[2] * u
-            s3 = n3 + gu[3] * u
+            s = force(n, u)
+            s0, s1, s2, s3 = s
             k_fine += 1
             accel = a2[0] * s0 + a2[1] * s1 + a2[2] * s2 + a2[3] * s3 + b2 * u
             acc[k_fine] = accel

@@ -54,8 +54,8 @@ import scipy.linalg as sla
 
 from controllers import road
 from controllers.design.ga import BinaryCoding, GAConfig, GAResult, Gene, run_ga
-from controllers.discrete import zoh
 from controllers.lqg import design_lqg
+from controllers.stepper import QuarterCarStepper
 
 __all__ = [
     "CHAPTER_TABLE_4_2",
@@ -203,7 +203,8 @@ def simulate_lqg(structures: list[Structure], setup: GALQGSetup, speed: float | 
                  dt: float = 2e-3, settle: float = 5.0, seed: int = 1) -> list[dict[str, float]]:
     """Time-domain RMS of the LQG of `design_for` on each structure, all driven by the same
     road and sensor-noise samples (common random numbers, so structures compare on equal
-    terms). Plant and Kalman filter are ZOH-discretised at dt; the road velocity is white,
+    terms). Plant and Kalman filter are ZOH-discretised at dt and stepped as one batch
+    (controllers.stepper.QuarterCarStepper, one per kind); the road velocity is white,
     piecewise constant with variance W / dt (W = `road_intensity`), the accelerometer noise
     likewise. semi_active: U = U_lqg where U_lqg (x2'-x1') < 0, else 0, clipped to |U| <= umax;
     otherwise U = U_lqg (ideal force, for checking against `rms_lqg`). The filter is fed the
@@ -211,10 +212,8 @@ def simulate_lqg(structures: list[Structure], setup: GALQGSetup, speed: float | 
     seconds) and power_max, the largest U (x2'-x1') seen [W] (<= 0 when semi-active)."""
     W = setup.road_intensity(speed)
     n = len(structures)
-    Phi = np.zeros((n, 8, 8))
-    Gu = np.zeros((n, 8))
-    Gy = np.zeros((n, 8))
-    Gw = np.zeros((n, 8))
+    Ap, Bp, Gp = np.zeros((n, 4, 4)), np.zeros((n, 4)), np.zeros((n, 4))  # plants (eq. 4.19)
+    Ao, Bo, Ko = np.zeros((n, 4, 4)), np.zeros((n, 4)), np.zeros((n, 4))  # their Kalman filters
     Kc = np.zeros((n, 4))
     Cy = np.zeros((n, 4))
     Dy = np.zeros(n)
@@ -222,13 +221,11 @@ def simulate_lqg(structures: list[Structure], setup: GALQGSetup, speed: float | 
     for i, s in enumerate(structures):
         m, d = design_for(s, setup, W)
         A, B, C, D, G = m["A"], m["B"], m["C"], m["D"], m["G"]
-        Ap, Bp = zoh(A, np.hstack([B, G]), dt)
-        Ao, Bo = zoh(A - d.Ki @ C, np.hstack([B - d.Ki @ D, d.Ki]), dt)
-        Phi[i, :4, :4], Phi[i, 4:, 4:] = Ap, Ao
-        Gu[i, :4], Gu[i, 4:] = Bp[:, 0], Bo[:, 0]
-        Gw[i, :4] = Bp[:, 1]
-        Gy[i, 4:] = Bo[:, 1]
+        Ap[i], Bp[i], Gp[i] = A, B[:, 0], G[:, 0]
+        Ao[i], Bo[i], Ko[i] = A - d.Ki @ C, (B - d.Ki @ D)[:, 0], d.Ki[:, 0]
         Kc[i], Cy[i], Dy[i] = d.Kc[0], C[0], D[0, 0]
+    plant = QuarterCarStepper(Ap, Bp, Gp, dt)    # inputs U and the road velocity w
+    kalman = QuarterCarStepper(Ao, Bo, Ko, dt)   # inputs U and the measured x2''
     rng = np.random.default_rng(seed)
     steps = int(round(duration / dt))
     skip = int(round(settle / dt))
@@ -236,21 +233,21 @@ def simulate_lqg(structures: list[Structure], setup: GALQGSetup, speed: float | 
         raise ValueError("duration must exceed settle")
     w = rng.standard_normal(steps) * math.sqrt(W / dt)
     v = rng.standard_normal(steps) * math.sqrt(setup.accel_noise / dt)
-    PhiT = np.transpose(Phi, (0, 2, 1))
-    x = np.zeros((n, 8))
+    k0, k1, k2, k3 = (-Kc[:, j] for j in range(4))
+    c0, c1, c2, c3 = (Cy[:, j].copy() for j in range(4))
+    x, xh = plant.zero(), kalman.zero()
     sums = np.zeros((n, 4))
     pmax = np.full(n, -math.inf)
     for k in range(steps):
-        u = -np.einsum("ij,ij->i", Kc, x[:, 4:])
-        rel = x[:, 3] - x[:, 2]
+        u = k0 * xh[0] + k1 * xh[1] + k2 * xh[2] + k3 * xh[3]
+        rel = x[3] - x[2]
         if semi_active:
             u = np.clip(np.where(u * rel < 0.0, u, 0.0), -umax, umax)
-        acc = np.einsum("ij,ij->i", Cy, x[:, :4]) + Dy * u
+        acc = c0 * x[0] + c1 * x[1] + c2 * x[2] + c3 * x[3] + Dy * u
         if k >= skip:
-            sums += np.column_stack([acc, kt * x[:, 0], x[:, 1], u]) ** 2
+            sums += np.column_stack([acc, kt * x[0], x[1], u]) ** 2
             np.maximum(pmax, u * rel, out=pmax)
-        x = (np.einsum("nj,nji->ni", x, PhiT) + Gu * u[:, None] + Gy * (acc + v[k])[:, None]
-             + Gw * w[k])
+        x, xh = plant.step(x, u, float(w[k])), kalman.step(xh, u, acc + v[k])
     rms = np.sqrt(sums / (steps - skip))
     return [{"body_accel": float(r[0]), "tyre_load": float(r[1]), "travel": float(r[2]),
              "force": float(r[3]), "power_max": float(p)} for r, p in zip(rms, pmax)]

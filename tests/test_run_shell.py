@@ -195,15 +195,24 @@ def test_sigterm_while_the_plant_starts_leaves_nothing_behind(tmp_path):
     assert not log.exists()
 
 
-@pytest.mark.parametrize("clock", ["lockstep", "realtime"])
-def test_kill_9_of_rig_run_ends_its_plant_within_1_s_and_removes_the_channel(tmp_path, clock):
+@pytest.mark.parametrize(("command", "clock"), [("run", "lockstep"), ("run", "realtime"),
+                                                ("identify-lag", "realtime")])
+def test_kill_9_ends_the_plant_within_1_s_and_removes_the_channel(tmp_path, command, clock):
+    """kill -9 of `rig run` or of an identification command: the plant it started ends
+    within 1 s (its stdin lifeline) and the channel directory goes with it."""
     channel = fresh_channel("k9")
-    proc = subprocess.Popen(RIG + ["run", "--channel", channel, "--clock", clock, "--duration", "60",
-                                   "--log", str(tmp_path / "k9.mcap")],
+    if command == "run":
+        argv = ["run", "--duration", "60", "--log", str(tmp_path / "k9.mcap")]
+        running = r"\d+\.\d / 60\.0 s"
+    else:
+        argv = [command, "--out", str(tmp_path / "out"), "--no-plots"]
+        running = r"raw log "
+    proc = subprocess.Popen(RIG + [*argv, "--channel", channel, "--clock", clock],
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     plant = None
     try:
-        _wait_for(proc, r"\d+\.\d / 60\.0 s")
+        _wait_for(proc, running)
+        time.sleep(0.3)  # the test under way
         plant = plant_child(proc.pid)
         assert channel_dir(channel).exists()
         os.kill(proc.pid, signal.SIGKILL)

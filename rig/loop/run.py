@@ -346,7 +346,6 @@ def summarise(cfg: RunConfig, result, profile, bus_spec: str, rt_info: dict) -> 
     """The `--json` object: config, exit reason, per-corner metrics, frame counts sent,
     received and dropped by reason, deadline misses, latency, wall time."""
     from rig.logs.metrics import corner_metrics
-    from rig.loop.shell import latency_stats
 
     history = result.history
     corners = list(PLANT_CORNERS[cfg.plant])
@@ -373,8 +372,8 @@ def summarise(cfg: RunConfig, result, profile, bus_spec: str, rt_info: dict) -> 
         "saturated": dict(result.saturated),
         "samples": stats.samples, "run_samples": len(history.get("t", [])),
         "missed_periods": stats.missed_periods, "deadline_misses": stats.deadline_misses,
-        "latency": latency_stats(stats.latencies),
-        "bus_latency": latency_stats(stats.bus_latencies),
+        "latency": stats.latencies.summary(),
+        "bus_latency": stats.bus_latencies.summary(),
         "wall_time_s": round(stats.wall_time, 3),
         "realtime": rt_info,
     }

@@ -4,6 +4,7 @@ from __future__ import annotations
 import importlib.util
 import itertools
 import math
+import multiprocessing as mp
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import replace
 
@@ -314,6 +315,13 @@ def test_ks_is_redundant_with_a_perfect_sensor_and_free_control(cs):
     assert sens["m1"]["change"] > 0.02
 
 
+def _best_x_cs_seed(task: tuple[float, int]) -> tuple[float, float, float]:
+    cs, seed = task
+    cfg = ga.GAConfig(population=40, max_generations=30)
+    ks, kt, m1 = ga_lqg.run_ga_lqg(ga_lqg.GALQGSetup(base=ga_lqg.Structure(cs=cs)), cfg, rng=seed)[0].best_x
+    return float(ks), float(kt), float(m1)
+
+
 def test_the_unprinted_cs_sets_the_sign_of_ks():
     """Default LQG (noise 1e-4, rho 1e-7): with cs = 100 N s/m J falls with ks (measured
     -1.0 % over the range), with cs = 1000 it rises (+0.09 %). The GA follows: four seeds at
@@ -325,9 +333,11 @@ def test_the_unprinted_cs_sets_the_sign_of_ks():
 
     assert change(100.0) < -0.005
     assert 0.0 < change(1000.0) < 0.005
-    cfg = ga.GAConfig(population=40, max_generations=30)
-    ends = {cs: [ga_lqg.run_ga_lqg(ga_lqg.GALQGSetup(base=ga_lqg.Structure(cs=cs)), cfg, rng=seed)[0].best_x
-                 for seed in range(4)] for cs in (100.0, 1000.0)}
+    # the eight GA runs are independent (each its own seed): two processes at once on 2 cores
+    tasks = [(cs, seed) for cs in (100.0, 1000.0) for seed in range(4)]
+    with mp.get_context("fork").Pool(2) as pool:
+        best = dict(zip(tasks, pool.map(_best_x_cs_seed, tasks)))
+    ends = {cs: [best[(cs, seed)] for seed in range(4)] for cs in (100.0, 1000.0)}
     assert all(ks > 14000.0 and kt < 100000.0 for ks, kt, _ in ends[100.0])   # measured 14840-17858
     assert sum(ks < 14000.0 for ks, _, _ in ends[1000.0]) >= 3                 # measured 8078-11050
 

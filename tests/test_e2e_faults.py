@@ -24,9 +24,9 @@ RIG = [sys.executable, "-m", "rig.cli"]
 GUARD_S = 120.0  # only so a broken build fails instead of hanging; never asserted on
 
 
-def start_run(tmp_path, *extra):
+def start_run(tmp_path, *extra, duration: float = 20.0):
     log = tmp_path / "run.mcap"
-    proc = subprocess.Popen([*RIG, "run", "--controller", "I", "--profile", "random", "--duration", "20",
+    proc = subprocess.Popen([*RIG, "run", "--controller", "I", "--profile", "random", "--duration", str(duration),
                              "--log", str(log), "--json", *extra],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     return proc, log
@@ -147,7 +147,9 @@ def test_lockstep_controller_stalled_by_the_machine_drops_no_frame(tmp_path):
     """In lockstep the plant waits for the controller, so frames that waited in the bus while
     the controller was descheduled (SIGSTOP here, 0.2 s: ten times the DAQ frames' 20 ms max
     age, under the plant's 0.5 s lockstep timeout) are current, not stale: none is dropped."""
-    proc, log = start_run(tmp_path, "--clock", "lockstep")
+    # 8 s of drive: the three stalls come within ~1 s of the log starting; the run must still
+    # be going after them (asserted), so they fell inside it
+    proc, log = start_run(tmp_path, "--clock", "lockstep", duration=8.0)
     try:
         wait_running(proc, log)
         for _ in range(3):
@@ -155,6 +157,7 @@ def test_lockstep_controller_stalled_by_the_machine_drops_no_frame(tmp_path):
             time.sleep(0.2)
             os.kill(proc.pid, signal.SIGCONT)
             time.sleep(0.1)
+        assert proc.poll() is None, "the run ended before the stalls were over"
         out, err = proc.communicate(timeout=GUARD_S)
     finally:
         if proc.poll() is None:

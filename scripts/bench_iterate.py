@@ -19,7 +19,6 @@ The target defaults to a fresh one from scripts/make_iteration_target.py (30 s).
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import subprocess
 import sys
@@ -29,6 +28,7 @@ from pathlib import Path
 
 from controllers import twr
 from rig.loop.run import RunConfig, execute
+from rig.output import print_result
 from rig.profiles.drive import DriveProfile, save_drive_file
 from rig.profiles.iteration import (
     IterateOptions,
@@ -103,22 +103,23 @@ def main(argv=None) -> int:
     res["iteration_s"] = {"median": round(statistics.median(it), 3), "max": round(max(it), 3)}
     res["ratio_median"] = round(res["iteration_s"]["median"] / res["plain_run_s"]["median"], 3)
     res["baseline_ratio"] = 1.5
-    if args.json:
-        print(json.dumps(res))
-        return 0
-    print(f"30 s drive, full plant, lockstep, passive {args.current:g} A, {args.repeats} repeats (alternating)")
-    print(f"{'':24}{'median [s]':>12}{'max [s]':>10}")
-    print(f"{'plain rig run':24}{res['plain_run_s']['median']:>12.2f}{res['plain_run_s']['max']:>10.2f}")
-    print(f"{'one iteration':24}{res['iteration_s']['median']:>12.2f}{res['iteration_s']['max']:>10.2f}")
-    print(f"ratio iteration / plain run: {res['ratio_median']:.2f} (baseline <= 1.5)")
-    print(f"inverse ({res['inverse_s']['bins']} bins, {res['inverse_s']['channels']} channels): "
-          f"median {res['inverse_s']['median'] * 1e3:.0f} ms, max {res['inverse_s']['max'] * 1e3:.0f} ms (baseline <= 2 s)")
-    print("identification length vs multiple coherence (0.5-20 Hz, median / 10th percentile):")
+    return print_result(res, args.json, lambda r: format_text(r, args.current, args.repeats))
+
+
+def format_text(res: dict, current: float, repeats: int) -> str:
+    lines = [f"30 s drive, full plant, lockstep, passive {current:g} A, {repeats} repeats (alternating)",
+             f"{'':24}{'median [s]':>12}{'max [s]':>10}",
+             f"{'plain rig run':24}{res['plain_run_s']['median']:>12.2f}{res['plain_run_s']['max']:>10.2f}",
+             f"{'one iteration':24}{res['iteration_s']['median']:>12.2f}{res['iteration_s']['max']:>10.2f}",
+             f"ratio iteration / plain run: {res['ratio_median']:.2f} (baseline <= 1.5)",
+             (f"inverse ({res['inverse_s']['bins']} bins, {res['inverse_s']['channels']} channels): "
+              f"median {res['inverse_s']['median'] * 1e3:.0f} ms, max {res['inverse_s']['max'] * 1e3:.0f} ms (baseline <= 2 s)"),
+             "identification length vs multiple coherence (0.5-20 Hz, median / 10th percentile):"]
     for row in res["identification"]:
         cells = ", ".join(f"{c.replace('WHEEL_ACCEL_', '')} {v['median']:.3f}/{v['p10']:.3f}"
                           for c, v in row["multiple_coherence"].items())
-        print(f"  {row['duration_s']:>5.0f} s, {row['averages']:>3} averages: {cells}")
-    return 0
+        lines.append(f"  {row['duration_s']:>5.0f} s, {row['averages']:>3} averages: {cells}")
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":

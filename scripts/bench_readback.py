@@ -22,7 +22,6 @@ any differs. Make a log with ``rig run --duration 60 --log /tmp/x.mcap`` (lockst
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import sys
 import time
@@ -111,29 +110,29 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--reads", type=int, default=3, help="reads per path, the median is shown (default 3)")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     args = ap.parse_args(argv)
-    from rig.errors import RigError
+    from rig.output import measure, print_result
 
     if not 1 <= args.reads <= 100:
         print("bench_readback: error: --reads must be 1..100", file=sys.stderr)
         return 1
-    try:
-        out = bench(args.log, args.reads)
-    except RigError as exc:
-        print(f"bench_readback: error: {exc}", file=sys.stderr)
+    out = measure("bench_readback", lambda: bench(args.log, args.reads))
+    if out is None:
         return 1
-    if args.json:
-        print(json.dumps(out))
-    else:
-        print(f"{out['log']}: {out['log_mb']} MB, {out['run_s']} s of run, {out['log_mb_per_s']} MB/s "
-              f"(target <= 0.35); median of {out['reads']} reads")
-        print(f"{'':22}{'old [s/min]':>14}{'new [s/min]':>14}{'speedup':>10}")
-        for key, label in (("read_log", "read_log (all)"), ("report", "rig report figures")):
-            per = out[f"{key}_s_per_min"]
-            print(f"{label:22}{per['old']:>14.3f}{per['new']:>14.3f}{out['speedup'][key]:>9.1f}x")
-        print("target: report <= 2 s per minute of run (120 s for an hour)")
-        print("consistent: " + ("yes" if out["consistent"] else
-                                f"NO {[k for k, v in out['checks'].items() if not v]}"))
+    print_result(out, args.json, format_text)
     return 0 if out["consistent"] else 3
+
+
+def format_text(out: dict) -> str:
+    lines = [(f"{out['log']}: {out['log_mb']} MB, {out['run_s']} s of run, {out['log_mb_per_s']} MB/s "
+              f"(target <= 0.35); median of {out['reads']} reads"),
+             f"{'':22}{'old [s/min]':>14}{'new [s/min]':>14}{'speedup':>10}"]
+    for key, label in (("read_log", "read_log (all)"), ("report", "rig report figures")):
+        per = out[f"{key}_s_per_min"]
+        lines.append(f"{label:22}{per['old']:>14.3f}{per['new']:>14.3f}{out['speedup'][key]:>9.1f}x")
+    lines.append("target: report <= 2 s per minute of run (120 s for an hour)")
+    lines.append("consistent: " + ("yes" if out["consistent"] else
+                                   f"NO {[k for k, v in out['checks'].items() if not v]}"))
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":

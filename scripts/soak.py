@@ -27,7 +27,6 @@ periods; RSS growth <= 50 MB; log <= 0.35 MB/s; `rig report` of an hour's log <=
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import resource
 import sys
@@ -123,21 +122,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--log", default=None, help="keep the log here (default: a temporary file, removed)")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     args = ap.parse_args(argv)
-    from rig.errors import RigError
+    from rig.output import measure, print_result
 
     def progress(msg: str) -> None:
         print(f"soak: {msg}", file=sys.stderr, flush=True)
 
-    try:
-        out = soak(args.duration, args.controller, args.log, progress, args.sensor_timeout)
-    except RigError as exc:
-        print(f"soak: error: {exc}", file=sys.stderr)
+    out = measure("soak", lambda: soak(args.duration, args.controller, args.log, progress, args.sensor_timeout))
+    if out is None:
         return 1
-    if args.json:
-        print(json.dumps(out))
-    else:
-        for k, v in out.items():
-            print(f"{k:24} {v}")
+    print_result(out, args.json, lambda o: "\n".join(f"{k:24} {v}" for k, v in o.items()))
     return 0 if out["lost_after_join"] == 0 and out["log_missing_rx"] == 0 else 3
 
 

@@ -176,61 +176,55 @@ def write_plots(histories: Mapping[str, Mapping[str, Series]], rate: float,
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    paths = []
-    rows = (("body_accel", "body accel [m/s$^2$]", 1.0), ("deflection", "deflection [mm]", 1e3),
-            ("tyre_load", "tyre load [N]", 1.0), ("post_disp", "post [mm]", 1e3))
-    # time histories
-    fig, axes = plt.subplots(len(rows), len(corners), figsize=(5 * len(corners) + 2, 9), squeeze=False, sharex=True)
-    for j, c in enumerate(corners):
-        for i, (q, label, scale) in enumerate(rows):
-            ax = axes[i][j]
-            for name, h in histories.items():
-                ax.plot(h["t"], np.asarray(h[f"{q}_{c}"]) * scale, lw=0.8, label=name)
-            ax.set_ylabel(label)
-            ax.grid(alpha=0.3)
-            if i == 0:
-                ax.set_title(c)
-        axes[-1][j].set_xlabel("t [s]")
-    axes[0][0].legend(fontsize=8)
-    fig.suptitle(f"time histories  {title}")
-    fig.tight_layout()
-    paths.append(_save(fig, out / f"{prefix}time_histories.png"))
-    # PSDs
-    fig, axes = plt.subplots(2, len(corners), figsize=(5 * len(corners) + 2, 7), squeeze=False)
-    for j, c in enumerate(corners):
-        for i, (q, label) in enumerate((("body_accel", "body accel PSD [(m/s$^2$)$^2$/Hz]"),
-                                        ("tyre_load", "tyre load PSD [N$^2$/Hz]"))):
-            ax = axes[i][j]
-            for name, h in histories.items():
-                f, p = psd(h[f"{q}_{c}"], rate)
-                ax.semilogy(f[1:], p[1:], lw=0.8, label=name)
-            ax.set_xlim(0, 25)
-            ax.set_ylabel(label)
-            ax.set_xlabel("f [Hz]")
-            ax.grid(alpha=0.3)
-            if i == 0:
-                ax.set_title(c)
-    axes[0][0].legend(fontsize=8)
-    fig.suptitle(f"PSD  {title}")
-    fig.tight_layout()
-    paths.append(_save(fig, out / f"{prefix}psd.png"))
-    # amplitude-frequency response post -> body acceleration
-    fig, axes = plt.subplots(1, len(corners), figsize=(5 * len(corners) + 2, 4), squeeze=False)
-    for j, c in enumerate(corners):
-        ax = axes[0][j]
-        for name, h in histories.items():
-            f, mag = response(h[f"post_disp_{c}"], h[f"body_accel_{c}"], rate)
-            keep = (f > 0.2) & (f <= 25)
-            ax.semilogy(f[keep], mag[keep], lw=0.8, label=name)
-        ax.set_title(f"{c}: post -> body accel")
-        ax.set_xlabel("f [Hz]")
-        ax.set_ylabel("|H| [(m/s$^2$)/m]")
-        ax.grid(alpha=0.3)
-    axes[0][0].legend(fontsize=8)
-    fig.suptitle(f"amplitude-frequency response  {title}")
-    fig.tight_layout()
-    paths.append(_save(fig, out / f"{prefix}response.png"))
-    return paths
+    def figure(name: str, suptitle: str, rows, height: float, draw, xlabel: str, *, title=str,
+               xlim=None, sharex: bool = False) -> Path:
+        """One figure: a column per corner, a row per (quantity, y label, scale) of ``rows``,
+        ``draw(ax, history, quantity, corner, scale, label)`` for each history."""
+        fig, axes = plt.subplots(len(rows), len(corners), figsize=(5 * len(corners) + 2, height),
+                                 squeeze=False, sharex=sharex)
+        for j, c in enumerate(corners):
+            for i, (q, ylabel, scale) in enumerate(rows):
+                ax = axes[i][j]
+                for label, h in histories.items():
+                    draw(ax, h, q, c, scale, label)
+                if xlim is not None:
+                    ax.set_xlim(*xlim)
+                ax.set_ylabel(ylabel)
+                if not sharex or i == len(rows) - 1:
+                    ax.set_xlabel(xlabel)
+                ax.grid(alpha=0.3)
+                if i == 0:
+                    ax.set_title(title(c))
+        axes[0][0].legend(fontsize=8)
+        fig.suptitle(f"{suptitle}  {title_text}")
+        fig.tight_layout()
+        return _save(fig, out / f"{prefix}{name}.png")
+
+    def time_history(ax, h, q, c, scale, label):
+        ax.plot(h["t"], np.asarray(h[f"{q}_{c}"]) * scale, lw=0.8, label=label)
+
+    def spectrum(ax, h, q, c, scale, label):
+        f, p = psd(h[f"{q}_{c}"], rate)
+        ax.semilogy(f[1:], p[1:], lw=0.8, label=label)
+
+    def post_to_body(ax, h, q, c, scale, label):
+        f, mag = response(h[f"post_disp_{c}"], h[f"{q}_{c}"], rate)
+        keep = (f > 0.2) & (f <= 25)
+        ax.semilogy(f[keep], mag[keep], lw=0.8, label=label)
+
+    title_text = title
+    return [
+        figure("time_histories", "time histories",
+               (("body_accel", "body accel [m/s$^2$]", 1.0), ("deflection", "deflection [mm]", 1e3),
+                ("tyre_load", "tyre load [N]", 1.0), ("post_disp", "post [mm]", 1e3)),
+               9, time_history, "t [s]", sharex=True),
+        figure("psd", "PSD",
+               (("body_accel", "body accel PSD [(m/s$^2$)$^2$/Hz]", 1.0), ("tyre_load", "tyre load PSD [N$^2$/Hz]", 1.0)),
+               7, spectrum, "f [Hz]", xlim=(0, 25)),
+        # amplitude-frequency response post -> body acceleration
+        figure("response", "amplitude-frequency response", (("body_accel", "|H| [(m/s$^2$)/m]", 1.0),),
+               4, post_to_body, "f [Hz]", title=lambda c: f"{c}: post -> body accel"),
+    ]
 
 
 def _save(fig, path: Path) -> Path:

@@ -109,6 +109,19 @@ def dump_json(obj: Any) -> str:
     return json.dumps(jsonable(obj))
 
 
+def report(result: dict, name: str, out: Path | None, wrote: Any, say, as_json: bool,
+           text: Any) -> int:
+    """A study's end: with --out DIR its result as DIR/<name>.json and a `wrote` line for each
+    file in ``wrote``; then the result on stdout (rig.output.print_result). Returns 0."""
+    from rig.output import print_result
+
+    if out:
+        (out / f"{name}.json").write_text(json.dumps(json.loads(dump_json(result)), indent=2))
+        for p in wrote:
+            say(f"wrote {p}")
+    return print_result(result, as_json, text, dumps=dump_json)
+
+
 def pct(ours: float, chapter: float | None) -> str:
     """Our figure against the chapter's, in per cent ('-' when there is none to compare)."""
     if chapter in (None, 0) or ours is None or not math.isfinite(ours):

@@ -3,12 +3,12 @@ for the quarter car of Table 4.5, compared with the chapter's critical lag of 32
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 
 from controllers.params import current_name
 from rig.errors import ConfigError
+from rig.output import print_result
 
 CHAPTER_CRITICAL_LAG_S = 0.032
 LMI_CAP_S = 10.0
@@ -124,18 +124,21 @@ def run(args) -> int:
     print(f"delay-margin: controller {args.controller}, {args.gains} gains, damper {args.damper} ...",
           file=sys.stderr, flush=True)
     out = compute(args.controller, args.tau, args.gains, args.damper, args.predictor)
-    if args.json:
-        print(json.dumps(out))
-        return 0
-    print(f"controller {out['controller']} ({out['gains']} gains, damper {out['damper']}, cs {out['cs_ns_per_m']:g} N s/m)")
-    print(f"  G = {out['G']}, K = {[round(v, 2) for v in out['K']]}, beta_eff = {out['beta_eff']:.3g} 1/s")
-    print(f"  loop: {out['loop']}")
-    print(f"  exact delay margin : {_fmt(out['exact_margin_s'])}"
-          + (f" (crossing at {out['exact_crossing_rad_s']:.1f} rad/s)" if out["exact_crossing_rad_s"] else ""))
-    print(f"  LMI critical lag   : {_fmt(out['lmi_margin_s']) if out['lmi_margin_s'] is not None else 'null'} ({out['lmi_note']})")
+    return print_result(out, args.json, format_text)
+
+
+def format_text(out: dict) -> str:
+    lines = [
+        f"controller {out['controller']} ({out['gains']} gains, damper {out['damper']}, cs {out['cs_ns_per_m']:g} N s/m)",
+        f"  G = {out['G']}, K = {[round(v, 2) for v in out['K']]}, beta_eff = {out['beta_eff']:.3g} 1/s",
+        f"  loop: {out['loop']}",
+        f"  exact delay margin : {_fmt(out['exact_margin_s'])}"
+        + (f" (crossing at {out['exact_crossing_rad_s']:.1f} rad/s)" if out["exact_crossing_rad_s"] else ""),
+        f"  LMI critical lag   : {_fmt(out['lmi_margin_s']) if out['lmi_margin_s'] is not None else 'null'} ({out['lmi_note']})",
+    ]
     if out["mismatch_margin_s"] is not None:
-        print(f"  window fixed at {1000 * out['tau_s']:.1f} ms: stable for plant lags "
-              f"{1000 * out['mismatch_lower_s']:.1f} to {_fmt(out['mismatch_margin_s'])}")
-    print(f"  chapter crit. lag  : {1000 * CHAPTER_CRITICAL_LAG_S:.0f} ms")
-    print(f"  stable at {1000 * out['tau_s']:.1f} ms: {'yes' if out['stable_at_tau'] else 'no'}")
-    return 0
+        lines.append(f"  window fixed at {1000 * out['tau_s']:.1f} ms: stable for plant lags "
+                     f"{1000 * out['mismatch_lower_s']:.1f} to {_fmt(out['mismatch_margin_s'])}")
+    lines.append(f"  chapter crit. lag  : {1000 * CHAPTER_CRITICAL_LAG_S:.0f} ms")
+    lines.append(f"  stable at {1000 * out['tau_s']:.1f} ms: {'yes' if out['stable_at_tau'] else 'no'}")
+    return "\n".join(lines)

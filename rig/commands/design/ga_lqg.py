@@ -3,10 +3,9 @@ algorithm; prints our Tables 4.2 and 4.3 next to the chapter's and writes the co
 (Figure 4.7) as PNG."""
 from __future__ import annotations
 
-import json
 import time
 
-from rig.commands.design._studies_common import dump_json, make_executor, out_dir, pct, positive_int, progress
+from rig.commands.design._studies_common import make_executor, out_dir, pct, positive_int, progress, report
 from rig.errors import ConfigError
 
 
@@ -73,13 +72,7 @@ def run(args) -> int:
         png = out / "ga_lqg_convergence.png"
         plot_convergence(result.history, png)
         tables["plot"] = str(png)
-        (out / "ga_lqg.json").write_text(json.dumps(json.loads(dump_json(tables)), indent=2))
-        say(f"wrote {png}")
-    if args.json:
-        print(dump_json(tables))
-    else:
-        print(format_tables(tables))
-    return 0
+    return report(tables, "ga_lqg", out, [tables["plot"]] if out else [], say, args.json, format_tables)
 
 
 def format_tables(t: dict) -> str:

@@ -3,12 +3,11 @@ and II by LMI (section 4.5); prints the table of norms next to the chapter's and
 amplitude-frequency plots (cf. Figures 4.31-4.34) as PNG."""
 from __future__ import annotations
 
-import json
 import time
 
 import numpy as np
 
-from rig.commands.design._studies_common import dump_json, out_dir, pct, progress
+from rig.commands.design._studies_common import out_dir, pct, progress, report
 from rig.errors import ConfigError
 
 NAMES = {"hinf": "H-inf (ass1)", "h2": "H2 (ass2)", "scheme1": "mixed I (ass3)", "scheme2": "mixed II (ass4)",
@@ -67,14 +66,7 @@ def run(args) -> int:
     result["seed"] = args.seed
     if out:
         result["plots"] = plots(plant, results, out)
-        (out / "h2hinf.json").write_text(json.dumps(json.loads(dump_json(result)), indent=2))
-        for p in result["plots"]:
-            say(f"wrote {p}")
-    if args.json:
-        print(dump_json(result))
-    else:
-        print(format_table(result))
-    return 0
+    return report(result, "h2hinf", out, result.get("plots", ()), say, args.json, format_table)
 
 
 def format_table(r: dict) -> str:

@@ -3,11 +3,9 @@ reduction of its 20th-order controller to orders 5-10 by optimal Hankel-norm app
 balanced truncation and modal truncation (Tables 4.10, 4.11; Figures 4.40-4.44 as PNG)."""
 from __future__ import annotations
 
-import json
-
 import numpy as np
 
-from rig.commands.design._studies_common import dump_json, out_dir, pct, progress
+from rig.commands.design._studies_common import out_dir, pct, progress, report
 from rig.errors import ConfigError
 
 METHOD_NAMES = {"ohnr": "OHNR", "bt": "BT", "mt": "MT"}
@@ -63,14 +61,7 @@ def run(args) -> int:
     result["noise"] = list(args.noise)
     if out:
         result["plots"] = plots(design, reduced, orders, out)
-        (out / "reduce.json").write_text(json.dumps(json.loads(dump_json(result)), indent=2))
-        for p in result["plots"]:
-            say(f"wrote {p}")
-    if args.json:
-        print(dump_json(result))
-    else:
-        print(format_tables(result))
-    return 0
+    return report(result, "reduce", out, result.get("plots", ()), say, args.json, format_tables)
 
 
 def summarize(t: dict, orders: list[int]) -> dict:

@@ -9,13 +9,14 @@ response without the force, x_free = Phi x + Gw w, and `force` adds Gu u, so an 
 damper law (the MR damper's Coulomb term of controllers.sim, solved from the free relative
 velocity) can sit in between; `step` is the two in a row.
 
-One car or a batch. Built from one car's matrices (A of shape (4, 4)), the coefficients are
-Python floats and the state is a tuple of 4 floats: the per-step cost of the design
-simulation, which steps one car 10^4-10^5 times, stays that of plain float arithmetic. Built
-from a batch (A of shape (b, 4, 4)), the coefficients and the state's 4 components are
-arrays over the batch's leading axis, so one call steps every candidate at once (the GA-LQG
-simulation of controllers.design.ga_lqg, common random numbers: w may be one number for the
-whole batch). The same code serves both; the arithmetic and its order are the same.
+One car or a batch, the same matrices. Built from a batch (A of shape (b, 4, 4)), the state
+is an array (b, 4) and one call steps every car at once with numpy (one batched product
+Phi x; the GA-LQG simulation of controllers.design.ga_lqg, common random numbers: w may be
+one number for the whole batch). Built from one car's matrices (A of shape (4, 4)), the
+coefficients are Python floats and the state is a tuple of 4 floats: the design simulation
+steps one car 10^4-10^5 times with an implicit force law in between, where numpy's per-call
+cost (~6 us for a batch of 1 against ~1 us for the float arithmetic) would double its time.
+The two agree to rounding (the batch sums the product in numpy's order).
 
 Used by controllers.sim.simulate (one car, eq. 4.34's state) and
 controllers.design.ga_lqg.simulate_lqg (a batch of plants, eq. 4.18's state, and their Kalman
@@ -34,8 +35,8 @@ from controllers.discrete import zoh
 
 N_STATES = 4
 
-State = tuple[Any, Any, Any, Any]
-"""The state: 4 floats (one car) or 4 arrays over the batch."""
+State = Any
+"""The state: a tuple of 4 floats (one car) or an array of shape (b, 4) (a batch)."""
 
 
 class QuarterCarStepper:
@@ -62,15 +63,10 @@ class QuarterCarStepper:
             Phi, Gam = zoh(A3[i], np.column_stack([Bu3[i], Bw3[i]]), h)
             self.Phi[i], self.Gu[i], self.Gw[i] = Phi, Gam[:, 0], Gam[:, 1]
         self.h = float(h)
-        # coefficients: floats for one car, arrays over the batch (contiguous) otherwise
-        if self.batched:
-            self._phi = [[np.ascontiguousarray(self.Phi[:, r, c]) for c in range(N_STATES)] for r in range(N_STATES)]
-            self._gu = [np.ascontiguousarray(self.Gu[:, r]) for r in range(N_STATES)]
-            self._gw = [np.ascontiguousarray(self.Gw[:, r]) for r in range(N_STATES)]
-        else:
-            self._phi = self.Phi[0].tolist()
-            self._gu = self.Gu[0].tolist()
-            self._gw = self.Gw[0].tolist()
+        self._PhiT = np.ascontiguousarray(np.transpose(self.Phi, (0, 2, 1)))
+        self._phi = self.Phi[0].tolist()  # one car: the coefficients as floats
+        self._gu = self.Gu[0].tolist()
+        self._gw = self.Gw[0].tolist()
 
     @property
     def size(self) -> int:
@@ -78,13 +74,16 @@ class QuarterCarStepper:
         return self.Phi.shape[0]
 
     def zero(self) -> State:
-        """The state at rest: 0.0 for one car, zeros over the batch otherwise."""
+        """The state at rest: 4 floats for one car, zeros of shape (b, 4) for a batch."""
         if self.batched:
-            return tuple(np.zeros(self.size) for _ in range(N_STATES))  # type: ignore[return-value]
+            return np.zeros((self.size, N_STATES))
         return (0.0, 0.0, 0.0, 0.0)
 
     def free(self, x: State, w: Any) -> State:
-        """Phi x + Gw w: the next state without the damper force."""
+        """Phi x + Gw w: the next state without the damper force. Batch: w one number for all
+        or one per car (b,)."""
+        if self.batched:
+            return np.einsum("nj,nji->ni", x, self._PhiT) + self.Gw * np.asarray(w)[..., None]
         x0, x1, x2, x3 = x
         (p00, p01, p02, p03), (p10, p11, p12, p13), (p20, p21, p22, p23), (p30, p31, p32, p33) = self._phi
         g0, g1, g2, g3 = self._gw
@@ -94,7 +93,10 @@ class QuarterCarStepper:
                 p30 * x0 + p31 * x1 + p32 * x2 + p33 * x3 + g3 * w)
 
     def force(self, xf: State, u: Any) -> State:
-        """xf + Gu u: add the damper force u (held over the step) to a free response."""
+        """xf + Gu u: add the damper force u (held over the step) to a free response. Batch: u
+        one number for all or one per car (b,)."""
+        if self.batched:
+            return xf + self.Gu * np.asarray(u)[..., None]
         g0, g1, g2, g3 = self._gu
         return (xf[0] + g0 * u, xf[1] + g1 * u, xf[2] + g2 * u, xf[3] + g3 * u)
 
@@ -102,6 +104,6 @@ class QuarterCarStepper:
         """One step: Phi x + Gw w + Gu u."""
         return self.force(self.free(x, w), u)
 
-    def gain(self, i: int) -> Any:
-        """Gu's component i (the force's effect on state i over a step): a float for one car."""
+    def gain(self, i: int) -> float:
+        """Gu's component i for one car (the force's effect on state i over a step)."""
         return self._gu[i]

@@ -6,6 +6,9 @@ simulation.
   - lqg_batch: controllers.design.ga_lqg.simulate_lqg on a population of --population
     structures (one generation's candidates, spread over the GA's bounds), semi-active,
     --duration s at 2 ms: all candidates stepped at once on common random numbers;
+  - ga_generation: the GA's own fitness for the same population, one generation evaluated in
+    this process (ga_lqg.evaluate_structure: LQG design + closed-loop covariance, no time
+    stepping; for comparison: the GA proper does not step the car);
   - sim_bump: controllers.sim.simulate, controller I (MR damper, 28 ms lag) over the bump of
     eq. 4.44, 3 s at 0.5 ms substeps (6000 plant steps);
   - sim_random: the same law over 10 s of the random road of 4.4.3.2 (20000 plant steps).
@@ -23,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import sys
 import time
@@ -54,6 +58,7 @@ def cases(population: int, duration: float) -> dict[str, Callable[[], object]]:
         return make_law("smc", actuator="mr", tau=0.028, gains=gains)
 
     return {
+        "ga_generation": lambda: [ga_lqg.evaluate_structure((s.ks, s.kt, s.m1), setup) for s in structs],
         "lqg_batch": lambda: ga_lqg.simulate_lqg(structs, setup, semi_active=True, duration=duration, settle=1.0),
         "sim_bump": lambda: sim.simulate(law(), bump, lag=0.028),
         "sim_random": lambda: sim.simulate(law(), rnd, lag=0.028),
@@ -92,8 +97,10 @@ def main(argv: list[str] | None = None) -> int:
                      "cpu_min_s": min(cpu)}
         print(f"{name}: done", file=sys.stderr)
     if a.json:
-        print(json.dumps({"population": a.population, "duration_s": a.duration, "repeat": a.repeat, "cases": out}))
+        print(json.dumps({"population": a.population, "duration_s": a.duration, "repeat": a.repeat,
+                          "openblas_num_threads": os.environ.get("OPENBLAS_NUM_THREADS"), "cases": out}))
         return 0
+    print(f"OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS', '(unset)')}")
     print(f"{'case':<12} {'wall p50 s':>10} {'cpu p50 s':>10} {'cpu min s':>10}"
           + (f" {'base cpu p50':>13} {'ratio':>6}" if base else ""))
     for name, r in out.items():

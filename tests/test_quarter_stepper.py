@@ -24,8 +24,8 @@ def _cars(n: int):
 
 
 def test_batch_steps_each_car_as_if_alone():
-    """A batch of 3 cars gives, bit for bit, what 3 one-car steppers give (the same arithmetic
-    in the same order), with per-car forces and one road input for all."""
+    """A batch of 3 cars (numpy, state (3, 4)) gives what 3 one-car steppers (floats) give, to
+    rounding, with per-car forces and one road input for all."""
     cars = _cars(3)
     batch = QuarterCarStepper(np.stack([c[0] for c in cars]), np.stack([c[1] for c in cars]),
                               np.stack([c[2] for c in cars]), H)
@@ -34,14 +34,16 @@ def test_batch_steps_each_car_as_if_alone():
     rng = np.random.default_rng(4)
     xb = batch.zero()
     xs = [s.zero() for s in singles]
+    peak = np.zeros(3)
     for _ in range(400):
         w = float(rng.normal(0.0, 0.01))
         u = rng.normal(0.0, 300.0, 3)
         xb = batch.step(xb, u, w)
         xs = [s.step(x, float(ui), w) for s, x, ui in zip(singles, xs, u)]
+        peak = np.maximum(peak, np.abs(xb[:, 1]))
     for i in range(3):
-        assert [float(c[i]) for c in xb] == list(xs[i])
-    assert max(abs(float(c[1])) for c in xb) > 1e-4  # the cars moved
+        assert np.allclose(xb[i], xs[i], rtol=1e-12, atol=1e-15)
+    assert np.min(peak) > 1e-4  # every car moved
 
 
 def test_step_is_the_exact_zoh_of_the_continuous_car():
@@ -74,7 +76,7 @@ def test_the_ga_lqg_state_works_too():
     x = st.zero()
     for _ in range(20):
         x = st.step(x, np.zeros(2), 0.1)
-    assert x[0][0] < x[0][1] < 0.0  # the post rises: x1 - x0 < 0, more on the softer tyre
+    assert x[0, 0] < x[1, 0] < 0.0  # the post rises: x1 - x0 < 0, more on the softer tyre
 
 
 def test_not_a_quarter_car_is_refused():

@@ -233,21 +233,19 @@ def simulate_lqg(structures: list[Structure], setup: GALQGSetup, speed: float | 
         raise ValueError("duration must exceed settle")
     w = rng.standard_normal(steps) * math.sqrt(W / dt)
     v = rng.standard_normal(steps) * math.sqrt(setup.accel_noise / dt)
-    k0, k1, k2, k3 = (-Kc[:, j] for j in range(4))
-    c0, c1, c2, c3 = (Cy[:, j].copy() for j in range(4))
     x, xh = plant.zero(), kalman.zero()
     sums = np.zeros((n, 4))
     pmax = np.full(n, -math.inf)
     for k in range(steps):
-        u = k0 * xh[0] + k1 * xh[1] + k2 * xh[2] + k3 * xh[3]
-        rel = x[3] - x[2]
+        u = -np.einsum("ij,ij->i", Kc, xh)
+        rel = x[:, 3] - x[:, 2]
         if semi_active:
             u = np.clip(np.where(u * rel < 0.0, u, 0.0), -umax, umax)
-        acc = c0 * x[0] + c1 * x[1] + c2 * x[2] + c3 * x[3] + Dy * u
+        acc = np.einsum("ij,ij->i", Cy, x) + Dy * u
         if k >= skip:
-            sums += np.column_stack([acc, kt * x[0], x[1], u]) ** 2
+            sums += np.column_stack([acc, kt * x[:, 0], x[:, 1], u]) ** 2
             np.maximum(pmax, u * rel, out=pmax)
-        x, xh = plant.step(x, u, float(w[k])), kalman.step(xh, u, acc + v[k])
+        x, xh = plant.step(x, u, w[k]), kalman.step(xh, u, acc + v[k])
     rms = np.sqrt(sums / (steps - skip))
     return [{"body_accel": float(r[0]), "tyre_load": float(r[1]), "travel": float(r[2]),
              "force": float(r[3]), "power_max": float(p)} for r, p in zip(rms, pmax)]

@@ -201,18 +201,13 @@ def test_kill_9_ends_the_plant_within_1_s_and_removes_the_channel(tmp_path, comm
     """kill -9 of `rig run` or of an identification command: the plant it started ends
     within 1 s (its stdin lifeline) and the channel directory goes with it."""
     channel = fresh_channel("k9")
-    if command == "run":
-        argv = ["run", "--duration", "60", "--log", str(tmp_path / "k9.mcap")]
-        running = r"\d+\.\d / 60\.0 s"
-    else:
-        argv = [command, "--out", str(tmp_path / "out"), "--no-plots"]
-        running = r"raw log "
+    argv = (["run", "--duration", "60", "--log", str(tmp_path / "k9.mcap")] if command == "run"
+            else [command, "--out", str(tmp_path / "out"), "--no-plots"])
     proc = subprocess.Popen(RIG + [*argv, "--channel", channel, "--clock", clock],
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     plant = None
     try:
-        _wait_for(proc, running)
-        time.sleep(0.3)  # the test under way
+        _wait_for(proc, r"\d+\.\d / \d+\.\d s")  # its first progress line: under way
         plant = plant_child(proc.pid)
         assert channel_dir(channel).exists()
         os.kill(proc.pid, signal.SIGKILL)

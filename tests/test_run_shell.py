@@ -135,6 +135,7 @@ def test_signal_in_the_run_ends_it_within_2_s_with_a_readable_log(bench_plant, t
     assert "interrupted" in out
     data = read_log(log)
     assert data.complete and data.summary["exit_reason"] == "interrupted"
+    assert data.summary["signal"] == sig.name  # the exit code's source, not parsed from the message
     assert bench_plant.alive()
 
 

@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import json
-import re
 import sys
 
 from rig.cli import signal_exit_code
@@ -111,9 +110,8 @@ def run(args) -> int:
     if summary["exit_reason"] == "completed":
         return 0
     print(f"rig run: error: {summary['message']}", file=sys.stderr)
-    if summary["exit_reason"] == "interrupted":  # "interrupted by SIGTERM: ..." (rig.loop)
-        named = re.search(r"\bby (SIG[A-Z]+)", summary.get("message") or "")
-        return signal_exit_code(named.group(1) if named else None)
+    if summary["exit_reason"] == "interrupted":
+        return signal_exit_code(summary.get("signal"))
     return EXIT_TRIPPED
 
 

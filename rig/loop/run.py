@@ -358,7 +358,7 @@ def summarise(cfg: RunConfig, result, profile, bus_spec: str, rt_info: dict) -> 
         "clock": cfg.clock, "rate_hz": cfg.rate, "duration_s": profile.duration_s,
         "bus": bus_spec, "log": cfg.log,
         "exit_reason": result.reason, "message": _latch_hint(cfg, result), "final_mode": result.mode.name,
-        "ok": result.ok,
+        "ok": result.ok, "signal": result.stop_signal,
         "metrics": corner_metrics(history, cfg.rate, bump=bump, corners=corners),
         "frames": {
             "sent": {**stats.sent, "total": stats.sent_total},

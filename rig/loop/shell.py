@@ -135,6 +135,8 @@ class LoopResult:
     history: RunHistory
     saturated: dict[str, int] = field(default_factory=dict)
     """Accepted frames per signal that sat at an end of its DBC range (Codec.saturated)."""
+    stop_signal: str | None = None
+    """The signal (``SIGTERM``...) that stopped the run, when one did."""
 
     @property
     def ok(self) -> bool:
@@ -163,6 +165,7 @@ class RigLoop:
         self.lockstep = core.lockstep
         self.stats = LoopStats()
         self._stop_signal: str | None = None
+        self._stopped_by: str | None = None  # the first signal that stopped the run
         self._log_errors = (OSError, ValueError)
         self._ids = {name: self.codec.frame_id(name) for name in self.codec.names}
         self._names = {fid: name for name, fid in self._ids.items()}
@@ -378,6 +381,7 @@ class RigLoop:
                 if self._stop_signal is not None:
                     why = self._stop_signal
                     self._stop_signal = None
+                    self._stopped_by = self._stopped_by or why
                     t = self.now()
                     self._event(t, "stop", why=why)
                     self._apply(core.on_stop(why, t), t)
@@ -417,7 +421,7 @@ class RigLoop:
         reason, message, mode = core.outcome()
         counts = core.counts
         return LoopResult(reason, message, mode, stats, dict(codec.drops), counts.incomplete_samples,
-                          counts.skipped_samples, self.history, codec.saturated)
+                          counts.skipped_samples, self.history, codec.saturated, self._stopped_by)
 
     def drain(self, quiet: float = 0.05, limit: float = 1.0, until: float | None = None) -> int:
         """After the run: log (raw, rx) the frames still arriving, so the log holds every

@@ -11,10 +11,19 @@ import sys
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from rig import CORNERS
 from rig.errors import RigError
 from rig.loop import rt
+
+if TYPE_CHECKING:
+    import can
+
+    from rig.logs.mcaplog import McapLog
+    from rig.logs.metrics import RunningMetrics
+    from rig.loop.shell import LoopResult, RigLoop
+    from rig.plant.process import PlantProcess
 
 PLANT_CORNERS = {"quarter": ("FL",), "full": CORNERS}
 
@@ -177,161 +186,196 @@ def execute(cfg: RunConfig, progress: Callable[[str], None] | None = None,
     Raises RigError (one line) for anything refused before the run starts: bad controller,
     over-limit profile, plant that will not start, bus that will not open.
     """
-    say = progress or (lambda _m: None)
     if cfg.clock not in ("realtime", "lockstep"):
         raise RigError(f"unknown clock {cfg.clock!r}; expected realtime or lockstep")
     check_inputs(cfg)  # bounds on every option and input file: refused before anything is built (or imported)
-    from rig.bus import open_bus, tune_for_lockstep
     from rig.logs.logfile import LogTarget
-    from rig.logs.mcaplog import McapLog
-    from rig.loop.shell import LoopOptions, RigLoop, SignalStop
-    from rig.plant.process import PlantProcess
+    from rig.loop.shell import SignalStop
 
     target = LogTarget(cfg.log) if cfg.log is not None else None  # a --log that cannot be written: refused now
     core, profile, controls = build_core(cfg)  # a bad profile is refused here, before any process starts
-    from rig.loop.control import fingerprint
-
     keep_history = cfg.keep_history
     if keep_history is None:
         keep_history = profile.duration_s <= HISTORY_MAX_S or history_out is not None
-    running = None
-    if not keep_history:
-        from rig.logs.metrics import RunningMetrics
-
-        running = RunningMetrics(PLANT_CORNERS[cfg.plant], profile.n)
-    plant = None
-    bus = None
-    log = None
-    loop = None
-    result = None
-    rt_info: dict = {}
-    report = None
-    summary = None
-    stopper = SignalStop()
-    with stopper:
+    run = _Run(cfg, target, progress or (lambda _m: None))
+    with SignalStop() as stopper:
         try:
-            if cfg.bus is None:
-                say(f"starting virtual plant ({cfg.plant}, {cfg.clock})")
-                plant = PlantProcess(cfg.plant, cfg.clock, rate=cfg.rate, config=cfg.plant_config,
-                                     seed=cfg.plant_seed, channel=cfg.channel)
-                bus_spec = plant.bus_spec
-                # on the bus before the plant: every frame it sends is ours to count (those
-                # before the loop starts are discarded_at_start), none is lost unseen
-                bus = open_bus(bus_spec)
-                plant.start()
-                if cfg.plant_rt:  # benchmark: plant on its own CPU at a FIFO priority below the loop's
-                    cpus = sorted(os.sched_getaffinity(0))
-                    assert plant.pid is not None  # started
-                    prep = rt.setup_process(plant.pid, cpus[0] if len(cpus) > 1 else None, 40)
-                    rt_info["plant"] = prep.as_dict()
-                    for notice in prep.notices:
-                        print(f"rig run: notice: {notice}", file=sys.stderr)
-            else:
-                bus_spec = cfg.bus
-                bus = open_bus(bus_spec)
-            if cfg.clock == "lockstep":
-                tune_for_lockstep(bus)
-            if cfg.inject:
-                from rig.bus.faults import FaultyBus
-                bus = FaultyBus(bus, cfg.inject, rate=cfg.rate)  # type: ignore[assignment]  # a BusABC by duck typing
-            meta = {"config": cfg.as_dict(), "bus": bus_spec, "controller": cfg.controller,
+            run.join()
+            run.attach(core, profile, controls, on_step, keep_history)
+            result = run.play(stopper, profile)
+            return run.finish(result, profile, stopper, history_out)
+        finally:
+            run.release()
+
+
+class _Run:
+    """What one run holds, phase by phase (:func:`execute`): the plant it started (if any),
+    the bus, the loop and the log; :meth:`release` lets go of each whatever happened."""
+
+    def __init__(self, cfg: RunConfig, target, say: Callable[[str], None]) -> None:
+        self.cfg, self.target, self.say = cfg, target, say
+        self.plant: PlantProcess | None = None
+        self.plant_code: int | None = None
+        self.bus: can.BusABC | None = None
+        self.bus_spec = ""
+        self.loop: RigLoop | None = None
+        self.log: McapLog | None = None
+        self.result: LoopResult | None = None
+        self.running: RunningMetrics | None = None
+        self.rt_info: dict = {}
+
+    def join(self) -> None:
+        """Start the virtual plant on a fresh channel, or join the given bus."""
+        from rig.bus import open_bus, tune_for_lockstep
+        from rig.plant.process import PlantProcess
+
+        cfg = self.cfg
+        if cfg.bus is None:
+            self.say(f"starting virtual plant ({cfg.plant}, {cfg.clock})")
+            self.plant = plant = PlantProcess(cfg.plant, cfg.clock, rate=cfg.rate, config=cfg.plant_config,
+                                              seed=cfg.plant_seed, channel=cfg.channel)
+            self.bus_spec = plant.bus_spec
+            # on the bus before the plant: every frame it sends is ours to count (those
+            # before the loop starts are discarded_at_start), none is lost unseen
+            self.bus = open_bus(self.bus_spec)
+            plant.start()
+            if cfg.plant_rt:  # benchmark: plant on its own CPU at a FIFO priority below the loop's
+                cpus = sorted(os.sched_getaffinity(0))
+                assert plant.pid is not None  # started
+                prep = rt.setup_process(plant.pid, cpus[0] if len(cpus) > 1 else None, 40)
+                self.rt_info["plant"] = prep.as_dict()
+                for notice in prep.notices:
+                    print(f"rig run: notice: {notice}", file=sys.stderr)
+        else:
+            self.bus_spec = cfg.bus
+            self.bus = open_bus(self.bus_spec)
+        if cfg.clock == "lockstep":
+            tune_for_lockstep(self.bus)
+        if cfg.inject:
+            from rig.bus.faults import FaultyBus
+            self.bus = FaultyBus(self.bus, cfg.inject, rate=cfg.rate)  # type: ignore[assignment]  # a BusABC by duck typing
+
+    def attach(self, core, profile, controls, on_step, keep_history: bool) -> None:
+        """The loop on the bus, and its log (through the writer process, which also serves --live)."""
+        from rig.logs.mcaplog import McapLog
+        from rig.loop.control import fingerprint
+        from rig.loop.shell import LoopOptions, RigLoop
+
+        cfg = self.cfg
+        if not keep_history:
+            from rig.logs.metrics import RunningMetrics
+
+            self.running = RunningMetrics(PLANT_CORNERS[cfg.plant], profile.n)
+        options = LoopOptions(max_duration=cfg.max_duration, on_progress=on_step,
+                              keep_history=keep_history, running_metrics=self.running)
+        assert self.bus is not None  # joined
+        self.loop = loop = RigLoop(self.bus, core, options, None, self.plant.alive if self.plant else None)
+        if self.target is not None or cfg.live_port is not None:
+            meta = {"config": cfg.as_dict(), "bus": self.bus_spec, "controller": cfg.controller,
                     "profile": profile.metadata, "plant": cfg.plant, "clock": cfg.clock,
                     "rate_hz": cfg.rate, "git_revision": git_revision(),
                     "laws": [c.law.describe() if c is not None else None for c in controls],
                     "fingerprint": fingerprint(controls)}
-            options = LoopOptions(max_duration=cfg.max_duration, on_progress=on_step,
-                                  keep_history=keep_history, running_metrics=running)
-            loop = RigLoop(bus, core, options, None, plant.alive if plant else None)
-            if target is not None or cfg.live_port is not None:
-                # through the writer process (rig.logs.writer), which also serves --live
-                log = McapLog(target.prepare() if target is not None else None, bus_spec,
-                              _jsonable(meta), start_time=loop.now(), process=True,
-                              live_port=cfg.live_port)
-                loop.log = log
-                if log.live_port is not None:
-                    from rig.logs.live import announcement
+            self.log = log = McapLog(self.target.prepare() if self.target is not None else None, self.bus_spec,
+                                     _jsonable(meta), start_time=loop.now(), process=True,
+                                     live_port=cfg.live_port)
+            loop.log = log
+            if log.live_port is not None:
+                from rig.logs.live import announcement
 
-                    say(announcement(log.live_port))
-            want_rt = cfg.realtime_setup if cfg.realtime_setup is not None else cfg.clock == "realtime"
-            if want_rt:
-                report = rt.setup_realtime(cfg.cpu if cfg.cpu is not None else rt.default_cpu())
-                rt_info.update(report.as_dict())
-                for notice in report.notices:
-                    print(f"rig run: notice: {notice}", file=sys.stderr)
-            say(f"running {cfg.controller} on {cfg.profile} for {profile.duration_s:.1f} s on {bus_spec}")
-            stopper.attach(loop)
-            result = loop.run()
-            stopper.detach()  # from here on the run ends by itself within about a second
-            end_bus_time = loop.now()
-            if want_rt:
-                rt.restore_scheduler(report)
-            if plant is not None:
-                # our plant: stop it, then log what it sent until it went quiet (bounded)
-                plant_code = plant.stop(grace=3.0, cleanup=False)  # its exit line: frames sent
-                loop.drain(0.02, limit=1.0)
-            else:
-                # a plant we did not start streams on: log only what is already queued from
-                # before the run ended; never wait for the bus to go quiet
-                loop.drain(0.0, limit=0.2, until=end_bus_time)
-            summary = summarise(cfg, result, profile, bus_spec, rt_info)
-            if log is not None and log.live_port is not None:
-                from rig.logs.live import live_url
+                self.say(announcement(log.live_port))
 
-                summary["live"] = {"url": live_url(log.live_port), "port": log.live_port}
-            if running is not None:
-                summary["metrics"] = running.result()
-                summary["run_samples"] = running.n
-                summary["metrics_from"] = "running statistics (no per-sample history)"
-            if plant is not None:
-                summary["plant_process"] = {"exit_code": plant_code, "frames_sent": plant.frames_sent(),
-                                            "report": plant.report_line()}
-            if stopper.late:
-                summary["late_signal"] = stopper.late
-            if history_out is not None:
-                history_out.update(result.history)
-            if log is not None and not log.closed:
-                try:
-                    log.close(summary=summary, t=loop.now())
-                except (OSError, ValueError) as exc:
-                    log.abandon()
-                    why = f"log write error: cannot write log {log.path}: {getattr(exc, 'strerror', None) or exc}"
-                    if summary["ok"]:
-                        summary.update(exit_reason="log_error", message=why, ok=False)
-            if target is not None and log is not None:
-                summary["log"] = str(target.finish(summary["ok"]))
-                if summary["log"] != str(target.path):
-                    summary["message"] += f"; log kept at {summary['log']}, {target.path} not replaced"
-            log = None
-            return summary
-        finally:
-            _release(log, target, loop, result, bus, plant)
+    def play(self, stopper, profile):
+        """The loop, on a real-time CPU set-up when the clock is real time; then the frames
+        still arriving, logged (bounded)."""
+        cfg, loop = self.cfg, self.loop
+        assert loop is not None  # attached
+        want_rt = cfg.realtime_setup if cfg.realtime_setup is not None else cfg.clock == "realtime"
+        report = None
+        if want_rt:
+            report = rt.setup_realtime(cfg.cpu if cfg.cpu is not None else rt.default_cpu())
+            self.rt_info.update(report.as_dict())
+            for notice in report.notices:
+                print(f"rig run: notice: {notice}", file=sys.stderr)
+        self.say(f"running {cfg.controller} on {cfg.profile} for {profile.duration_s:.1f} s on {self.bus_spec}")
+        stopper.attach(loop)
+        self.result = result = loop.run()
+        stopper.detach()  # from here on the run ends by itself within about a second
+        end_bus_time = loop.now()
+        if report is not None:
+            rt.restore_scheduler(report)
+        if self.plant is not None:
+            # our plant: stop it, then log what it sent until it went quiet (bounded)
+            self.plant_code = self.plant.stop(grace=3.0, cleanup=False)  # its exit line: frames sent
+            loop.drain(0.02, limit=1.0)
+        else:
+            # a plant we did not start streams on: log only what is already queued from
+            # before the run ended; never wait for the bus to go quiet
+            loop.drain(0.0, limit=0.2, until=end_bus_time)
+        return result
 
+    def finish(self, result, profile, stopper, history_out: dict | None) -> dict:
+        """The summary; the log closed with it and put in place (a failed run never replaces
+        an existing log; a log that cannot be completed makes a completed run a log_error)."""
+        loop, log, plant, target = self.loop, self.log, self.plant, self.target
+        assert loop is not None  # attached
+        summary = summarise(self.cfg, result, profile, self.bus_spec, self.rt_info)
+        if log is not None and log.live_port is not None:
+            from rig.logs.live import live_url
 
-def _release(log, target, loop, result, bus, plant) -> None:
-    """Release everything a run holds, each step on its own: an error in one (a log that
-    cannot be written, a bus that fails on shutdown) never skips the others."""
-    if log is not None:  # an exception escaped
-        if result is None and loop is not None and loop.stats.samples == 0:
-            log.abandon()  # refused before the run started: nothing written half-way
-            if target is not None:
-                target.discard()
-        else:  # still leave a closed, readable log
+            summary["live"] = {"url": live_url(log.live_port), "port": log.live_port}
+        if self.running is not None:
+            summary["metrics"] = self.running.result()
+            summary["run_samples"] = self.running.n
+            summary["metrics_from"] = "running statistics (no per-sample history)"
+        if plant is not None:
+            summary["plant_process"] = {"exit_code": self.plant_code, "frames_sent": plant.frames_sent(),
+                                        "report": plant.report_line()}
+        if stopper.late:
+            summary["late_signal"] = stopper.late
+        if history_out is not None:
+            history_out.update(result.history)
+        if log is not None and not log.closed:
             try:
-                log.close(summary={"exit_reason": "error"})
-            except Exception:
+                log.close(summary=summary, t=loop.now())
+            except (OSError, ValueError) as exc:
                 log.abandon()
-            try:
+                why = f"log write error: cannot write log {log.path}: {getattr(exc, 'strerror', None) or exc}"
+                if summary["ok"]:
+                    summary.update(exit_reason="log_error", message=why, ok=False)
+        if target is not None and log is not None:
+            summary["log"] = str(target.finish(summary["ok"]))
+            if summary["log"] != str(target.path):
+                summary["message"] += f"; log kept at {summary['log']}, {target.path} not replaced"
+        self.log = None  # closed and in place: nothing left for release
+        return summary
+
+    def release(self) -> None:
+        """Release everything the run holds, each step on its own: an error in one (a log that
+        cannot be written, a bus that fails on shutdown) never skips the others."""
+        log, target, loop = self.log, self.target, self.loop
+        if log is not None:  # an exception escaped
+            if self.result is None and loop is not None and loop.stats.samples == 0:
+                log.abandon()  # refused before the run started: nothing written half-way
                 if target is not None:
-                    target.finish(False)
+                    target.discard()
+            else:  # still leave a closed, readable log
+                try:
+                    log.close(summary={"exit_reason": "error"})
+                except Exception:
+                    log.abandon()
+                try:
+                    if target is not None:
+                        target.finish(False)
+                except Exception:
+                    pass
+        if self.bus is not None:
+            try:
+                self.bus.shutdown()
             except Exception:
                 pass
-    if bus is not None:
-        try:
-            bus.shutdown()
-        except Exception:
-            pass
-    if plant is not None:
-        plant.stop(grace=1.0)  # idempotent; removes the channel now that we have left it
+        if self.plant is not None:
+            self.plant.stop(grace=1.0)  # idempotent; removes the channel now that we have left it
 
 
 def _latch_hint(cfg: RunConfig, result) -> str:

@@ -3,9 +3,6 @@ through the real CLI as its own process. Each must end with exit code 1, exactly
 stderr (starting ``rig COMMAND: error:``), no traceback, nothing written half-way (the
 ``--log`` / ``--out`` of the case stays absent), and a peak memory of at most 200 MB (the
 largest resident set of the process tree, from getrusage in a wrapper process).
-
-Rows for the RPC III drive files (helper-owned module) come from ``tests/bad_inputs_rpc3.py``
-when it exists: a function ``cases(tmp: Path) -> list[tuple[id, argv, must_contain]]``.
 """
 from __future__ import annotations
 
@@ -64,6 +61,45 @@ def _files(tmp: Path) -> dict[str, Path]:
 
     f["idlog"] = tmp / "identify-lag.mcap"
     McapLog(f["idlog"], "rigvbus:x", {"command": "identify-lag"}).close({"kind": "identify-lag"})
+    f.update(_rpc3_files(tmp))
+    return f
+
+
+def _rpc3_files(tmp: Path) -> dict[str, Path]:
+    """Bad RPC III drive files, made from a good one (rig.profiles.rpc3's writer) by editing
+    its header records (128 bytes each: a 32-byte keyword, a 96-byte value) or its data."""
+    import numpy as np
+
+    from rig.profiles.rpc3 import write_rpc3
+
+    rate, n = 500.0, 2000
+    t = np.arange(n) / rate
+    x = 0.01 * np.sin(2 * np.pi * 1.0 * t) * np.sin(np.pi * t / t[-1])  # at rest at both ends
+    names = ("FL", "FR", "RL", "RR")
+    good = write_rpc3(tmp / "good.rsp", np.column_stack([x] * 4), 1.0 / rate, names, ["m"] * 4,
+                      data_type="FLOATING_POINT")
+    raw = good.read_bytes()
+
+    def with_value(key: str, value: str) -> bytes:
+        at = raw.index(key.encode().ljust(32, b"\0"))
+        return raw[:at + 32] + value.encode().ljust(96, b"\0") + raw[at + 128:]
+
+    f = {}
+    for name, data in {
+        "rsp_binary": bytes(range(256)) * 64,
+        "rsp_text": b"this is not an RPC III file\n" * 40,
+        "rsp_truncated": raw[: len(raw) // 2],
+        "rsp_header_only": raw[:512],
+        "rsp_frames_huge": with_value("FRAMES", "2000000000"),
+        "rsp_channels_huge": with_value("CHANNELS", "99999"),
+        "rsp_dt_huge": with_value("DELTA_T", "1e6"),
+        "rsp_dt_zero": with_value("DELTA_T", "0"),
+        "rsp_dt_nan": with_value("DELTA_T", "nan"),
+        "rsp_units_newton": with_value("UNITS.CHAN_1", "N"),
+        "rsp_no_fl": with_value("DESC.CHAN_1", "WHEEL"),
+    }.items():
+        f[name] = tmp / f"{name}.rsp"
+        f[name].write_bytes(data)
     return f
 
 
@@ -119,6 +155,12 @@ ROWS = [
     ("profile-300-MB", run + ["--profile", "{f:huge_sparse}"], "MB limit"),
     ("profile-missing", run + ["--profile", "{tmp}/missing.csv"], "no such file"),
     ("profile-unknown-name", run + ["--profile", "cobblestones"], "unknown profile"),
+    # RPC III drive files (rig.profiles.rpc3)
+    *[(f"profile-{name.replace('_', '-')}", run + ["--profile", f"{{f:{name}}}"], needle) for name, needle in (
+        ("rsp_binary", "RPC III"), ("rsp_text", "RPC III"), ("rsp_truncated", "short data"),
+        ("rsp_header_only", "NUM_HEADER_BLOCKS"), ("rsp_frames_huge", "FRAMES"), ("rsp_channels_huge", "CHANNELS"),
+        ("rsp_dt_huge", "duration"), ("rsp_dt_zero", "DELTA_T"), ("rsp_dt_nan", "DELTA_T"),
+        ("rsp_units_newton", "UNITS"), ("rsp_no_fl", "FL"))],
     # plant config and lag file
     ("plant-config-binary", run + ["--plant-config", "{f:binary_toml}"], "binary"),
     ("plant-config-syntax", run + ["--plant-config", "{f:bad_toml}"], "TOML"),
@@ -156,16 +198,6 @@ ROWS = [
     ("identify-lag-log-directory", ["identify-lag", "--log", "{f:dir}", "--out", "{tmp}/out"], "directory"),
     ("profile-78-MB-csv", run + ["--profile", "{f:big}"], "at rest"),
 ]
-
-
-def rpc3_rows(tmp: Path) -> list[tuple[str, list[str], str]]:
-    hook = Path(__file__).with_name("bad_inputs_rpc3.py")
-    if not hook.exists():  # RPC III rows (their own module)
-        return []
-    sys.path.insert(0, str(hook.parent))
-    import bad_inputs_rpc3
-
-    return list(bad_inputs_rpc3.cases(tmp))
 
 
 @pytest.fixture(scope="module")
@@ -214,12 +246,3 @@ def check(argv: list[str], needle: str, tmp: Path, peak_limit: float = PEAK_MB) 
 def test_bad_input(bad_files, name, argv, needle):
     tmp, f = bad_files
     check(expand(argv, tmp, f), needle, tmp, PEAK_OVERRIDE_MB.get(name, PEAK_MB))
-
-
-def test_bad_rpc3_inputs(bad_files):
-    tmp, _f = bad_files
-    rows = rpc3_rows(tmp)
-    if not rows:
-        pytest.skip("no tests/bad_inputs_rpc3.py rows yet")
-    for _name, argv, needle in rows:
-        check(argv, needle, tmp)

@@ -1,5 +1,7 @@
-"""`rig` command line. Subcommands are modules in rig/commands/, each with
-``register(subparsers)``; adding a command means adding a module, not editing this file.
+"""`rig` command line. Subcommands are modules in rig/commands/, each declaring its commands as
+data (``COMMAND = CommandSpec(name, help, arguments, description)``, rig.commands); `build_parser`
+makes every subparser from them in one place. Adding a command means adding a module, not
+editing this file.
 User errors (RigError) end as one line on stderr and exit 1; argparse errors exit 2.
 SIGTERM is handled as SIGINT (a KeyboardInterrupt) so every command's ``finally`` runs (logs
 closed, started processes ended); `rig run` and the identification commands handle both
@@ -36,8 +38,7 @@ def build_parser(only: tuple[str, ...] | None = None) -> argparse.ArgumentParser
             continue
         if only is not None and info.name not in only:
             continue
-        module = importlib.import_module(f"rig.commands.{info.name}")
-        module.register(sub)
+        commands_pkg.add_commands(sub, commands_pkg.specs_of(importlib.import_module(f"rig.commands.{info.name}")))
     return parser
 
 

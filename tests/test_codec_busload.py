@@ -104,10 +104,11 @@ def test_bad_inputs_are_one_line_errors():
 
 
 def test_cli_prints_json_for_every_configuration(capsys):
+    from rig.commands import add_commands
     from rig.commands import busload as command
 
     parser = argparse.ArgumentParser()
-    command.register(parser.add_subparsers())
+    add_commands(parser.add_subparsers(), [command.COMMAND])
     args = parser.parse_args(["busload", "--json", "--rate", "1000"])
     assert args.func(args) == 1  # the 4-post rig is over the limit at 1 kHz: exit 1
     out = json.loads(capsys.readouterr().out)

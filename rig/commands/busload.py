@@ -6,22 +6,22 @@ import json
 import sys
 
 from rig import DBC_PATH
+from rig.commands import CommandSpec
 from rig.wire.busload import CONFIGURATIONS, LOAD_LIMIT, all_bus_loads, bus_load, format_table
 
 RUN_CONFIGURATIONS = ("4-post", "bench")
 """The configurations the rig runs; "all" (every message summed) is not one."""
 
 
-def register(subparsers) -> None:
-    parser = subparsers.add_parser(
-        "busload",
-        help="worst-case bus load from the DBC (4-post rig, bench, all)",
-        description="Worst-case CAN bus load computed from the DBC with worst-case bit stuffing "
-        "(Davis et al. 2007), per bus configuration: 4-post (RIG DRV SHAKER DAQ), bench "
-        "(RIG DRV SHAKER BENCH) and all messages summed. The limit is 60 %. Exit code 1 when a "
-        "configuration the rig runs (4-post, bench) is over it; the all-messages sum is a worst case, "
-        "not a configuration, and only reported.",
-    )
+HELP = "worst-case bus load from the DBC (4-post rig, bench, all)"
+DESCRIPTION = ("Worst-case CAN bus load computed from the DBC with worst-case bit stuffing "
+               "(Davis et al. 2007), per bus configuration: 4-post (RIG DRV SHAKER DAQ), bench "
+               "(RIG DRV SHAKER BENCH) and all messages summed. The limit is 60 %. Exit code 1 when a "
+               "configuration the rig runs (4-post, bench) is over it; the all-messages sum is a worst case, "
+               "not a configuration, and only reported.")
+
+
+def _arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rate", type=float, default=None, metavar="HZ",
                         help="loop rate [Hz] for the once-per-tick frames (default: the DBC's RigLoopRateHz, 500)")
     parser.add_argument("--bitrate", type=float, default=None, metavar="BIT/S",
@@ -31,6 +31,9 @@ def register(subparsers) -> None:
     parser.add_argument("--dbc", default=str(DBC_PATH), help="DBC file (default: %(default)s)")
     parser.add_argument("--json", action="store_true", help="print JSON instead of a table")
     parser.set_defaults(func=run)
+
+
+COMMAND = CommandSpec("busload", HELP, _arguments, DESCRIPTION)
 
 
 def run(args: argparse.Namespace) -> int:

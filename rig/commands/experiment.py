@@ -2,11 +2,13 @@
 quarter and the full plant, over several drive seeds (Table 4.9 side by side)."""
 from __future__ import annotations
 
+import argparse
 import json
 import math
 import os
 import sys
 
+from rig.commands import CommandSpec
 from rig.errors import ConfigError
 from rig.experiment.campaign import (
     CONTROLLERS,
@@ -20,21 +22,21 @@ from rig.experiment.campaign import (
 )
 from rig.profiles.drive import DRIVE_SEED
 
+HELP = ("the chapter's rig comparison: 4 controllers x bump/random/random-road x seeds, "
+        "quarter and full plant, Table 4.9 beside ours, CSV/JSON + plots")
+DESCRIPTION = ("Runs passive, skyhook, controller II and controller I on the quarter and the full "
+               "(4-post) plant under the rig's bump and the two readings of the chapter's "
+               "'random 0.1-20 Hz' drive: 'random' (flat displacement PSD over 0.1-20 Hz, 10 mm "
+               "peak, mostly wheel-hop excitation) and 'random-road' (a road's displacement PSD, "
+               "ISO 8608 grade B, n^-2, at 72 km/h, band-limited to 0.1-20 Hz: excites the body "
+               "mode as a road does). Each random drive runs over --seeds drive seeds (the bump "
+               "once). Every run is a closed-loop `rig run` on its own virtual plant process and "
+               "channel (CAN frames, lockstep by default). Prints one table per plant and drive "
+               "(mean +- std over seeds, change against passive, the chapter's Table 4.9 change "
+               "beside it), writes DIR/experiment_table.csv, DIR/experiment.json and the plots.")
 
-def register(subparsers) -> None:
-    p = subparsers.add_parser(
-        "experiment", help="the chapter's rig comparison: 4 controllers x bump/random/random-road x seeds, "
-                           "quarter and full plant, Table 4.9 beside ours, CSV/JSON + plots",
-        description="Runs passive, skyhook, controller II and controller I on the quarter and the full "
-                    "(4-post) plant under the rig's bump and the two readings of the chapter's "
-                    "'random 0.1-20 Hz' drive: 'random' (flat displacement PSD over 0.1-20 Hz, 10 mm "
-                    "peak, mostly wheel-hop excitation) and 'random-road' (a road's displacement PSD, "
-                    "ISO 8608 grade B, n^-2, at 72 km/h, band-limited to 0.1-20 Hz: excites the body "
-                    "mode as a road does). Each random drive runs over --seeds drive seeds (the bump "
-                    "once). Every run is a closed-loop `rig run` on its own virtual plant process and "
-                    "channel (CAN frames, lockstep by default). Prints one table per plant and drive "
-                    "(mean +- std over seeds, change against passive, the chapter's Table 4.9 change "
-                    "beside it), writes DIR/experiment_table.csv, DIR/experiment.json and the plots.")
+
+def _arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--plant", choices=("quarter", "full", "both"), default="both",
                    help="plant model (default both: quarter and full)")
     p.add_argument("--drives", default=",".join(DRIVES), metavar="LIST",
@@ -61,6 +63,9 @@ def register(subparsers) -> None:
     p.add_argument("--logs", action="store_true", help="also write an MCAP log per run into DIR")
     p.add_argument("--json", action="store_true", help="print one JSON object at the end")
     p.set_defaults(func=run)
+
+
+COMMAND = CommandSpec("experiment", HELP, _arguments, DESCRIPTION)
 
 
 def _list(text: str, what: str) -> tuple[str, ...]:

@@ -1,20 +1,24 @@
 """`rig export LOG.mcap --to csv|mat|mf4|blf|asc`: a run log into the formats other tools open."""
 from __future__ import annotations
 
+import argparse
 import json
 import sys
+
+from rig.commands import CommandSpec
 
 FORMATS = ("csv", "mat", "mf4", "blf", "asc")  # rig.logs.export.FORMATS (imported on use)
 
 
-def register(subparsers) -> None:
-    p = subparsers.add_parser(
-        "export", help="a run log as CSV / MAT (decoded signals) or MF4 / BLF / ASC (raw bus)",
-        description="Export an MCAP run log. csv, mat: the frames decoded through the DBC, one "
-                    "column per signal in SI units, one row per DAQ sample, time from 0 s. mf4: "
-                    "the raw bus as ASAM MDF 4 bus logging (asammdf's extract_bus_logging decodes "
-                    "it with dbc/rig.dbc, which is attached). blf, asc: the raw bus through "
-                    "python-can's writers. See docs/logs.md.")
+HELP = "a run log as CSV / MAT (decoded signals) or MF4 / BLF / ASC (raw bus)"
+DESCRIPTION = ("Export an MCAP run log. csv, mat: the frames decoded through the DBC, one "
+               "column per signal in SI units, one row per DAQ sample, time from 0 s. mf4: "
+               "the raw bus as ASAM MDF 4 bus logging (asammdf's extract_bus_logging decodes "
+               "it with dbc/rig.dbc, which is attached). blf, asc: the raw bus through "
+               "python-can's writers. See docs/logs.md.")
+
+
+def _arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("log", metavar="LOG.mcap", help="run log (rig run, rig identify-*)")
     p.add_argument("--to", required=True, choices=FORMATS, help="output format")
     p.add_argument("--signals", default=None, metavar="NAMES",
@@ -25,6 +29,9 @@ def register(subparsers) -> None:
                    "format's suffix)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=run)
+
+
+COMMAND = CommandSpec("export", HELP, _arguments, DESCRIPTION)
 
 
 def run(args) -> int:

@@ -15,6 +15,7 @@ from typing import Any
 
 from controllers.identification import LAG_DEFINITION
 from rig.cli import signal_exit_code
+from rig.commands import CommandSpec
 from rig.logs.live import add_live_options, live_port
 
 BUS_HELP = ("join a bench on this bus INTERFACE:CHANNEL (e.g. socketcan:can0); default: start the "
@@ -39,13 +40,15 @@ def _common(p: argparse.ArgumentParser, default_log: str) -> None:
     add_live_options(p, "the test (its raw frames and /rig/run records, as logged)")
 
 
-def register(subparsers) -> None:
-    p = subparsers.add_parser(
-        "identify-lag",
-        help="measure the MR damper's current-to-force time lag on the bench (section 4.4.2.1, Table 4.4)",
-        description="Rod at constant velocity (triangle, default 4 mm/s over +-25 mm, or a 0.04 Hz sine); the coil "
-                    "current steps 0-0.5-0-1.0-0-1.5-0-2.0-0 A in each stroke. Lag figures: " + LAG_DEFINITION + ".",
-    )
+LAG_HELP = "measure the MR damper's current-to-force time lag on the bench (section 4.4.2.1, Table 4.4)"
+LAG_DESCRIPTION = ("Rod at constant velocity (triangle, default 4 mm/s over +-25 mm, or a 0.04 Hz sine); the coil "
+                   "current steps 0-0.5-0-1.0-0-1.5-0-2.0-0 A in each stroke. Lag figures: " + LAG_DEFINITION + ".")
+DAMPER_HELP = "fit the Bingham parameters a1, a2, a3, cs (eq. 4.32) from constant-current force-velocity tests"
+DAMPER_DESCRIPTION = ("Sine rod motion at each of several constant coil currents; F = cs v + (a1 I^2 + a2 I + a3) "
+                      "sgn(v) fitted by linear least squares to the settled samples with |v| >= 20 mm/s.")
+
+
+def _lag_arguments(p: argparse.ArgumentParser) -> None:
     _common(p, "identify-lag.mcap")
     p.add_argument("--repeats", type=int, default=3, metavar="N", help="full test periods (2 strokes each), default 3")
     p.add_argument("--wave", choices=("triangle", "sine"), default="triangle", help="rod motion (default triangle)")
@@ -58,18 +61,20 @@ def register(subparsers) -> None:
                         "residual over 4x the median, are excluded and counted (default 3)")
     p.set_defaults(func=run_lag)
 
-    p = subparsers.add_parser(
-        "identify-damper",
-        help="fit the Bingham parameters a1, a2, a3, cs (eq. 4.32) from constant-current force-velocity tests",
-        description="Sine rod motion at each of several constant coil currents; F = cs v + (a1 I^2 + a2 I + a3) sgn(v) "
-                    "fitted by linear least squares to the settled samples with |v| >= 20 mm/s.",
-    )
+
+def _damper_arguments(p: argparse.ArgumentParser) -> None:
     _common(p, "identify-damper.mcap")
     p.add_argument("--currents", default="0,0.5,1.0,1.5,2.0", metavar="A,A,...", help="coil currents [A] (default 0,0.5,1.0,1.5,2.0)")
     p.add_argument("--frequency", type=float, default=1.5, metavar="HZ", help="rod sine frequency [Hz] (default 1.5)")
     p.add_argument("--amplitude", type=float, default=0.02, metavar="M", help="rod amplitude [m] (default 0.02)")
     p.add_argument("--cycles", type=int, default=3, metavar="N", help="sine cycles per current (default 3)")
     p.set_defaults(func=run_damper)
+
+
+COMMANDS = (
+    CommandSpec("identify-lag", LAG_HELP, _lag_arguments, LAG_DESCRIPTION),
+    CommandSpec("identify-damper", DAMPER_HELP, _damper_arguments, DAMPER_DESCRIPTION),
+)
 
 
 def check_args(args, log_path: Path | None = None) -> None:

@@ -1,10 +1,12 @@
 """`rig iterate --target FILE`: drive-file iteration (time waveform replication) on the rig."""
 from __future__ import annotations
 
+import argparse
 import json
 import sys
 from pathlib import Path
 
+from rig.commands import CommandSpec
 from rig.errors import RigError
 from rig.logs.live import add_live_options, live_port
 from rig.profiles.iteration import (
@@ -19,17 +21,18 @@ from rig.profiles.iteration import (
 CONTROLLERS = ("passive", "skyhook", "II", "I", "lqg")
 
 
-def register(subparsers) -> None:
-    p = subparsers.add_parser(
-        "iterate", help="drive-file iteration: find the post drives that reproduce a measured target",
-        description="Time waveform replication. Identifies the rig (random drive on the posts played and logged, H1 FRF from "
-                    "its record), inverts the FRF per frequency (regularised), then iterates: drive -> rig -> "
-                    "response; drive += gain x inverse(target - response), until every channel's RMS error "
-                    "(band-passed) is below the tolerance. Every drive is checked against the post limits "
-                    "(as `rig profile` does) before it plays. Without --bus it starts one virtual plant for "
-                    "all runs; with --bus it joins a bus whose plant is already running. Writes "
-                    "DIR/drive_final.rsp (FL FR RL RR in m at the loop rate, sample 0 = drive start), "
-                    "drive_final.csv, response_final.rsp, frf.png, iterations.png and result.json.")
+HELP = "drive-file iteration: find the post drives that reproduce a measured target"
+DESCRIPTION = ("Time waveform replication. Identifies the rig (random drive on the posts played and logged, H1 FRF from "
+               "its record), inverts the FRF per frequency (regularised), then iterates: drive -> rig -> "
+               "response; drive += gain x inverse(target - response), until every channel's RMS error "
+               "(band-passed) is below the tolerance. Every drive is checked against the post limits "
+               "(as `rig profile` does) before it plays. Without --bus it starts one virtual plant for "
+               "all runs; with --bus it joins a bus whose plant is already running. Writes "
+               "DIR/drive_final.rsp (FL FR RL RR in m at the loop rate, sample 0 = drive start), "
+               "drive_final.csv, response_final.rsp, frf.png, iterations.png and result.json.")
+
+
+def _arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--target", required=True, metavar="FILE",
                    help="target: RPC III (.rsp .drv .tim; DESC.CHAN_n = DBC signal, e.g. WHEEL_ACCEL_FL) or "
                         "CSV (t_s then signal columns, SI units)")
@@ -90,6 +93,9 @@ def register(subparsers) -> None:
                         "all runs; a Foxglove client reconnects between runs)")
     p.add_argument("--json", action="store_true", help="print one JSON object at the end")
     p.set_defaults(func=run)
+
+
+COMMAND = CommandSpec("iterate", HELP, _arguments, DESCRIPTION)
 
 
 def run(args) -> int:

@@ -10,17 +10,16 @@ import os
 import sys
 
 from rig.bus import DEFAULT_BUS
+from rig.commands import CommandSpec
 from rig.plant.settings import MODELS
 
+HELP = "run the virtual plant (DAQ, damper driver, shaker, car) on a bus"
+DESCRIPTION = ("Virtual rig plant: plays the DAQ, the 4-channel MR damper driver and the 4-post shaker "
+               "(or the single-damper bench) on the bus, with the car's physics. Runs until SIGTERM/SIGINT. "
+               "Config keys: README.md, section 'Plant'.")
 
-def register(subparsers) -> None:
-    p = subparsers.add_parser(
-        "plant",
-        help="run the virtual plant (DAQ, damper driver, shaker, car) on a bus",
-        description="Virtual rig plant: plays the DAQ, the 4-channel MR damper driver and the 4-post shaker "
-                    "(or the single-damper bench) on the bus, with the car's physics. Runs until SIGTERM/SIGINT. "
-                    "Config keys: README.md, section 'Plant'.",
-    )
+
+def _arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--model", choices=MODELS, default=None,
                    help="plant model: quarter car (eq. 4.33), 7-DOF full car (eq. 4.54-4.60) on 4 posts, or the "
                         "damper bench (default: the config's plant.model, else quarter)")
@@ -38,6 +37,9 @@ def register(subparsers) -> None:
                    help="end (as on SIGTERM) when stdin reaches end of file: a parent that started this plant "
                         "holds the pipe's other end, so the plant never outlives it, even after kill -9")
     p.set_defaults(func=run)
+
+
+COMMAND = CommandSpec("plant", HELP, _arguments, DESCRIPTION)
 
 
 def exit_with_stdin() -> None:

@@ -2,6 +2,7 @@
 limits, write it as CSV and a PNG (time history + PSD), print a one-line summary."""
 from __future__ import annotations
 
+import argparse
 import json
 import math
 import sys
@@ -11,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from rig import CORNERS
+from rig.commands import CommandSpec
 from rig.errors import ConfigError, ProfileError
 from rig.profiles.drive import (
     DEFAULT_RATE_HZ,
@@ -22,19 +24,19 @@ from rig.profiles.drive import (
     save_drive_file,
 )
 
+HELP = "build, check and save a post drive profile (bump, random, random-road, iso-A..H, sweep)"
+DESCRIPTION = ("Build a drive profile (or load FILE.csv), check it against the post stroke, velocity "
+               "and acceleration limits, write CSV + PNG and print peak disp/vel/acc per corner. "
+               f"Names: {', '.join(PROFILES)}. "
+               "The chapter's rig drive \"random 0.1-20 Hz\" (4.4.4) gives no spectrum; it is read two ways: "
+               "'random' = flat displacement PSD over 0.1-20 Hz, four independent posts, scaled to "
+               "10 mm peak (mostly wheel-hop excitation); 'random-road' = a road's displacement PSD "
+               "(ISO 8608 grade B, Gq ~ n^-2, at 72 km/h; --speed changes it) band-limited to the same "
+               "0.1-20 Hz, at the road's own amplitude (about 11 mm RMS per post), rear posts a wheelbase "
+               "behind the front ones (excites the 1.2 Hz body mode as a road does).")
 
-def register(subparsers) -> None:
-    p = subparsers.add_parser(
-        "profile", help="build, check and save a post drive profile (bump, random, random-road, iso-A..H, sweep)",
-        description="Build a drive profile (or load FILE.csv), check it against the post stroke, velocity "
-                    "and acceleration limits, write CSV + PNG and print peak disp/vel/acc per corner. "
-                    f"Names: {', '.join(PROFILES)}. "
-                    "The chapter's rig drive \"random 0.1-20 Hz\" (4.4.4) gives no spectrum; it is read two ways: "
-                    "'random' = flat displacement PSD over 0.1-20 Hz, four independent posts, scaled to "
-                    "10 mm peak (mostly wheel-hop excitation); 'random-road' = a road's displacement PSD "
-                    "(ISO 8608 grade B, Gq ~ n^-2, at 72 km/h; --speed changes it) band-limited to the same "
-                    "0.1-20 Hz, at the road's own amplitude (about 11 mm RMS per post), rear posts a wheelbase "
-                    "behind the front ones (excites the 1.2 Hz body mode as a road does).")
+
+def _arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("name", metavar="NAME|FILE", help="profile name or a drive file (.csv or RPC III .rsp) to check")
     p.add_argument("--duration", type=float, default=None, metavar="S",
                    help="length [s] (default: bump auto, random/iso 20, sweep 30)")
@@ -61,6 +63,9 @@ def register(subparsers) -> None:
     p.add_argument("--no-check", action="store_true", help="write the profile even if it breaks a limit")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of the summary line")
     p.set_defaults(func=run)
+
+
+COMMAND = CommandSpec("profile", HELP, _arguments, DESCRIPTION)
 
 
 def _options(args) -> dict:

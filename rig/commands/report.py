@@ -1,21 +1,27 @@
 """`rig report LOG.mcap`: per-corner metrics and PNG plots from a run log."""
 from __future__ import annotations
 
+import argparse
 import json
 
+from rig.commands import CommandSpec
 from rig.logs.report import build_report
 
+HELP = "metrics and plots (time histories, PSD, response) of a run log"
+DESCRIPTION = ("Per-corner RMS and peak of body acceleration, suspension "
+               "deflection and tyre dynamic load (plus settling time for a "
+               "bump) and PNG plots from an MCAP run log.")
 
-def register(subparsers) -> None:
-    p = subparsers.add_parser("report", help="metrics and plots (time histories, PSD, response) of a run log",
-                              description="Per-corner RMS and peak of body acceleration, suspension "
-                                          "deflection and tyre dynamic load (plus settling time for a "
-                                          "bump) and PNG plots from an MCAP run log.")
+
+def _arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("log", metavar="LOG.mcap", help="run log written by rig run")
     p.add_argument("--out", default=None, metavar="DIR", help="directory for the PNGs (default: LOG without .mcap)")
     p.add_argument("--no-plots", action="store_true", help="metrics only")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=run)
+
+
+COMMAND = CommandSpec("report", HELP, _arguments, DESCRIPTION)
 
 
 UNITS = {"body_accel": "m/s^2", "wheel_accel": "m/s^2", "deflection": "m", "post": "m", "tyre_load": "N"}

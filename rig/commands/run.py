@@ -1,10 +1,12 @@
 """`rig run`: one closed-loop experiment on the virtual rig (default) or an existing bus."""
 from __future__ import annotations
 
+import argparse
 import json
 import sys
 
 from rig.cli import signal_exit_code
+from rig.commands import CommandSpec
 from rig.errors import RigError
 from rig.logs.live import add_live_options, live_port
 from rig.loop import LAW_NAMES
@@ -14,12 +16,13 @@ from rig.profiles.drive import DRIVE_SEED
 EXIT_TRIPPED = 3
 
 
-def register(subparsers) -> None:
-    p = subparsers.add_parser(
-        "run", help="closed-loop run: drive profile to the posts, control law per corner, MCAP log",
-        description="Closed-loop rig run. Without --bus it starts the virtual rig (a `rig plant` "
-                    "on a fresh rigvbus channel) and ends it afterwards; with --bus it joins an "
-                    "existing bus and plant (e.g. socketcan:can0 on a bench).")
+HELP = "closed-loop run: drive profile to the posts, control law per corner, MCAP log"
+DESCRIPTION = ("Closed-loop rig run. Without --bus it starts the virtual rig (a `rig plant` "
+               "on a fresh rigvbus channel) and ends it afterwards; with --bus it joins an "
+               "existing bus and plant (e.g. socketcan:can0 on a bench).")
+
+
+def _arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--controller", choices=tuple(LAW_NAMES), default="I",
                    help="control law (default I; smc is the registry's SMC law, the same design as I at its "
                         "default 28 ms lag; with --lag-file both take tau from the file)")
@@ -62,6 +65,9 @@ def register(subparsers) -> None:
     add_live_options(p)
     p.add_argument("--json", action="store_true", help="print one JSON object at the end")
     p.set_defaults(func=run)
+
+
+COMMAND = CommandSpec("run", HELP, _arguments, DESCRIPTION)
 
 
 def run(args) -> int:

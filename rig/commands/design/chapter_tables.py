@@ -8,6 +8,7 @@ import math
 import sys
 
 from controllers.params import current_name
+from rig.commands import CommandSpec
 from rig.errors import ConfigError
 
 DESCRIPTION = """\
@@ -23,9 +24,10 @@ The chapter's numbers are printed beside ours (Table 4.7's 30 ms deflection 0.22
 """
 
 
-def register(subparsers) -> None:
-    p = subparsers.add_parser("chapter-tables", help="our Tables 4.6-4.8 beside the chapter's",
-                              description=DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter)
+HELP = "our Tables 4.6-4.8 beside the chapter's"
+
+
+def _arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--damper", type=current_name, default="chapter", help="damper preset: chapter (Table 4.5, default: this study reproduces the chapter, whose damper it is; `rig run` defaults to automotive, the virtual plant's) or automotive")
     p.add_argument("--gains", type=current_name, choices=("designed", "chapter"), default="designed",
                    help="SMC gains: designed or the chapter's printed ones (`chapter`); default designed")
@@ -33,6 +35,9 @@ def register(subparsers) -> None:
     p.add_argument("--json", action="store_true", help="print one JSON object instead of tables")
     p.add_argument("--out", default=None, help="directory for PNG plots (bump histories, RMS over lag); none by default")
     p.set_defaults(func=run)
+
+
+COMMAND = CommandSpec("chapter-tables", HELP, _arguments, DESCRIPTION, argparse.RawDescriptionHelpFormatter)
 
 
 def _jsonable(obj):

@@ -7,13 +7,14 @@ import math
 import sys
 
 from controllers.params import current_name
+from rig.commands import CommandSpec
 from rig.errors import ConfigError
 from rig.output import print_result
 
 CHAPTER_CRITICAL_LAG_S = 0.032
 LMI_CAP_S = 10.0
 
-HELP = """\
+DESCRIPTION = """\
 Delay margins of the closed loop that the SMC law of eq. 4.35-4.38 makes with the quarter car
 of eq. 4.34 (Table 4.5; --damper picks the viscous cs in A), for the gains in use.
 
@@ -42,9 +43,10 @@ LMI certifies (cvxpy + Clarabel, bisection), a lower bound. null = infinite or i
 """
 
 
-def register(subparsers) -> None:
-    p = subparsers.add_parser("delay-margin", help="exact and LMI delay margins of controller I / II",
-                              description=HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
+HELP = "exact and LMI delay margins of controller I / II"
+
+
+def _arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--controller", choices=("I", "II"), default="I", help="controller I (lag-compensated) or II (tau = 0); default I")
     p.add_argument("--tau", type=float, default=0.028,
                    help="lag [s] controller I is designed for (ring-buffer window, LMI certification); "
@@ -57,6 +59,9 @@ def register(subparsers) -> None:
     p.add_argument("--damper", type=current_name, default="chapter", help="damper preset for cs in A: chapter (Table 4.5, default: this study reproduces the chapter, whose damper it is; `rig run` defaults to automotive, the virtual plant's) or automotive")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=run)
+
+
+COMMAND = CommandSpec("delay-margin", HELP, _arguments, DESCRIPTION, argparse.RawDescriptionHelpFormatter)
 
 
 def _num(x):

@@ -3,20 +3,22 @@ algorithm; prints our Tables 4.2 and 4.3 next to the chapter's and writes the co
 (Figure 4.7) as PNG."""
 from __future__ import annotations
 
+import argparse
 import time
 
+from rig.commands import CommandSpec
 from rig.commands.design._studies_common import make_executor, out_dir, pct, positive_int, progress, report
 from rig.errors import ConfigError
 
+HELP = "GA + LQG integrated optimisation of ks, kt, m1 (section 4.3, Tables 4.2-4.3)"
+DESCRIPTION = ("Genetic algorithm over ks in [8000, 18000] N/m, kt in [80000, 180000] N/m, "
+               "m1 in [30, 40] kg with an LQG controller designed per individual; index J of "
+               "eq. 4.21 (weights 0.65/0.25/0.1, each RMS normalised by the initial passive car). "
+               "RMS values from the closed-loop covariance (Lyapunov); Table 4.3 adds the semi-active "
+               "realisation of the same LQGs (dissipative force only, simulated).")
 
-def register(subparsers) -> None:
-    p = subparsers.add_parser(
-        "ga-lqg", help="GA + LQG integrated optimisation of ks, kt, m1 (section 4.3, Tables 4.2-4.3)",
-        description="Genetic algorithm over ks in [8000, 18000] N/m, kt in [80000, 180000] N/m, "
-                    "m1 in [30, 40] kg with an LQG controller designed per individual; index J of "
-                    "eq. 4.21 (weights 0.65/0.25/0.1, each RMS normalised by the initial passive car). "
-                    "RMS values from the closed-loop covariance (Lyapunov); Table 4.3 adds the semi-active "
-                    "realisation of the same LQGs (dissipative force only, simulated).")
+
+def _arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0, help="RNG seed (default 0)")
     p.add_argument("--population", type=int, default=100, help="population size (chapter: 100)")
     p.add_argument("--generations", type=int, default=200, help="generation cap (default 200)")
@@ -34,6 +36,9 @@ def register(subparsers) -> None:
     p.add_argument("--json", action="store_true", help="print the tables as one JSON object")
     p.add_argument("--out", metavar="DIR", default=None, help="write ga_lqg_convergence.png and ga_lqg.json into DIR")
     p.set_defaults(func=run)
+
+
+COMMAND = CommandSpec("ga-lqg", HELP, _arguments, DESCRIPTION)
 
 
 def run(args) -> int:

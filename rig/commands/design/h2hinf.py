@@ -3,10 +3,12 @@ and II by LMI (section 4.5); prints the table of norms next to the chapter's and
 amplitude-frequency plots (cf. Figures 4.31-4.34) as PNG."""
 from __future__ import annotations
 
+import argparse
 import time
 
 import numpy as np
 
+from rig.commands import CommandSpec
 from rig.commands.design._studies_common import out_dir, pct, progress, report
 from rig.errors import ConfigError
 
@@ -15,13 +17,14 @@ NAMES = {"hinf": "H-inf (ass1)", "h2": "H2 (ass2)", "scheme1": "mixed I (ass3)",
 SCHEMES = ("hinf", "h2", "scheme1", "scheme2")
 
 
-def register(subparsers) -> None:
-    p = subparsers.add_parser(
-        "h2hinf", help="half-car mixed H2/H-inf active suspension by LMI (section 4.5)",
-        description="12-state half car with servo valves (eq. 4.45-4.48), uncertainty weight Ws (4.49), "
-                    "W11, W12, Sz, Sw; H-inf alone, H2 alone and the mixed schemes I and II solved as LMIs "
-                    "(cvxpy + Clarabel), each checked by eigenvalues and by the closed-loop norms. "
-                    "Takes a few minutes (one SDP of ~1000 variables per scheme).")
+HELP = "half-car mixed H2/H-inf active suspension by LMI (section 4.5)"
+DESCRIPTION = ("12-state half car with servo valves (eq. 4.45-4.48), uncertainty weight Ws (4.49), "
+               "W11, W12, Sz, Sw; H-inf alone, H2 alone and the mixed schemes I and II solved as LMIs "
+               "(cvxpy + Clarabel), each checked by eigenvalues and by the closed-loop norms. "
+               "Takes a few minutes (one SDP of ~1000 variables per scheme).")
+
+
+def _arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0,
                    help="accepted for a uniform interface; the study is deterministic (default 0)")
     p.add_argument("--schemes", default="hinf,h2,scheme1,scheme2",
@@ -38,6 +41,9 @@ def register(subparsers) -> None:
     p.add_argument("--json", action="store_true", help="print the table as one JSON object")
     p.add_argument("--out", metavar="DIR", default=None, help="write h2hinf_*.png and h2hinf.json into DIR")
     p.set_defaults(func=run)
+
+
+COMMAND = CommandSpec("h2hinf", HELP, _arguments, DESCRIPTION)
 
 
 def run(args) -> int:

@@ -3,20 +3,24 @@ reduction of its 20th-order controller to orders 5-10 by optimal Hankel-norm app
 balanced truncation and modal truncation (Tables 4.10, 4.11; Figures 4.40-4.44 as PNG)."""
 from __future__ import annotations
 
+import argparse
+
 import numpy as np
 
+from rig.commands import CommandSpec
 from rig.commands.design._studies_common import out_dir, pct, progress, report
 from rig.errors import ConfigError
 
 METHOD_NAMES = {"ohnr": "OHNR", "bt": "BT", "mt": "MT"}
 
 
-def register(subparsers) -> None:
-    p = subparsers.add_parser(
-        "reduce", help="full-car H-inf controller and its order reduction (section 4.6, Tables 4.10-4.11)",
-        description="Design the H-inf output-feedback controller of the 7-DOF car (Table 4.12, weights "
-                    "W1, W2, Sz, Sw of 4.6.2), reduce it to orders 5-10 by OHNR (Glover), BT and MT, "
-                    "and print Tables 4.10 and 4.11 next to the chapter's.")
+HELP = "full-car H-inf controller and its order reduction (section 4.6, Tables 4.10-4.11)"
+DESCRIPTION = ("Design the H-inf output-feedback controller of the 7-DOF car (Table 4.12, weights "
+               "W1, W2, Sz, Sw of 4.6.2), reduce it to orders 5-10 by OHNR (Glover), BT and MT, "
+               "and print Tables 4.10 and 4.11 next to the chapter's.")
+
+
+def _arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0,
                    help="accepted for a uniform interface; the study is deterministic (default 0)")
     p.add_argument("--orders", default="5-10", help="reduced orders, e.g. 5-10 or 6,8 (default 5-10)")
@@ -27,6 +31,9 @@ def register(subparsers) -> None:
     p.add_argument("--out", metavar="DIR", default=None,
                    help="write reduce_fig4_40..44 PNGs and reduce.json into DIR")
     p.set_defaults(func=run)
+
+
+COMMAND = CommandSpec("reduce", HELP, _arguments, DESCRIPTION)
 
 
 def parse_orders(text: str) -> list[int]:

@@ -3,20 +3,22 @@ section 4.2.2 (filtered white noise eq. 4.17, harmonic superposition, inverse FF
 against its target PSD over 0.011-2.83 1/m (Welch, 1/3-octave band powers)."""
 from __future__ import annotations
 
+import argparse
 import itertools
 import json
 import math
 import sys
 from pathlib import Path
 
+from rig.commands import CommandSpec
 from rig.errors import ConfigError
 
+HELP = "road grades (Table 4.1) and generators checked against their PSD"
+DESCRIPTION = ("Generate an ISO 8608 / GB 7031 road of one grade at one speed with each "
+               "generator of section 4.2.2 and print its RMS and PSD fit error next to Table 4.1.")
 
-def register(subparsers) -> None:
-    p = subparsers.add_parser(
-        "road", help="road grades (Table 4.1) and generators checked against their PSD",
-        description="Generate an ISO 8608 / GB 7031 road of one grade at one speed with each "
-                    "generator of section 4.2.2 and print its RMS and PSD fit error next to Table 4.1.")
+
+def _arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--grade", default="B", help="road grade A-H (default B)")
     p.add_argument("--speed", type=float, default=20.0, help="vehicle speed [m/s] (default 20, as the chapter)")
     p.add_argument("--seed", type=int, default=0, help="RNG seed (default 0)")
@@ -26,6 +28,9 @@ def register(subparsers) -> None:
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--out", metavar="DIR", default=None, help="write road_psd_<grade>.png and road_<grade>.json into DIR")
     p.set_defaults(func=run)
+
+
+COMMAND = CommandSpec("road", HELP, _arguments, DESCRIPTION)
 
 
 def run(args) -> int:

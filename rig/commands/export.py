@@ -11,11 +11,10 @@ FORMATS = ("csv", "mat", "mf4", "blf", "asc")  # rig.logs.export.FORMATS (import
 
 
 HELP = "a run log as CSV / MAT (decoded signals) or MF4 / BLF / ASC (raw bus)"
-DESCRIPTION = ("Export an MCAP run log. csv, mat: the frames decoded through the DBC, one "
-               "column per signal in SI units, one row per DAQ sample, time from 0 s. mf4: "
-               "the raw bus as ASAM MDF 4 bus logging (asammdf's extract_bus_logging decodes "
-               "it with dbc/rig.dbc, which is attached). blf, asc: the raw bus through "
-               "python-can's writers. See docs/logs.md.")
+DESCRIPTION = """Export an MCAP run log. csv, mat: the frames decoded through the DBC, one column
+per signal in SI units, one row per DAQ sample, time from 0 s. mf4: the raw bus as ASAM MDF 4 bus
+logging (asammdf's extract_bus_logging decodes it with dbc/rig.dbc, which is attached). blf, asc:
+the raw bus through python-can's writers. See docs/logs.md."""  # argparse re-wraps it
 
 
 def _arguments(p: argparse.ArgumentParser) -> None:

@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 
 from rig.commands import CommandSpec, add_commands
@@ -46,6 +45,5 @@ def run_repair(args) -> int:
     if args.json:
         print(json.dumps({"log": str(src), "out": str(out), **counts}))
     else:
-        print(f"wrote {out}: {counts['messages']} messages on {counts['channels']} channels",
-              file=sys.stderr if False else sys.stdout)
+        print(f"wrote {out}: {counts['messages']} messages on {counts['channels']} channels")
     return 0

@@ -356,6 +356,13 @@ DRIVE_TEXT = {
 }
 
 
+TABLE_NOTE = ("\n(vs pass.: change of the mean against passive, +- std of the per-seed changes; Table 4.9: the "
+              "chapter's experiment column as a change against its passive (0.89 m/s^2, 0.584 kN); "
+              "sat.: frames with a signal at an end of its DBC range, summed over signals and runs; - where the "
+              "run summaries carry no counts)")
+"""The footnote under the campaign's tables."""
+
+
 def format_tables(tables: Sequence[dict]) -> str:
     """Plain text: one block per plant and drive, ours beside the chapter's Table 4.9."""
     out = []
@@ -391,10 +398,7 @@ def format_tables(tables: Sequence[dict]) -> str:
                        f" {_pct(r.get('tyre_load_rms_vs_passive_pct')):>9} {_pct(r.get('chapter_tyre_load_rms_vs_passive_pct')):>9} |"
                        f" {_pct(r.get('body_accel_rms_vs_II_pct')):>7} {_f(r.get('saturated_frames'), 'd'):>5}")
         out += _saturation_block(t)
-    out.append("\n(vs pass.: change of the mean against passive, +- std of the per-seed changes; Table 4.9: the "
-               "chapter's experiment column as a change against its passive (0.89 m/s^2, 0.584 kN); "
-               "sat.: frames with a signal at an end of its DBC range, summed over signals and runs; - where the "
-               "run summaries carry no counts)")
+    out.append(TABLE_NOTE)
     return "\n".join(out)
 
 

@@ -314,26 +314,48 @@ def limit_drive(x: np.ndarray, rate: float, limits, policy: str, label: str,
 
 @dataclass
 class IterateOptions:
+    """Settings of one drive-file iteration (`rig iterate`'s options)."""
+
     iterations: int = 8
+    """Iteration limit."""
     tolerance_pct: float = 5.0
+    """Stop when every channel's RMS error is at most this [%] of its target's RMS."""
     gain: float = 0.7
+    """Correction gain in (0, 1]."""
     method: str = "tsvd"
+    """Regularised inverse per frequency: ``tsvd`` (truncated SVD) or ``tikhonov``."""
     threshold: float = 0.05
+    """Inverse threshold relative to the largest singular value."""
     band: tuple[float, float] = (1.5, 20.0)
+    """Band of the inverse model [Hz] (raised-cosine taper beyond it)."""
     error_band: tuple[float, float] = (0.5, 20.0)
+    """Band of the RMS error [Hz]."""
     resolution_hz: float = 0.125
+    """Frequency resolution of the FRF estimate [Hz]."""
     ident_duration_s: float = 60.0
+    """Identification drive length [s]."""
     ident_amplitude_m: float = 0.005
+    """Identification drive RMS displacement [m]."""
     ident_shape: str = "velocity"
+    """Identification spectrum: ``velocity`` (flat velocity PSD, road-like) or ``displacement``."""
     min_coherence: float = 0.5
+    """The inverse is zero where any channel's multiple coherence is below this."""
     ident_band: tuple[float, float] = (0.5, 25.0)
+    """Band of the identification drive [Hz]."""
     ident_seed: int = 11
+    """RNG seed of the identification drive."""
     update_model: bool = False
+    """Add each iteration's drive and response to the FRF estimate and re-invert."""
     on_limit: str = "scale"
+    """A drive that breaks a post limit: ``scale`` it down or ``refuse`` (stop)."""
     taper_s: float = 0.5
+    """Length of the taper at both ends of every drive [s]."""
     drive: str | None = None
+    """Start from this drive file (.rsp or .csv) instead of the target through the inverse."""
     log: bool = True
+    """Write the MCAP log of every run (identification and iterations)."""
     ident_from_log: bool = False
+    """Read the identification samples back from its MCAP log instead of the loop's record."""
 
 
 def identify(session: RigSession, channels: list[str], opts: IterateOptions, out: Path,

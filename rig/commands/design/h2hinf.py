@@ -75,6 +75,13 @@ def run(args) -> int:
     return report(result, "h2hinf", out, result.get("plots", ()), say, args.json, format_table)
 
 
+TABLE_NOTE = ("(ours | chapter, diff). ||Tqp||, ||Tzw||: achieved by the recovered controller; LMI bounds: the "
+              "certified ones. LMI margin: min eigenvalue margin of the solved LMIs (> 0: satisfied); CL margin: "
+              "the plain inequalities rebuilt in closed-loop coordinates (each channel's own Lyapunov "
+              "matrix for the dilated rows), relative. Common rows: one shared Lyapunov pair.")
+"""The footnote under the H2/Hinf table."""
+
+
 def format_table(r: dict) -> str:
     lines = [(f"Half car, mixed H2/H-inf by LMI: generalised plant order {r['plant_order']}, servo valve "
               f"{r['servo']['f_hz']:g} Hz / zeta {r['servo']['zeta']:g} / {r['servo']['gain_n_per_a']:g} N/A, "
@@ -98,10 +105,7 @@ def format_table(r: dict) -> str:
     for s, row in r["rows"].items():
         if row.get("relaxed"):
             lines.append(f"{NAMES[s]}: {row['relaxed']}")
-    lines.append("(ours | chapter, diff). ||Tqp||, ||Tzw||: achieved by the recovered controller; LMI bounds: the "
-                 "certified ones. LMI margin: min eigenvalue margin of the solved LMIs (> 0: satisfied); CL margin: "
-                 "the plain inequalities rebuilt in closed-loop coordinates (each channel's own Lyapunov "
-                 "matrix for the dilated rows), relative. Common rows: one shared Lyapunov pair.")
+    lines.append(TABLE_NOTE)
     return "\n".join(lines)
 
 

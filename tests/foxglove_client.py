@@ -4,6 +4,7 @@ what arrives until the server closes."""
 from __future__ import annotations
 
 import json
+import re
 import socket
 import struct
 import subprocess
@@ -15,6 +16,11 @@ from mcap.reader import make_reader
 from websockets.sync.client import connect
 
 SUBPROTOCOL = "foxglove.sdk.v1"
+UNKNOWN_CHANNEL = re.compile(r"Unknown channel ID: (\d+)")
+"""The SDK's answer to a subscription of a channel it has just advertised but not yet entered
+in the client's channel map: foxglove-sdk (0.30) ConnectedClient::advertise_channels sends the
+advertisement before it records the channel, so a client that subscribes at once can beat it
+(seen in CI for /rig/sample). The client subscribes again, once, as an app reconnecting would."""
 
 
 def free_port() -> int:
@@ -66,6 +72,7 @@ def collect(ws, timeout: float = 60.0) -> dict:
     channels: dict[int, dict] = {}
     got: dict[str, list[tuple[int, bytes]]] = defaultdict(list)
     statuses: list[dict] = []
+    retried: set[int] = set()
     with ws:
         while True:
             try:
@@ -76,6 +83,12 @@ def collect(ws, timeout: float = 60.0) -> dict:
                 op = json.loads(m)
                 if op["op"] == "status":
                     statuses.append(op)
+                    unknown = UNKNOWN_CHANNEL.fullmatch(op.get("message", ""))
+                    if unknown and int(unknown.group(1)) in channels and int(unknown.group(1)) not in retried:
+                        # the SDK's race (module doc): the channel is known a moment later
+                        retried.add(cid := int(unknown.group(1)))
+                        time.sleep(0.01)
+                        ws.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": cid, "channelId": cid}]}))
                 if op["op"] == "advertise":
                     new = [c for c in op["channels"] if c["id"] not in channels]
                     for c in new:

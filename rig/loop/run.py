@@ -202,8 +202,8 @@ def execute(cfg: RunConfig, progress: Callable[[str], None] | None = None,
         try:
             run.join()
             run.attach(core, profile, controls, on_step, keep_history)
-            result = run.play(stopper, profile)
-            return run.finish(result, profile, stopper, history_out)
+            run.play(stopper, profile)
+            return run.finish(profile, stopper, history_out)
         finally:
             run.release()
 
@@ -285,7 +285,7 @@ class _Run:
 
                 self.say(announcement(log.live_port))
 
-    def play(self, stopper, profile):
+    def play(self, stopper, profile) -> None:
         """The loop, on a real-time CPU set-up when the clock is real time; then the frames
         still arriving, logged (bounded)."""
         cfg, loop = self.cfg, self.loop
@@ -299,7 +299,7 @@ class _Run:
                 print(f"rig run: notice: {notice}", file=sys.stderr)
         self.say(f"running {cfg.controller} on {cfg.profile} for {profile.duration_s:.1f} s on {self.bus_spec}")
         stopper.attach(loop)
-        self.result = result = loop.run()
+        self.result = loop.run()
         stopper.detach()  # from here on the run ends by itself within about a second
         end_bus_time = loop.now()
         if report is not None:
@@ -312,13 +312,12 @@ class _Run:
             # a plant we did not start streams on: log only what is already queued from
             # before the run ended; never wait for the bus to go quiet
             loop.drain(0.0, limit=0.2, until=end_bus_time)
-        return result
 
-    def finish(self, result, profile, stopper, history_out: dict | None) -> dict:
+    def finish(self, profile, stopper, history_out: dict | None) -> dict:
         """The summary; the log closed with it and put in place (a failed run never replaces
         an existing log; a log that cannot be completed makes a completed run a log_error)."""
-        loop, log, plant, target = self.loop, self.log, self.plant, self.target
-        assert loop is not None  # attached
+        loop, log, plant, target, result = self.loop, self.log, self.plant, self.target, self.result
+        assert loop is not None and result is not None  # played
         summary = summarise(self.cfg, result, profile, self.bus_spec, self.rt_info)
         if log is not None and log.live_port is not None:
             from rig.logs.live import live_url

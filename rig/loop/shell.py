@@ -96,6 +96,59 @@ class LoopOptions:
     on purpose and counts what the loop does with each."""
 
 
+class LatencyHistogram:
+    """Latencies [s] as counts in fixed bins, so an hour's run holds 1.6 MB, not a sample
+    each: 0.1 us bins below 10 ms, 10 us bins from 10 ms to 1 s, one bin above (the maximum
+    is kept exact). :meth:`summary`'s p50 and p99 are the lower edge of the bin that holds
+    the quantile: within 0.1 us of the value below 10 ms (the summary rounds to 0.1 us)."""
+
+    FINE_S = 1e-7
+    FINE_BINS = 100_000  # 0 .. 10 ms
+    COARSE_S = 1e-5
+    COARSE_BINS = 99_000  # 10 ms .. 1 s
+
+    __slots__ = ("counts", "max_s", "n")
+
+    def __init__(self) -> None:
+        self.counts = array("q", bytes(8 * (self.FINE_BINS + self.COARSE_BINS + 1)))
+        self.n = 0
+        self.max_s = 0.0
+
+    def add(self, latency_s: float) -> None:
+        if latency_s < 0.0:
+            latency_s = 0.0
+        if latency_s < 0.01:
+            self.counts[int(latency_s * 1e7)] += 1
+        else:
+            self.counts[min(self.FINE_BINS + int((latency_s - 0.01) * 1e5), len(self.counts) - 1)] += 1
+        self.n += 1
+        if latency_s > self.max_s:
+            self.max_s = latency_s
+
+    def __len__(self) -> int:
+        return self.n
+
+    def _edge_s(self, index: int) -> float:
+        if index < self.FINE_BINS:
+            return index * self.FINE_S
+        return 0.01 + (index - self.FINE_BINS) * self.COARSE_S
+
+    def quantile(self, p: float) -> float:
+        """The lower edge [s] of the bin of the ceil(p n)-th smallest latency (n > 0)."""
+        import numpy as np
+
+        rank = min(self.n, max(1, math.ceil(p * self.n)))
+        index = int(np.searchsorted(np.cumsum(np.frombuffer(self.counts, dtype=np.int64)), rank))
+        return min(self._edge_s(index), self.max_s)
+
+    def summary(self) -> dict:
+        """p50, p99, max [us] and the count."""
+        if not self.n:
+            return {"p50_us": None, "p99_us": None, "max_us": None, "n": 0}
+        return {"p50_us": round(self.quantile(0.50) * 1e6, 1), "p99_us": round(self.quantile(0.99) * 1e6, 1),
+                "max_us": round(self.max_s * 1e6, 1), "n": self.n}
+
+
 @dataclass
 class LoopStats:
     """Counters and the latency histograms of one run: ``latencies`` from the sample's last
@@ -109,8 +162,8 @@ class LoopStats:
     samples: int = 0
     missed_periods: int = 0
     deadline_misses: int = 0
-    latencies: LatencyHistogram = field(default_factory=lambda: LatencyHistogram())
-    bus_latencies: LatencyHistogram = field(default_factory=lambda: LatencyHistogram())
+    latencies: LatencyHistogram = field(default_factory=LatencyHistogram)
+    bus_latencies: LatencyHistogram = field(default_factory=LatencyHistogram)
     wall_time: float = 0.0
     discarded_at_start: int = 0
     send_errors: int = 0
@@ -498,56 +551,3 @@ class SignalStop:
     def __exit__(self, *exc) -> None:
         for sig, old in self._old.items():
             signal.signal(sig, old)
-
-
-class LatencyHistogram:
-    """Latencies [s] as counts in fixed bins, so an hour's run holds 1.6 MB, not a sample
-    each: 0.1 us bins below 10 ms, 10 us bins from 10 ms to 1 s, one bin above (the maximum
-    is kept exact). :meth:`summary`'s p50 and p99 are the lower edge of the bin that holds
-    the quantile: within 0.1 us of the value below 10 ms (the summary rounds to 0.1 us)."""
-
-    FINE_S = 1e-7
-    FINE_BINS = 100_000  # 0 .. 10 ms
-    COARSE_S = 1e-5
-    COARSE_BINS = 99_000  # 10 ms .. 1 s
-
-    __slots__ = ("counts", "max_s", "n")
-
-    def __init__(self) -> None:
-        self.counts = array("q", bytes(8 * (self.FINE_BINS + self.COARSE_BINS + 1)))
-        self.n = 0
-        self.max_s = 0.0
-
-    def add(self, latency_s: float) -> None:
-        if latency_s < 0.0:
-            latency_s = 0.0
-        if latency_s < 0.01:
-            self.counts[int(latency_s * 1e7)] += 1
-        else:
-            self.counts[min(self.FINE_BINS + int((latency_s - 0.01) * 1e5), len(self.counts) - 1)] += 1
-        self.n += 1
-        if latency_s > self.max_s:
-            self.max_s = latency_s
-
-    def __len__(self) -> int:
-        return self.n
-
-    def _edge_s(self, index: int) -> float:
-        if index < self.FINE_BINS:
-            return index * self.FINE_S
-        return 0.01 + (index - self.FINE_BINS) * self.COARSE_S
-
-    def quantile(self, p: float) -> float:
-        """The lower edge [s] of the bin of the ceil(p n)-th smallest latency (n > 0)."""
-        import numpy as np
-
-        rank = min(self.n, max(1, math.ceil(p * self.n)))
-        index = int(np.searchsorted(np.cumsum(np.frombuffer(self.counts, dtype=np.int64)), rank))
-        return min(self._edge_s(index), self.max_s)
-
-    def summary(self) -> dict:
-        """p50, p99, max [us] and the count."""
-        if not self.n:
-            return {"p50_us": None, "p99_us": None, "max_us": None, "n": 0}
-        return {"p50_us": round(self.quantile(0.50) * 1e6, 1), "p99_us": round(self.quantile(0.99) * 1e6, 1),
-                "max_us": round(self.max_s * 1e6, 1), "n": self.n}
